@@ -1,0 +1,2 @@
+"""aifpaper."""
+__version__ = "0.1.0"

@@ -1,0 +1,160 @@
+"""The pinhole camera of the thesis (thesis-model.md sections 0 and 5.3).
+
+Frames. World: x forward, y left, z up; the camera sits at ``position`` and looks along +x at
+pitch = yaw = 0. Camera angles are Euler ZYX with roll 0: R = Rz(yaw) Ry(pitch); positive yaw turns the
+view toward +y (left), positive pitch tilts it down. Optical frame: X right, Y down, Z forward.
+
+Pixels. (u, v) with u the column (right) and v the row (down), continuous, origin at the top-left corner
+of the image, pixel i covering [i, i + 1). The principal point is the image centre.
+
+Latent units. The VAE's coordinate latents hold z = px / 16 - 1 (for a 32 px image: px / (W/2) - 1).
+
+Every function accepts numpy arrays or torch tensors (and returns the same kind), so the agent can use
+them inside its torch step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+Array = np.ndarray | torch.Tensor
+
+
+def _check_range(name: str, value: float, lo: float, hi: float, lo_open=True, hi_open=True, unit=""):
+    ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and (value < hi if hi_open else value <= hi)
+    if not ok:
+        lb, rb = "(" if lo_open else "[", ")" if hi_open else "]"
+        raise ValueError(f"{name} = {value!r} is outside the valid range {lb}{lo}, {hi}{rb}{unit}")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Pinhole camera on a pan/tilt mount (thesis §4.1, Gazebo `camera1`)."""
+
+    width: int = 32
+    """Image width in pixels (>= 8)."""
+    height: int = 32
+    """Image height in pixels (>= 8)."""
+    fov_rad: float = 1.3963
+    """Horizontal field of view in radians (the original's A/config.py value; 80.0 degrees). Valid (0, pi)."""
+    position: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    """Camera centre in world coordinates, world units (metres)."""
+    clip_px: tuple[float, float] = (-10.0, 42.0)
+    """Projections are clipped to [lo, hi] pixels on both axes (ruling 2)."""
+
+    def __post_init__(self):
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if not isinstance(v, int | np.integer) or v < 8:
+                raise ValueError(f"CameraConfig.{name} = {v!r} is outside the valid range: an integer >= 8 px")
+        _check_range("CameraConfig.fov_rad", float(self.fov_rad), 0.0, math.pi, unit=" rad (0 to 180 degrees)")
+        if len(self.position) != 3 or not all(math.isfinite(float(c)) for c in self.position):
+            raise ValueError(f"CameraConfig.position = {self.position!r} must be three finite numbers")
+        lo, hi = self.clip_px
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ValueError(f"CameraConfig.clip_px = {self.clip_px!r} must be finite with lo < hi (pixels)")
+
+    @property
+    def f(self) -> float:
+        """Focal length in pixels: W / (2 tan(fov / 2)); 19.0673 px for the thesis camera."""
+        return self.width / (2.0 * math.tan(self.fov_rad / 2.0))
+
+    @property
+    def c(self) -> tuple[float, float]:
+        """Principal point (u, v) in pixels: the image centre."""
+        return self.width / 2.0, self.height / 2.0
+
+    @property
+    def fov_deg(self) -> float:
+        """Horizontal field of view in degrees."""
+        return math.degrees(self.fov_rad)
+
+
+DEFAULT = CameraConfig()
+
+
+def _xp(x):
+    return torch if isinstance(x, torch.Tensor) else np
+
+
+def rotation(pitch_deg: float, yaw_deg: float) -> np.ndarray:
+    """Camera body -> world rotation R = Rz(yaw) Ry(pitch) (3, 3); angles in degrees."""
+    p, y = math.radians(pitch_deg), math.radians(yaw_deg)
+    cp, sp, cy, sy = math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    return rz @ ry
+
+
+def to_optical(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: CameraConfig = DEFAULT) -> np.ndarray:
+    """World points (..., 3) -> optical-frame coordinates (X right, Y down, Z forward), world units."""
+    b = (np.asarray(points, dtype=np.float64) - np.asarray(cam.position)) @ rotation(pitch_deg, yaw_deg)
+    return np.stack([-b[..., 1], -b[..., 2], b[..., 0]], axis=-1)
+
+
+def project_unclipped(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: CameraConfig = DEFAULT):
+    """World points (..., 3) -> (uv (..., 2) px, in_front (...) bool), without the clip.
+
+    A point behind the camera (Z <= 0) is sent to infinity in the direction of its (X, Y), so that after
+    the clip it sits on the border on the side where it lies, never mirrored into the image.
+    """
+    xyz = to_optical(points, pitch_deg, yaw_deg, cam)
+    X, Y, Z = xyz[..., 0], xyz[..., 1], xyz[..., 2]
+    in_front = Z > 1e-9
+    Zs = np.where(in_front, Z, 1e-9)
+    cu, cv = cam.c
+    uv = np.stack([cam.f * X / Zs + cu, cam.f * Y / Zs + cv], axis=-1)
+    return uv, in_front
+
+
+def clip(uv: Array, cam: CameraConfig = DEFAULT) -> Array:
+    """Clip pixel coordinates to cam.clip_px (ruling 2)."""
+    lo, hi = cam.clip_px
+    return uv.clamp(lo, hi) if isinstance(uv, torch.Tensor) else np.clip(uv, lo, hi)
+
+
+def project(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: CameraConfig = DEFAULT) -> np.ndarray:
+    """World points (..., 3) -> clipped pixel coordinates (..., 2) as the original's projection publisher."""
+    return clip(project_unclipped(points, pitch_deg, yaw_deg, cam)[0], cam)
+
+
+def visible(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: CameraConfig = DEFAULT) -> np.ndarray:
+    """True where a point is in front of the camera and its projection lies inside the image (...)."""
+    uv, in_front = project_unclipped(points, pitch_deg, yaw_deg, cam)
+    inside = (uv[..., 0] >= 0) & (uv[..., 0] < cam.width) & (uv[..., 1] >= 0) & (uv[..., 1] < cam.height)
+    return in_front & inside
+
+
+def pixels_to_angles(u: Array, v: Array, cam: CameraConfig = DEFAULT) -> tuple[Array, Array]:
+    """Pixel position -> (pitch, yaw) in degrees, relative to the optical axis, that would centre it.
+
+    pitch = atan2(v - cv, f), yaw = atan2(-(u - cu), f)  (A/utils.py: pixels_to_angles).
+    """
+    cu, cv = cam.c
+    if isinstance(u, torch.Tensor):
+        f = torch.full_like(u, cam.f)
+        return torch.rad2deg(torch.atan2(v - cv, f)), torch.rad2deg(torch.atan2(-(u - cu), f))
+    return np.rad2deg(np.arctan2(v - cv, cam.f)), np.rad2deg(np.arctan2(-(np.asarray(u) - cu), cam.f))
+
+
+def angles_to_pixels(pitch_deg: Array, yaw_deg: Array, cam: CameraConfig = DEFAULT) -> tuple[Array, Array]:
+    """Inverse of pixels_to_angles: relative (pitch, yaw) in degrees -> (u, v) in pixels."""
+    xp = _xp(pitch_deg)
+    cu, cv = cam.c
+    u = cu - cam.f * xp.tan(xp.deg2rad(yaw_deg))
+    v = cv + cam.f * xp.tan(xp.deg2rad(pitch_deg))
+    return u, v
+
+
+def pixels_to_latent(px: Array, cam: CameraConfig = DEFAULT) -> Array:
+    """Pixel coordinates (..., 2) as (u, v) -> normalised latent units z = px / (W/2) - 1."""
+    return px / (cam.width / 2.0) - 1.0
+
+
+def latent_to_pixels(z: Array, cam: CameraConfig = DEFAULT) -> Array:
+    """Normalised latent units (..., 2) -> pixel coordinates px = (W/2) (z + 1)."""
+    return (cam.width / 2.0) * (z + 1.0)

@@ -1,0 +1,219 @@
+"""Training frames for the VAE (thesis §4.1.2, thesis-model.md section 4.6).
+
+Both balls are placed at random pixel positions that cover the view plus margins (projections spanning the
+clip range [-10, 42] px), under random camera orientations, then back-projected onto the plane x = depth.
+Some frames therefore have a ball (or both) out of view, and some have them overlapping. A collection is
+cached in one compressed file under build/, keyed by a hash of its config and the package version.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from . import __version__
+from . import camera as C
+from .world import Ball, SceneConfig, World
+
+BUILD = Path(os.environ.get("AIFPAPER_BUILD", Path(__file__).resolve().parent.parent / "build"))
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """What to collect. Ranges are inclusive-exclusive uniform draws."""
+
+    n_frames: int = 47_000
+    """Number of frames (thesis: about 47,000)."""
+    seed: int = 0
+    """Seed of every random draw."""
+    balls: tuple[str, ...] = ("red", "blue")
+    """Ball names in object-index order (their colours follow the names)."""
+    depth_x: float = 4.0
+    """World x of the balls' plane, world units (thesis: 4)."""
+    p_in_view: float = 0.8
+    """Probability that a ball's centre is drawn inside the image; otherwise in the margin band."""
+    p_overlap: float = 0.05
+    """Probability that ball 1 is drawn within `overlap_px` of ball 0 (occlusions)."""
+    overlap_px: float = 5.0
+    """Radius of the overlap draw, pixels."""
+    pitch_range_deg: tuple[float, float] = (-20.0, 20.0)
+    """Camera pitch range, degrees."""
+    yaw_range_deg: tuple[float, float] = (-40.0, 40.0)
+    """Camera yaw range, degrees."""
+
+    def __post_init__(self):
+        if not (isinstance(self.n_frames, int | np.integer) and self.n_frames >= 1):
+            raise ValueError(f"DatasetConfig.n_frames = {self.n_frames!r} is outside the valid range: integer >= 1")
+        if len(self.balls) < 1 or len(set(self.balls)) != len(self.balls):
+            raise ValueError(f"DatasetConfig.balls = {self.balls!r} must be one or more distinct names")
+        for name in ("p_in_view", "p_overlap"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+                raise ValueError(f"DatasetConfig.{name} = {v!r} is outside the valid range [0, 1]")
+        if not (math.isfinite(self.depth_x) and self.depth_x > 0.6):
+            raise ValueError(f"DatasetConfig.depth_x = {self.depth_x!r} is outside the valid range (0.6, inf)")
+        if not (math.isfinite(self.overlap_px) and self.overlap_px > 0):
+            raise ValueError(f"DatasetConfig.overlap_px = {self.overlap_px!r} is outside the valid range (0, inf)")
+        for name in ("pitch_range_deg", "yaw_range_deg"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and -60 <= lo < hi <= 60):
+                raise ValueError(f"DatasetConfig.{name} = {(lo, hi)!r}: need -60 <= lo < hi <= 60 degrees")
+
+    def key(self) -> str:
+        """Cache key: hash of the config and the package version."""
+        blob = json.dumps({"config": asdict(self), "version": __version__}, sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+@dataclass
+class FrameSet:
+    """A collection of frames and their labels (N frames, K balls)."""
+
+    images: np.ndarray
+    """uint8 (N, 3, H, W), RGB."""
+    proj: np.ndarray
+    """float32 (N, K, 2) true pixel coordinates (u, v), clipped to [-10, 42]."""
+    orient: np.ndarray
+    """float32 (N, 2) camera (pitch, yaw), degrees."""
+    visible: np.ndarray
+    """bool (N, K) ball centre in front of the camera and inside the image."""
+    positions: np.ndarray
+    """float32 (N, K, 3) world positions of the balls."""
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def subset(self, idx) -> FrameSet:
+        return FrameSet(self.images[idx], self.proj[idx], self.orient[idx], self.visible[idx], self.positions[idx])
+
+
+def _backproject(u: float, v: float, pitch: float, yaw: float, x: float, cam: C.CameraConfig):
+    """World point on the plane X_world = x seen at pixel (u, v); None if the ray misses it."""
+    cu, cv = cam.c
+    ray_body = np.array([1.0, -(u - cu) / cam.f, -(v - cv) / cam.f])
+    ray = C.rotation(pitch, yaw) @ ray_body
+    if ray[0] <= 1e-6:
+        return None
+    s = (x - cam.position[0]) / ray[0]
+    return np.asarray(cam.position) + s * ray
+
+
+def _draw_pixel(rng: np.random.Generator, cfg: DatasetConfig, cam: C.CameraConfig):
+    lo, hi = cam.clip_px
+    if rng.random() < cfg.p_in_view:
+        return rng.uniform(0, cam.width), rng.uniform(0, cam.height)
+    while True:  # the margin band: inside the clip range, outside the image
+        u, v = rng.uniform(lo, hi), rng.uniform(lo, hi)
+        if not (0 <= u < cam.width and 0 <= v < cam.height):
+            return u, v
+
+
+def collect(
+    cfg: DatasetConfig = DatasetConfig(),
+    cam: C.CameraConfig = C.DEFAULT,
+    cache: bool = True,
+    progress: bool = True,
+) -> FrameSet:
+    """Render (or load from build/datasets/) the frames of `cfg`. Deterministic by cfg.seed."""
+    path = BUILD / "datasets" / f"frames-{cfg.key()}.npz"
+    if cache and path.exists():
+        return load_frames(path, cfg)
+    rng = np.random.default_rng(cfg.seed)
+    K = len(cfg.balls)
+    scene = SceneConfig(tuple(Ball(n, (cfg.depth_x, 0.0, 1.0)) for n in cfg.balls))
+    lo_y, hi_y = scene.walls_y[0] + 0.5, scene.walls_y[1] - 0.5
+    lo_z, hi_z = scene.walls_z[0] + 0.5, scene.walls_z[1] - 0.5
+    N, H, W = cfg.n_frames, cam.height, cam.width
+    out = FrameSet(
+        np.empty((N, 3, H, W), np.uint8),
+        np.empty((N, K, 2), np.float32),
+        np.empty((N, 2), np.float32),
+        np.empty((N, K), bool),
+        np.empty((N, K, 3), np.float32),
+    )
+    with World(scene, cam) as world:
+        for n in tqdm(range(N), desc="collect frames", disable=not progress, mininterval=1.0):
+            pitch, yaw = rng.uniform(*cfg.pitch_range_deg), rng.uniform(*cfg.yaw_range_deg)
+            pos = np.empty((K, 3))
+            for k in range(K):
+                while True:
+                    if k == 1 and rng.random() < cfg.p_overlap:
+                        u0, v0 = C.project(pos[0], pitch, yaw, cam)
+                        r, a = cfg.overlap_px * math.sqrt(rng.random()), rng.uniform(0, 2 * math.pi)
+                        u, v = u0 + r * math.cos(a), v0 + r * math.sin(a)
+                    else:
+                        u, v = _draw_pixel(rng, cfg, cam)
+                    p = _backproject(u, v, pitch, yaw, cfg.depth_x, cam)
+                    if p is not None and lo_y <= p[1] <= hi_y and lo_z <= p[2] <= hi_z:
+                        pos[k] = p
+                        break
+            world.set_positions(pos)
+            world.set_orientation(pitch, yaw)
+            out.images[n] = np.round(world.render() * 255).astype(np.uint8)
+            out.proj[n] = world.projections()
+            out.orient[n] = (pitch, yaw)
+            out.visible[n] = world.visible()
+            out.positions[n] = pos
+    if cache:
+        save_frames(out, path, cfg)
+    return out
+
+
+def save_frames(frames: FrameSet, path: Path, cfg: DatasetConfig | None = None):
+    """Write a FrameSet atomically (temporary file, then rename) as a compressed .npz."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = json.dumps({"config": asdict(cfg) if cfg else None, "version": __version__})
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
+    os.close(fd)
+    try:
+        np.savez_compressed(tmp, meta=np.array(meta), **{k: getattr(frames, k) for k in FrameSet.__dataclass_fields__})
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def load_frames(path: Path, cfg: DatasetConfig | None = None) -> FrameSet:
+    """Load a FrameSet written by save_frames; a corrupted file is an error naming the file and the fix."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            frames = FrameSet(**{k: z[k] for k in FrameSet.__dataclass_fields__})
+            meta = json.loads(str(z["meta"]))
+    except Exception as err:  # zipfile/KeyError/ValueError: all mean the same thing to the user
+        raise ValueError(
+            f"dataset cache {path} is unreadable ({type(err).__name__}: {err}); delete it and rerun "
+            "`aifpaper collect` (or the notebook) to regenerate it"
+        ) from err
+    if cfg is not None and meta.get("config") != json.loads(json.dumps(asdict(cfg))):
+        raise ValueError(f"dataset cache {path} was written for another config; delete it to regenerate")
+    return frames
+
+
+def prior_means(proj: np.ndarray, n_free: int, cam: C.CameraConfig = C.DEFAULT) -> np.ndarray:
+    """Prior-mean vectors (N, 2K + n_free) of ruling 6: normalised clipped projections, then zeros."""
+    z = C.pixels_to_latent(np.asarray(proj, dtype=np.float32), cam).reshape(len(proj), -1)
+    return np.concatenate([z, np.zeros((len(proj), n_free), np.float32)], axis=1)
+
+
+class FrameDataset(torch.utils.data.Dataset):
+    """torch Dataset of (image float32 (3, H, W) in [0, 1], prior mean (2K + n_free,)) pairs."""
+
+    def __init__(self, frames: FrameSet, n_free: int = 2, cam: C.CameraConfig = C.DEFAULT):
+        self.images = torch.from_numpy(frames.images)
+        self.prior = torch.from_numpy(prior_means(frames.proj, n_free, cam))
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def __getitem__(self, i):
+        return self.images[i].float() / 255.0, self.prior[i]

@@ -19,7 +19,8 @@ import numpy as np
 import pandas as pd
 
 DEFINITIONS = ("original", "vector")
-CENTER = (16.0, 16.0)  # image centre (u, v), px
+Point = tuple[float, float]  # (u, v), px
+CENTER: Point = (16.0, 16.0)  # image centre
 KEYS = (
     "reach_error",
     "reach_time",
@@ -47,12 +48,14 @@ def position(log: pd.DataFrame, k: int, which: str = "true") -> np.ndarray:
     return log[_columns(k, which)].to_numpy(dtype=np.float64)
 
 
-def radial(log: pd.DataFrame, k: int, which: str = "true", center=CENTER) -> np.ndarray:
+def radial(log: pd.DataFrame, k: int, which: str = "true", center: Point = CENTER) -> np.ndarray:
     """(T,) distance of object k's true or believed position from the image centre, px."""
     return np.linalg.norm(position(log, k, which) - np.asarray(center, dtype=np.float64), axis=1)
 
 
-def perception_distance(log: pd.DataFrame, k: int, definition: str = "original", center=CENTER) -> np.ndarray:
+def perception_distance(
+    log: pd.DataFrame, k: int, definition: str = "original", center: Point = CENTER
+) -> np.ndarray:
     """(T,) per-step perception error of object k, px: |r - rho| ("original") or ||true - est|| ("vector")."""
     _check_definition(definition)
     if definition == "original":
@@ -60,7 +63,7 @@ def perception_distance(log: pd.DataFrame, k: int, definition: str = "original",
     return np.linalg.norm(position(log, k, "true") - position(log, k, "est"), axis=1)
 
 
-def angle(log: pd.DataFrame, k: int, center=CENTER) -> np.ndarray:
+def angle(log: pd.DataFrame, k: int, center: Point = CENTER) -> np.ndarray:
     """(T,) angle between (true - c) and (est - c) of object k, radians in [0, pi]; NaN where either is 0.
 
     Computed as the author did: arccos of the normalised dot product (clipped to [-1, 1] against rounding).
@@ -74,7 +77,9 @@ def angle(log: pd.DataFrame, k: int, center=CENTER) -> np.ndarray:
     return np.arccos(np.clip(cos, -1.0, 1.0))
 
 
-def time_out_of_view(log: pd.DataFrame, k: int, radius_px: float = 16.0, center=CENTER) -> int | None:
+def time_out_of_view(
+    log: pd.DataFrame, k: int, radius_px: float = 16.0, center: Point = CENTER
+) -> int | None:
     """First row where object k's true radial distance is >= radius_px (left the view), else None."""
     return _first(radial(log, k, "true", center) >= radius_px)
 
@@ -152,17 +157,18 @@ def summarize(
     target: int = 0,
     other: int | None = 1,
     definition: str = "original",
-    center=CENTER,
+    center: Point = CENTER,
     reach_radius_px: float = 1.5,
     perception_radius_px: float = 1.0,
 ) -> dict:
     """Thesis metrics of one log, over all of its rows (dropping rows is the loader's job).
 
-    Target fields: reach_error (r(T-1), px), reach_time (first row with r <= reach_radius_px), reach_stability
-    (population std of r from reach_time on, px), perception_error (e(T-1), px), perception_stability (population
-    std of e from the first row with e <= perception_radius_px on, px). Other-object fields:
-    perception_error_other, perception_stability_other (as for the target), opm (mean of 1/e, 1/px; inf if any
-    e is 0) and angle_std_other (std of the angle between true and believed direction from the centre, rad).
+    Target fields: reach_error (r(T-1), px), reach_time (first row with r <= reach_radius_px),
+    reach_stability (population std of r from reach_time on, px), perception_error (e(T-1), px),
+    perception_stability (population std of e from the first row with e <= perception_radius_px on, px).
+    Other-object fields: perception_error_other, perception_stability_other (as for the target), opm (mean of
+    1/e, 1/px; inf if any e is 0) and angle_std_other (std of the angle between the true and the believed
+    direction from the centre, rad).
     r is the true distance from the centre; e is |r - rho| ("original") or ||true - est|| ("vector").
     Undefined values (never reached, other is None, ...) are None; the rest are python int / float.
     """

@@ -1,9 +1,10 @@
 """The original trial logs of the thesis (data/reference/, see its README.md) in the package's log format.
 
 A log is named "folder/stem" after its CSV, e.g. "ex6-mean_vs_closest/vis_mean" or
-"ex8-precisions/alpha/alpha0.5". load(name) returns it like a log of aifpaper.trial, author_summary(name) the
-author's own 12 metric fields, and table_5_1(), mode_ratios(), precision_sweeps() the reference numbers of
-reference_metrics.json as tidy DataFrames (one row per run and metric). Reads files only; imports no model code.
+"ex8-precisions/alpha/alpha0.5". load(name) returns it like a log of aifpaper.trial, author_summary(name)
+the author's own 12 metric fields, and table_5_1(), mode_ratios(), precision_sweeps() the reference numbers
+of reference_metrics.json as tidy DataFrames (one row per run and metric). Reads files only; imports no model
+code.
 """
 
 import difflib
@@ -76,7 +77,7 @@ def _columns() -> list[str]:
 def read_csv(name: str) -> pd.DataFrame:
     """The raw CSV of a log, all rows, with named columns (pixels, needs as sensed)."""
     path = root() / f"{_resolve(name)}.csv"
-    return pd.read_csv(path, header=None, names=_columns(), float_precision="round_trip")
+    return pd.read_csv(path, header=None, names=_columns())
 
 
 def load(name: str, drop_last: bool = True) -> pd.DataFrame:
@@ -175,8 +176,8 @@ def table_5_1() -> pd.DataFrame:
 def mode_ratios() -> pd.DataFrame:
     """Appendix B.1 mode ratios (invisible scenario), one row per run and metric.
 
-    Columns: run (change_10 ... change_50, change_50_clean), m (ratio of mean-mode steps), name, rows (CSV rows
-    used), metric, value, source ("txt": the author's summary; "recomputed": change_50_clean, rows 93-492
+    Columns: run (change_10 ... change_50, change_50_clean), m (ratio of mean-mode steps), name, rows (CSV
+    rows used), metric, value, source ("txt": the author's summary; "recomputed": change_50_clean, rows 93-492
     only, not in the thesis).
     """
     ratios = _json()["appendix_B1_mode_ratios"]
@@ -184,7 +185,8 @@ def mode_ratios() -> pd.DataFrame:
     for run, entry in ratios.items():
         source = "txt" if "txt" in entry else "recomputed"
         df = _long(entry, "txt" if source == "txt" else "recomputed_plot_py")
-        m = entry.get("m_mean_ratio", ratios["change_50"]["m_mean_ratio"])  # change_50_clean: part of change_50
+        # change_50_clean has no ratio of its own: it is a part of change_50
+        m = entry.get("m_mean_ratio", ratios["change_50"]["m_mean_ratio"])
         df.insert(0, "run", run)
         df.insert(1, "m", m)
         df.insert(2, "name", _name_of(entry["source_csv"]))
@@ -197,8 +199,9 @@ def mode_ratios() -> pd.DataFrame:
 def precision_sweeps() -> pd.DataFrame:
     """Appendix B.2 one-at-a-time precision sweeps, one row per run and metric.
 
-    Columns: variable ("alpha", "beta", "k", "pi"), setting (its value), name, baseline (True for the four runs
-    of the baseline configuration alpha 0.5, beta 0.1, k 0.06, pi 0.006), metric, value (the author's summary).
+    Columns: variable ("alpha", "beta", "k", "pi"), setting (its value), name, baseline (True for the four
+    runs of the baseline configuration alpha 0.5, beta 0.1, k 0.06, pi 0.006), metric, value (the author's
+    summary).
     """
     baseline = set(_json()["baseline_replicates"]["runs"])
     parts = []

@@ -18,7 +18,12 @@ import numpy as np
 
 from . import camera as C
 
-_COLORS = {"red": (1.0, 0.0, 0.0), "blue": (0.0, 0.0, 1.0), "green": (0.0, 1.0, 0.0), "yellow": (1.0, 1.0, 0.0)}
+_COLORS = {
+    "red": (1.0, 0.0, 0.0),
+    "blue": (0.0, 0.0, 1.0),
+    "green": (0.0, 1.0, 0.0),
+    "yellow": (1.0, 1.0, 0.0),
+}
 MOTIONS = ("static", "triangle", "random")
 
 
@@ -78,18 +83,24 @@ class Ball:
             raise ValueError(f"Ball({self.name}).position = {self.position!r} must be (x, y, z)")
         if self.color is None:
             if self.name not in _COLORS:
-                raise ValueError(f"Ball({self.name}).color is needed: the name is not one of {sorted(_COLORS)}")
+                raise ValueError(
+                    f"Ball({self.name}).color is needed: the name is not one of {sorted(_COLORS)}"
+                )
             object.__setattr__(self, "color", _COLORS[self.name])
         col = _finite(f"Ball({self.name}).color", self.color)
         if len(col) != 3 or not all(0.0 <= c <= 1.0 for c in col):
             raise ValueError(f"Ball({self.name}).color = {self.color!r} must be three values in [0, 1]")
         object.__setattr__(self, "color", col)
         if not (math.isfinite(self.radius) and self.radius > 0):
-            raise ValueError(f"Ball({self.name}).radius = {self.radius!r} is outside the valid range (0, inf)")
+            raise ValueError(
+                f"Ball({self.name}).radius = {self.radius!r} is outside the valid range (0, inf)"
+            )
         if self.motion not in MOTIONS:
             raise ValueError(f"Ball({self.name}).motion = {self.motion!r}; valid: {MOTIONS}")
         if not (math.isfinite(self.bounce_y) and self.bounce_y > 0):
-            raise ValueError(f"Ball({self.name}).bounce_y = {self.bounce_y!r} is outside the valid range (0, inf)")
+            raise ValueError(
+                f"Ball({self.name}).bounce_y = {self.bounce_y!r} is outside the valid range (0, inf)"
+            )
 
 
 @dataclass(frozen=True)
@@ -119,7 +130,9 @@ class SceneConfig:
         if len(set(colors)) != len(colors):
             raise ValueError(f"SceneConfig.balls: two balls share a colour: {dict(zip(names, colors))}")
         if not 0.0 <= self.background <= 1.0:
-            raise ValueError(f"SceneConfig.background = {self.background!r} is outside the valid range [0, 1]")
+            raise ValueError(
+                f"SceneConfig.background = {self.background!r} is outside the valid range [0, 1]"
+            )
         for axis, (lo, hi) in (("walls_y", self.walls_y), ("walls_z", self.walls_z)):
             if not lo < hi:
                 raise ValueError(f"SceneConfig.{axis} = {(lo, hi)!r} must have lo < hi")
@@ -128,9 +141,13 @@ class SceneConfig:
             lo_z, hi_z = self.walls_z[0] + b.radius, self.walls_z[1] - b.radius
             y, z = b.position[1], b.position[2]
             if not lo_y <= y <= hi_y:
-                raise ValueError(f"Ball {b.name!r}: position y = {y} is outside the walls, valid [{lo_y}, {hi_y}]")
+                raise ValueError(
+                    f"Ball {b.name!r}: position y = {y} is outside the walls, valid [{lo_y}, {hi_y}]"
+                )
             if not lo_z <= z <= hi_z:
-                raise ValueError(f"Ball {b.name!r}: position z = {z} is outside the walls, valid [{lo_z}, {hi_z}]")
+                raise ValueError(
+                    f"Ball {b.name!r}: position z = {z} is outside the walls, valid [{lo_z}, {hi_z}]"
+                )
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -253,8 +270,12 @@ class World:
             self._cid = pb.connect(pb.DIRECT)
         self._bodies = []
         for b in scene.balls:
-            vs = pb.createVisualShape(pb.GEOM_SPHERE, radius=b.radius, rgbaColor=[*b.color, 1.0], physicsClientId=self._cid)
-            self._bodies.append(pb.createMultiBody(0, -1, vs, basePosition=b.position, physicsClientId=self._cid))
+            vs = pb.createVisualShape(
+                pb.GEOM_SPHERE, radius=b.radius, rgbaColor=[*b.color, 1.0], physicsClientId=self._cid
+            )
+            self._bodies.append(
+                pb.createMultiBody(0, -1, vs, basePosition=b.position, physicsClientId=self._cid)
+            )
         self._palette = np.full((len(self._bodies) + 1, 3), scene.background, dtype=np.float32)
         for i, b in enumerate(scene.balls):
             self._palette[i] = b.color  # segmentation id i -> colour; id -1 (background) -> last row
@@ -312,7 +333,9 @@ class World:
     def command(self, pitch: float, yaw: float):
         """Set the controller's target orientation (pitch, yaw) in degrees; NaN/inf is an error."""
         if not (math.isfinite(pitch) and math.isfinite(yaw)):
-            raise ValueError(f"orientation command (pitch, yaw) = ({pitch!r}, {yaw!r}) degrees must be finite")
+            raise ValueError(
+                f"orientation command (pitch, yaw) = ({pitch!r}, {yaw!r}) degrees must be finite"
+            )
         self.ctrl.command(float(pitch), float(yaw))
 
     # -- time -------------------------------------------------------------------------------------------

@@ -1,0 +1,444 @@
+"""The active inference agent of thesis chapter 3 (Algorithm 1), batched over B agents stepped together.
+
+Belief `mu` (B, n_orders = 2, D): row 0 is mu, row 1 is mu' (mu'' = 0 is never stored, thesis footnote to
+Eq. 3.7). Layout of the D = K + 2 + L entries of each row:
+
+    needs K | pitch, yaw (global, degrees) | visual latent L = 2K coordinates + free latents
+
+Object i owns the coordinate latents 2i, 2i + 1 = (u, v) in units px / (W/2) - 1 (camera.py); i = 0 is the
+red ball, 1 the blue one. K comes from the VAE (`vae.config.n_objects`); nothing assumes two balls.
+
+`Agent.step` is thesis-model.md section 2.2 steps 1-9 and 11, in that order, for all B agents at once: one
+decoder call and one vector-Jacobian product (`vae.decoder_vjp`) serve the whole batch, per-agent parameters,
+modes and attention are (B,) tensors, and every batch row is independent of the others.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from .camera import CameraConfig, latent_to_pixels, pixels_to_angles
+from .vae import decoder_vjp
+
+
+class DivergenceError(FloatingPointError):
+    """A NaN or inf appeared in an agent's belief, action or visual prediction (ruling 12)."""
+
+
+def _check(owner: str, name: str, value, lo: float, hi: float = math.inf, lo_open=False, hi_open=False) -> None:
+    v = float(value)
+    ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
+    if not ok:
+        lb, rb = "(" if lo_open else "[", ")" if hi_open or hi == math.inf else "]"
+        raise ValueError(f"{owner}.{name} = {value!r} is outside the valid range {lb}{lo}, {hi}{rb}")
+
+
+def _check_int(owner: str, name: str, value, lo: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        raise ValueError(f"{owner}.{name} = {value!r} is outside the valid range: an integer >= {lo}")
+
+
+@dataclass(frozen=True)
+class AgentParams:
+    """Precisions, gains and integration constants of one agent (thesis §3.2.2, Appendix A; A/config.py)."""
+
+    alpha: float = 0.5
+    """Proprioception vs vision balance (Eq. 3.10): pi_prop -> alpha pi_prop, pi_vis -> (1 - alpha) pi_vis.
+    Unitless, [0, 1]; alpha = 1 shuts vision off, alpha = 0 proprioception (thesis-model §8.12)."""
+    beta: float = 0.1
+    """Intention precision of the visual entries of B (Eq. 3.11); needs and prop entries are 1. Unitless, > 0."""
+    pi_vis: float = 6e-3
+    """Visual sensory precision, 1 / (pixel value)^2 with images in [0, 1]; >= 0."""
+    pi_prop: float = 0.5
+    """Proprioceptive sensory precision, 1 / deg^2; >= 0."""
+    pi_need: float = 0.5
+    """Needs sensory precision, unitless; >= 0."""
+    k: float = 0.06
+    """Gain of the intention errors in the dynamics, f = k (h - mu) (Eq. 3.6), 1 / unit time; > 0."""
+    dt: float = 0.4
+    """Euler step for belief, action and the command offset, units of time per agent step; > 0."""
+    a_max: float = 2.0
+    """Clip of the action a, per component, degrees per unit time; > 0 (largest command offset dt * a_max)."""
+    noise_var: float = 5e-5
+    """Variance of the Gaussian noise added to a before the command, deg^2 (per unit time^2); >= 0."""
+    n_orders: int = 2
+    """Temporal orders stored: mu and mu' (mu'' = 0). Only 2 is supported, as in the original code."""
+
+    def __post_init__(self):
+        o = "AgentParams"
+        _check(o, "alpha", self.alpha, 0.0, 1.0)
+        _check(o, "beta", self.beta, 0.0, lo_open=True)
+        _check(o, "pi_vis", self.pi_vis, 0.0)
+        _check(o, "pi_prop", self.pi_prop, 0.0)
+        _check(o, "pi_need", self.pi_need, 0.0)
+        _check(o, "k", self.k, 0.0, lo_open=True)
+        _check(o, "dt", self.dt, 0.0, lo_open=True)
+        _check(o, "a_max", self.a_max, 0.0, lo_open=True)
+        _check(o, "noise_var", self.noise_var, 0.0)
+        if self.n_orders != 2 or isinstance(self.n_orders, bool):
+            raise ValueError(f"AgentParams.n_orders = {self.n_orders!r} is not supported: only 2 (mu and mu')")
+
+
+_MODE_KINDS = {"fixed": 0, "ratio": 1, "toggle": 2}
+
+
+def _mean_mask(kind: Tensor, fixed_mean: Tensor, n: Tensor, block: Tensor, step: Tensor) -> Tensor:
+    """True where the (1-based) step uses the mean intention; all arguments broadcast (ModeSchedule)."""
+    ratio = (step > 1) & ((step - 1) % n == 0)  # switched after steps with step % n == 0
+    toggle = ((step - 1) // block) % 2 == 1  # toggled after steps with step % block == 0
+    return torch.where(kind == 0, fixed_mean, torch.where(kind == 1, ratio, toggle))
+
+
+@dataclass(frozen=True)
+class ModeSchedule:
+    """Which visual intention each step uses: "closest" (Eq. 3.15) or "mean" (Eq. 3.14) (ruling 4).
+
+    Steps are 1-based. As in the original `switch_mode`, the mode of step s is set after step s - 1, starting
+    from "closest" (kinds "ratio" and "toggle"). Default: toggle(5), the committed code (Appendix A "50%").
+    """
+
+    kind: str = "toggle"
+    """"fixed" (always `mode`), "ratio" (mean at steps n + 1, 2n + 1, ...; thesis ratio m = 1/n) or
+    "toggle" (closest for `block` steps, then mean for `block` steps, and so on)."""
+    mode: str = "closest"
+    """The mode of kind "fixed": "closest" or "mean"."""
+    n: int = 5
+    """Kind "ratio": mean after every step divisible by n, closest otherwise; steps, integer >= 1."""
+    block: int = 5
+    """Kind "toggle": the mode toggles after every step divisible by block; steps, integer >= 1."""
+
+    def __post_init__(self):
+        if self.kind not in _MODE_KINDS:
+            raise ValueError(f"ModeSchedule.kind = {self.kind!r} is not one of {sorted(_MODE_KINDS)}")
+        if self.mode not in ("closest", "mean"):
+            raise ValueError(f"ModeSchedule.mode = {self.mode!r} is not one of ['closest', 'mean']")
+        _check_int("ModeSchedule", "n", self.n, 1)
+        _check_int("ModeSchedule", "block", self.block, 1)
+
+    @classmethod
+    def fixed(cls, mode: str) -> ModeSchedule:
+        return cls(kind="fixed", mode=mode)
+
+    @classmethod
+    def ratio(cls, n: int) -> ModeSchedule:
+        return cls(kind="ratio", n=n)
+
+    @classmethod
+    def toggle(cls, block: int) -> ModeSchedule:
+        return cls(kind="toggle", block=block)
+
+    def is_mean(self, steps) -> Tensor:
+        """Bool tensor, True where the 1-based step(s) use the mean intention."""
+        s = torch.as_tensor(steps, dtype=torch.long)
+        if bool((s < 1).any()):
+            raise ValueError(f"steps are 1-based, got {steps!r}")
+        return _mean_mask(
+            torch.tensor(_MODE_KINDS[self.kind]),
+            torch.tensor(self.mode == "mean"),
+            torch.tensor(self.n),
+            torch.tensor(self.block),
+            s,
+        )
+
+    def mode_at(self, step: int) -> str:
+        """"mean" or "closest", the mode used in the 1-based `step`."""
+        return "mean" if bool(self.is_mean(step)) else "closest"
+
+
+@dataclass(frozen=True)
+class Attention:
+    """How the attended object j, the one-hot Gamma of Eq. 3.11, is chosen (ruling 5, thesis-model §2.5)."""
+
+    kind: str = "needs"
+    """"needs": j = argmax of the needs belief mu[0:K] at each step (ties: the lowest index); "timer": the
+    internal timer of the attention-shift trials (the needs are ignored)."""
+    first: int = 0
+    """Kind "timer": the object attended from step 1; integer >= 0 (and < K)."""
+    period: int = 100
+    """Kind "timer": steps between shifts; j advances by one (mod K) at steps period, 2 period, ... (the
+    original's `step % timer == 0` inside `attention()`, so step `period` already attends the next object)."""
+
+    def __post_init__(self):
+        if self.kind not in ("needs", "timer"):
+            raise ValueError(f"Attention.kind = {self.kind!r} is not one of ['needs', 'timer']")
+        _check_int("Attention", "first", self.first, 0)
+        _check_int("Attention", "period", self.period, 1)
+
+    @classmethod
+    def needs(cls) -> Attention:
+        return cls(kind="needs")
+
+    @classmethod
+    def timer(cls, period: int, first: int = 0) -> Attention:
+        return cls(kind="timer", first=first, period=period)
+
+    def timer_index(self, step: int, n_objects: int) -> int:
+        """The object a "timer" attention attends in the 1-based `step`."""
+        if self.kind != "timer":
+            raise ValueError("Attention.timer_index needs kind 'timer'; kind 'needs' follows the belief")
+        return (self.first + step // self.period) % n_objects
+
+
+def _per_agent(name: str, value, cls, n: int) -> list:
+    items = [value] * n if isinstance(value, cls) else list(value)
+    if len(items) != n:
+        raise ValueError(f"{name}: got {len(items)} entries for {n} agents (len(seeds)); give one or one each")
+    for x in items:
+        if not isinstance(x, cls):
+            raise ValueError(f"{name}: expected {cls.__name__}, got {type(x).__name__}")
+    return items
+
+
+class Agent:
+    """B active inference agents (thesis Algorithm 1) sharing one VAE, focus sets and camera.
+
+    After `reset` and each `step`, read: `mu` (B, 2, D) belief, `a` (B, 2) action (deg / unit time),
+    `command` (B, 2) commanded orientation (deg), `pred` (B, 3, H, W) visual prediction P_v, `h` (B, K, D)
+    intentions, `attended` (B,) long object index j, `mode_mean` (B,) bool (True where this step used the mean
+    intention), `diverged` (B,) bool, `step_no` (the 1-based number of the next step).
+    """
+
+    noise_chunk: int = 256
+    """Steps of action noise drawn at once from each agent's own generator."""
+
+    def __init__(
+        self,
+        vae,
+        focus: Sequence[Tensor],
+        params: AgentParams | Sequence[AgentParams] = AgentParams(),
+        modes: ModeSchedule | Sequence[ModeSchedule] = ModeSchedule(),
+        attention: Attention | Sequence[Attention] = Attention(),
+        seeds: Sequence[int] = (0,),
+        cam: CameraConfig = CameraConfig(),
+        device: torch.device | str | None = None,
+    ):
+        self.vae, self.cam = vae, cam
+        self.seeds = [int(s) for s in seeds]
+        n = self.n_agents = len(self.seeds)
+        if n < 1:
+            raise ValueError("seeds: need at least one agent (one seed per agent)")
+        K, L = self.K, self.L = int(vae.config.n_objects), int(vae.latent_dim)
+        if K < 1 or L < 2 * K:
+            raise ValueError(f"the VAE has {K} objects and latent size {L}: need K >= 1 and L >= 2K")
+        self.D = K + 2 + L
+        if device is None:
+            p = next(iter(vae.decoder.parameters()), None)
+            device = p.device if p is not None else "cpu"
+        self.device = dev = torch.device(device)
+
+        if len(focus) != K:
+            raise ValueError(f"focus: got {len(focus)} focus sets for K = {K} objects (one (N_k, L) set each)")
+        self.focus = []
+        for i, c in enumerate(focus):
+            c = torch.as_tensor(c, dtype=torch.float32, device=dev)
+            if c.ndim != 2 or c.shape[0] < 1 or c.shape[1] != L:
+                raise ValueError(f"focus[{i}] has shape {tuple(c.shape)}: expected (N_{i} >= 1, L = {L})")
+            if not bool(torch.isfinite(c).all()):
+                raise ValueError(f"focus[{i}] contains NaN or inf")
+            self.focus.append(c)
+        self.focus_mean = torch.stack([c.mean(0) for c in self.focus])  # (K, L), Eq. 3.14
+
+        self.params = _per_agent("params", params, AgentParams, n)
+        self.modes = _per_agent("modes", modes, ModeSchedule, n)
+        self.attention = _per_agent("attention", attention, Attention, n)
+        for b, att in enumerate(self.attention):
+            if att.kind == "timer" and att.first >= K:
+                raise ValueError(f"attention[{b}].first = {att.first} is outside the valid range [0, {K - 1}]")
+
+        def col(values, dtype=torch.float32) -> Tensor:
+            return torch.tensor(values, dtype=dtype, device=dev)
+
+        for f in fields(AgentParams):
+            if f.name != "n_orders":
+                setattr(self, f.name, col([getattr(p, f.name) for p in self.params]))  # (B,) each
+        self.noise_std = self.noise_var.sqrt()
+        self._mode_kind = col([_MODE_KINDS[m.kind] for m in self.modes], torch.long)
+        self._mode_fixed_mean = col([m.mode == "mean" for m in self.modes], torch.bool)
+        self._mode_n = col([m.n for m in self.modes], torch.long)
+        self._mode_block = col([m.block for m in self.modes], torch.long)
+        self._timer = col([a.kind == "timer" for a in self.attention], torch.bool)
+        self._timer_first = col([a.first for a in self.attention], torch.long)
+        self._timer_period = col([a.period for a in self.attention], torch.long)
+        self.mu = None
+
+    # --- per-agent schedules, vectorised ------------------------------------------------------------------
+    def _modes_for(self, step: int) -> Tensor:
+        s = torch.tensor(step, device=self.device)
+        return _mean_mask(self._mode_kind, self._mode_fixed_mean, self._mode_n, self._mode_block, s)
+
+    def _timer_for(self, step: int) -> Tensor:
+        return (self._timer_first + step // self._timer_period) % self.K
+
+    def _noise(self) -> Tensor:
+        if self._noise_at == self.noise_chunk:
+            # a loop over agents once per chunk, so agent b's noise depends only on its own seed
+            z = torch.stack([torch.randn(self.noise_chunk, 2, generator=g) for g in self._gens])
+            self._noise_buf, self._noise_at = z.to(self.device), 0
+        z = self._noise_buf[:, self._noise_at]
+        self._noise_at += 1
+        return self.noise_std[:, None] * z
+
+    # --- inputs ---------------------------------------------------------------------------------------------
+    def _inputs(self, s_n, s_p, image) -> tuple[Tensor, Tensor, Tensor]:
+        n, K, cam = self.n_agents, self.K, self.cam
+        s_n = torch.as_tensor(s_n, dtype=torch.float32, device=self.device)
+        s_p = torch.as_tensor(s_p, dtype=torch.float32, device=self.device)
+        image = torch.as_tensor(image)
+        if s_n.shape != (n, K):
+            raise ValueError(f"needs s_n has shape {tuple(s_n.shape)}: expected (B, K) = ({n}, {K})")
+        if not bool(torch.isfinite(s_n).all()):
+            raise ValueError(f"needs s_n contains NaN or inf: {s_n.tolist()}")
+        if s_p.shape != (n, 2):
+            raise ValueError(f"proprioception s_p has shape {tuple(s_p.shape)}: expected (B, 2) = ({n}, 2) deg")
+        if not bool(torch.isfinite(s_p).all()):
+            raise ValueError(f"proprioception s_p contains NaN or inf: {s_p.tolist()}")
+        if not image.is_floating_point():
+            raise ValueError(f"image has dtype {image.dtype}: expected a floating dtype with values in [0, 1]")
+        if image.shape != (n, 3, cam.height, cam.width):
+            raise ValueError(
+                f"image has shape {tuple(image.shape)}: expected (B, 3, H, W) = ({n}, 3, {cam.height}, {cam.width})"
+            )
+        return s_n, s_p, image.to(self.device, torch.float32)
+
+    # --- the agent --------------------------------------------------------------------------------------
+    def reset(self, s_n: Tensor, s_p: Tensor, image: Tensor) -> None:
+        """Initialise the belief from the first sensations (`init_belief`): needs (B, K), prop (B, 2) deg,
+        image (B, 3, H, W) in [0, 1]. mu = [s_n, s_p, encoder mean], mu' = 0, a = 0, step 1."""
+        s_n, s_p, image = self._inputs(s_n, s_p, image)
+        n = self.n_agents
+        with torch.no_grad():
+            z = self.vae.encode(image)[0].to(self.device, torch.float32)
+        if z.shape != (n, self.L):
+            raise ValueError(f"vae.encode returned a mean of shape {tuple(z.shape)}: expected ({n}, {self.L})")
+        self.mu = torch.stack([torch.cat([s_n, s_p, z], 1), torch.zeros(n, self.D, device=self.device)], 1)
+        self.a = torch.zeros(n, 2, device=self.device)
+        self.step_no = 1
+        self._gens = [torch.Generator().manual_seed(s) for s in self.seeds]
+        self._noise_at = self.noise_chunk
+        self._next_mean, self._next_timer = self._modes_for(1), self._timer_for(1)
+        self.pred = self.h = self.attended = self.mode_mean = self.command = None
+        self.diverged = ~torch.isfinite(self.mu).flatten(1).all(1)
+        self._div_step = torch.zeros(n, dtype=torch.long, device=self.device)
+        self._div_what = torch.ones(n, dtype=torch.long, device=self.device)  # 0 prediction, 1 mu, 2 a
+
+    @torch.no_grad()
+    def step(self, s_n: Tensor, s_p: Tensor, image: Tensor) -> Tensor:
+        """One inference step (thesis-model §2.2) for all agents; returns the command (B, 2), degrees.
+
+        s_n (B, K) needs, s_p (B, 2) sensed [pitch, yaw] in degrees, image (B, 3, H, W) floats in [0, 1].
+        """
+        if self.mu is None:
+            raise RuntimeError("Agent.step called before Agent.reset")
+        s_n, s_p, s_v = self._inputs(s_n, s_p, image)
+        n, K, L, cam = self.n_agents, self.K, self.L, self.cam
+        mu, mu1 = self.mu[:, 0], self.mu[:, 1]
+        z = mu[:, K + 2 :]
+        mean_mode = self._next_mean
+
+        # 1. predictions (Alg. 1 line 3): identity for needs and prop, the decoder for vision
+        p_n, p_p = mu[:, :K], mu[:, K : K + 2]
+        P_v, JTe_v = decoder_vjp(self.vae.decoder, z, s_v)  # P_v = D(z), J_D(z)^T (s_v - P_v): one VJP
+
+        # 2. intentions h (Alg. 1 line 4), (B, K, D)
+        px = latent_to_pixels(z[:, : 2 * K].reshape(n, K, 2), cam)  # extract_pixels: (u, v) of each object
+        pitch, yaw = pixels_to_angles(px[..., 0], px[..., 1], cam)
+        h_n = p_n[:, None].expand(n, K, K)  # Eq. 3.12
+        h_p = p_p[:, None] + torch.stack([pitch, yaw], -1)  # Eq. 3.13
+        closest = torch.stack([c[((z[:, None] - c) ** 2).sum(-1).argmin(1)] for c in self.focus], 1)
+        h_v = torch.where(mean_mode[:, None, None], self.focus_mean, closest)  # Eq. 3.14 / Eq. 3.15
+        h = torch.cat([h_n, h_p, h_v], -1)
+
+        # 3. attention (Alg. 1 line 5): one-hot Gamma on j, row j of B = [1]*K, [1, 1], [beta]*L
+        j = torch.where(self._timer, self._next_timer, p_n.argmax(1))
+        Gamma = F.one_hot(j, K).to(mu.dtype)
+        B_j = torch.cat([torch.ones(n, K + 2, device=mu.device), self.beta[:, None].expand(n, L)], 1)
+        gamma = Gamma[:, :, None] * B_j[:, None, :]  # Eq. 3.11
+
+        # 4. sensory errors (Alg. 1 line 8); e_v = s_v - P_v lives inside decoder_vjp
+        e_n = s_n - p_n  # Eq. 3.8
+        e_p = s_p - p_p  # Eq. 3.8
+
+        # 5. dynamics errors (Alg. 1 lines 6-7)
+        e_i = h - mu[:, None]  # Eq. 3.5
+        E_f = mu1[:, None] - self.k[:, None, None] * e_i  # Eq. 3.8 with f = k e_i (Eq. 3.6)
+
+        # 6. likelihood terms, precisions [1, alpha, 1 - alpha] * [pi_need, pi_prop, pi_vis] (Alg. 1 line 9)
+        eps_n = self.pi_need[:, None] * e_n  # Eq. 3.10
+        eps_p = (self.alpha * self.pi_prop)[:, None] * e_p  # Eq. 3.10
+        eps_v = ((1 - self.alpha) * self.pi_vis)[:, None] * JTe_v  # Eq. 3.10
+        eps_s = torch.cat([eps_n, eps_p, eps_v], 1)  # G^T (pi * E_s)
+
+        # 7. belief derivatives, no backward term (Alg. 1 lines 10-12)
+        mu_dot = mu1 + eps_s  # Eq. 3.9
+        mu1_dot = -(gamma * E_f).sum(1)  # Eq. 3.9: mu'' - E_f gamma^T with mu'' = 0
+
+        # 8. action derivative (Alg. 1 line 13): the attended object's latent gradient mapped to angles
+        g = eps_v.gather(1, torch.stack([2 * j, 2 * j + 1], 1))  # (g_u, g_v), latent units
+        half = cam.width / 2  # latent -> px scale; atan(x / f) = atan2(x, f) since f > 0
+        pitch_v = torch.rad2deg(torch.atan(half * g[:, 1] / cam.f))
+        yaw_v = torch.rad2deg(torch.atan(-half * g[:, 0] / cam.f))
+        dt = self.dt[:, None]
+        a_dot = dt * torch.stack([pitch_v, yaw_v], 1) - dt * eps_p  # Eq. 3.1-3.4 via Eq. 3.3 and 3.4
+
+        # 9. Euler integration, derivatives from the old values (Alg. 1 lines 14-15)
+        mu = mu + dt * mu_dot
+        mu1 = mu1 + dt * mu1_dot
+        a_max = self.a_max[:, None]
+        a = torch.minimum(torch.maximum(self.a + dt * a_dot, -a_max), a_max)
+        command = s_p + dt * (a + self._noise())  # ruling 11: the agent's own a stays noise-free
+
+        self.mu, self.a, self.command = torch.stack([mu, mu1], 1), a, command
+        self.pred, self.h, self.attended, self.mode_mean = P_v, h, j, mean_mode
+        self._flag_divergence()
+
+        # 11. mode switch and attention timer for the next step
+        self._next_mean = self._modes_for(self.step_no + 1)
+        self._next_timer = self._timer_for(self.step_no + 1)
+        self.step_no += 1
+        return command
+
+    def believed_pixels(self) -> Tensor:
+        """The believed (u, v) of every object in pixels, (B, K, 2): extract_pixels of the visual belief."""
+        K = self.K
+        return latent_to_pixels(self.mu[:, 0, K + 2 : 3 * K + 2].reshape(self.n_agents, K, 2), self.cam)
+
+    # --- divergence (ruling 12) -------------------------------------------------------------------------
+    _QUANTITIES = ("prediction", "mu", "a")
+
+    def _flag_divergence(self) -> None:
+        bad = torch.stack(
+            [
+                ~torch.isfinite(self.pred).flatten(1).all(1),
+                ~torch.isfinite(self.mu).flatten(1).all(1),
+                ~torch.isfinite(self.a).all(1),
+            ],
+            1,
+        )
+        new = bad.any(1) & ~self.diverged
+        self._div_step = torch.where(new, self.step_no, self._div_step)
+        self._div_what = torch.where(new, bad.to(torch.uint8).argmax(1), self._div_what)  # first in data flow
+        self.diverged = self.diverged | new
+
+    def divergence_report(self) -> list[dict]:
+        """One dict per diverged agent: agent index, the first step with a non-finite value (0 = at reset)
+        and the quantity ("prediction", "mu" or "a", the first of them in the data flow of that step)."""
+        rows = torch.nonzero(self.diverged).flatten().tolist()
+        steps, what = self._div_step.tolist(), self._div_what.tolist()
+        return [{"agent": b, "step": steps[b], "quantity": self._QUANTITIES[what[b]]} for b in rows]
+
+    def raise_if_diverged(self) -> None:
+        """Raise DivergenceError naming the step, quantity and parameters of every diverged agent."""
+        report = self.divergence_report()
+        if report:
+            lines = [
+                f"agent {r['agent']} diverged at step {r['step']}: non-finite {r['quantity']} "
+                f"(seed {self.seeds[r['agent']]}, {self.params[r['agent']]})"
+                for r in report
+            ]
+            raise DivergenceError("\n".join(lines))

@@ -1,0 +1,93 @@
+"""The pinhole camera against the sanity values of thesis-model.md section 0."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given
+from hypothesis import strategies as st
+
+from aifpaper import camera as C
+
+
+def test_focal_length_from_fov():
+    assert C.DEFAULT.f == pytest.approx(32 / (2 * math.tan(1.3963 / 2)))
+    assert C.DEFAULT.f == pytest.approx(19.0673, abs=1e-4)
+    assert C.DEFAULT.c == (16.0, 16.0)
+
+
+@pytest.mark.parametrize(
+    "point, uv",
+    [((4, 2.5, 1), (4.0829, 16)), ((4, 1, 1), (11.2332, 16)), ((4, -1, 1), (20.7668, 16)),
+     ((4, 1.5, 1), (8.8497, 16)), ((4, -1.5, 1), (23.1503, 16))],
+)  # fmt: skip
+def test_sanity_projections(point, uv):
+    np.testing.assert_allclose(C.project(np.array(point), 0.0, 0.0), uv, atol=1e-4)
+
+
+def test_pixels_to_angles_sanity():
+    pitch, yaw = C.pixels_to_angles(4.0829, 16.0)
+    assert pitch == pytest.approx(0.0, abs=1e-9)
+    assert yaw == pytest.approx(32.005, abs=1e-3)
+
+
+def test_frame_conventions():
+    # positive yaw turns the view toward +y: a ball on the left (+y) moves toward the centre
+    u0 = C.project(np.array([4, 1, 1]), 0, 0)[0]
+    u1 = C.project(np.array([4, 1, 1]), 0, 10)[0]
+    assert u0 < u1 < 16
+    # positive pitch tilts the view down: a ball below the axis moves up toward the centre
+    v0 = C.project(np.array([4, 0, 0.5]), 0, 0)[1]
+    v1 = C.project(np.array([4, 0, 0.5]), 5, 0)[1]
+    assert v0 > v1 > 16
+    # turning by the angle pixels_to_angles reports centres the ball (pure yaw case is exact)
+    _, yaw = C.pixels_to_angles(*C.project(np.array([4, 2.5, 1]), 0, 0))
+    np.testing.assert_allclose(C.project(np.array([4, 2.5, 1]), 0, yaw), [16, 16], atol=1e-9)
+
+
+@given(st.floats(-10, 42), st.floats(-10, 42))
+def test_pixels_angles_round_trip(u, v):
+    pitch, yaw = C.pixels_to_angles(u, v)
+    u2, v2 = C.angles_to_pixels(pitch, yaw)
+    assert u2 == pytest.approx(u, abs=1e-9) and v2 == pytest.approx(v, abs=1e-9)
+
+
+@given(st.floats(-10, 42), st.floats(-10, 42))
+def test_latent_round_trip(u, v):
+    px = np.array([u, v])
+    np.testing.assert_allclose(C.latent_to_pixels(C.pixels_to_latent(px)), px, atol=1e-12)
+
+
+def test_latent_units():
+    np.testing.assert_allclose(C.pixels_to_latent(np.array([16.0, 0.0, 32.0])), [0.0, -1.0, 1.0])
+
+
+def test_torch_and_numpy_agree():
+    u, v = np.array([3.0, 20.5]), np.array([30.0, 1.0])
+    pn, yn = C.pixels_to_angles(u, v)
+    pt, yt = C.pixels_to_angles(torch.tensor(u), torch.tensor(v))
+    np.testing.assert_allclose(pt.numpy(), pn)
+    np.testing.assert_allclose(yt.numpy(), yn)
+
+
+def test_clip_and_visibility():
+    far_left = np.array([4, 20.0, 1])
+    np.testing.assert_allclose(C.project(far_left, 0, 0), [-10, 16])
+    assert not C.visible(far_left, 0, 0)
+    behind = np.array([-4, 0.5, 1.2])
+    uv = C.project(behind, 0, 0)
+    assert not C.visible(behind, 0, 0)
+    # behind the camera, the point goes to the border on its own side, never mirrored into the image
+    assert uv[0] == -10 and uv[1] == -10
+    assert C.visible(np.array([4, 0, 1]), 0, 0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [({"fov_rad": 0.0}, "fov_rad"), ({"fov_rad": math.pi}, "fov_rad"), ({"width": 7}, "width"),
+     ({"height": 4}, "height"), ({"fov_rad": float("nan")}, "fov_rad")],
+)  # fmt: skip
+def test_config_validation(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        C.CameraConfig(**kwargs)

@@ -31,7 +31,9 @@ class DivergenceError(FloatingPointError):
     """A NaN or inf appeared in an agent's belief, action or visual prediction (ruling 12)."""
 
 
-def _check(owner: str, name: str, value, lo: float, hi: float = math.inf, lo_open=False, hi_open=False) -> None:
+def _check(
+    owner: str, name: str, value, lo: float, hi: float = math.inf, lo_open=False, hi_open=False
+) -> None:
     v = float(value)
     ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
     if not ok:
@@ -52,7 +54,8 @@ class AgentParams:
     """Proprioception vs vision balance (Eq. 3.10): pi_prop -> alpha pi_prop, pi_vis -> (1 - alpha) pi_vis.
     Unitless, [0, 1]; alpha = 1 shuts vision off, alpha = 0 proprioception (thesis-model §8.12)."""
     beta: float = 0.1
-    """Intention precision of the visual entries of B (Eq. 3.11); needs and prop entries are 1. Unitless, > 0."""
+    """Intention precision of the visual entries of B (Eq. 3.11); its needs and prop entries are 1.
+    Unitless, > 0."""
     pi_vis: float = 6e-3
     """Visual sensory precision, 1 / (pixel value)^2 with images in [0, 1]; >= 0."""
     pi_prop: float = 0.5
@@ -82,7 +85,7 @@ class AgentParams:
         _check(o, "a_max", self.a_max, 0.0, lo_open=True)
         _check(o, "noise_var", self.noise_var, 0.0)
         if self.n_orders != 2 or isinstance(self.n_orders, bool):
-            raise ValueError(f"AgentParams.n_orders = {self.n_orders!r} is not supported: only 2 (mu and mu')")
+            raise ValueError(f"AgentParams.n_orders = {self.n_orders!r} is not supported: only 2 (mu, mu')")
 
 
 _MODE_KINDS = {"fixed": 0, "ratio": 1, "toggle": 2}
@@ -147,7 +150,7 @@ class ModeSchedule:
         )
 
     def mode_at(self, step: int) -> str:
-        """"mean" or "closest", the mode used in the 1-based `step`."""
+        """The mode ("mean" or "closest") used in the 1-based `step`."""
         return "mean" if bool(self.is_mean(step)) else "closest"
 
 
@@ -188,7 +191,7 @@ class Attention:
 def _per_agent(name: str, value, cls, n: int) -> list:
     items = [value] * n if isinstance(value, cls) else list(value)
     if len(items) != n:
-        raise ValueError(f"{name}: got {len(items)} entries for {n} agents (len(seeds)); give one or one each")
+        raise ValueError(f"{name}: got {len(items)} entries for {n} agents (len(seeds)); give 1 or {n}")
     for x in items:
         if not isinstance(x, cls):
             raise ValueError(f"{name}: expected {cls.__name__}, got {type(x).__name__}")
@@ -215,10 +218,10 @@ class Agent:
         modes: ModeSchedule | Sequence[ModeSchedule] = ModeSchedule(),
         attention: Attention | Sequence[Attention] = Attention(),
         seeds: Sequence[int] = (0,),
-        cam: CameraConfig = CameraConfig(),
+        cam: CameraConfig | None = None,
         device: torch.device | str | None = None,
     ):
-        self.vae, self.cam = vae, cam
+        self.vae, self.cam = vae, cam if cam is not None else CameraConfig()
         self.seeds = [int(s) for s in seeds]
         n = self.n_agents = len(self.seeds)
         if n < 1:
@@ -233,7 +236,7 @@ class Agent:
         self.device = dev = torch.device(device)
 
         if len(focus) != K:
-            raise ValueError(f"focus: got {len(focus)} focus sets for K = {K} objects (one (N_k, L) set each)")
+            raise ValueError(f"focus: got {len(focus)} focus sets for K = {K} objects (one (N_k, L) each)")
         self.focus = []
         for i, c in enumerate(focus):
             c = torch.as_tensor(c, dtype=torch.float32, device=dev)
@@ -249,7 +252,9 @@ class Agent:
         self.attention = _per_agent("attention", attention, Attention, n)
         for b, att in enumerate(self.attention):
             if att.kind == "timer" and att.first >= K:
-                raise ValueError(f"attention[{b}].first = {att.first} is outside the valid range [0, {K - 1}]")
+                raise ValueError(
+                    f"attention[{b}].first = {att.first} is outside the valid range [0, {K - 1}] (K = {K})"
+                )
 
         def col(values, dtype=torch.float32) -> Tensor:
             return torch.tensor(values, dtype=dtype, device=dev)
@@ -295,14 +300,15 @@ class Agent:
         if not bool(torch.isfinite(s_n).all()):
             raise ValueError(f"needs s_n contains NaN or inf: {s_n.tolist()}")
         if s_p.shape != (n, 2):
-            raise ValueError(f"proprioception s_p has shape {tuple(s_p.shape)}: expected (B, 2) = ({n}, 2) deg")
+            raise ValueError(f"proprioception s_p has shape {tuple(s_p.shape)}: expected (B, 2) = ({n}, 2)")
         if not bool(torch.isfinite(s_p).all()):
             raise ValueError(f"proprioception s_p contains NaN or inf: {s_p.tolist()}")
         if not image.is_floating_point():
-            raise ValueError(f"image has dtype {image.dtype}: expected a floating dtype with values in [0, 1]")
+            raise ValueError(f"image has dtype {image.dtype}: expected a floating dtype, values in [0, 1]")
         if image.shape != (n, 3, cam.height, cam.width):
             raise ValueError(
-                f"image has shape {tuple(image.shape)}: expected (B, 3, H, W) = ({n}, 3, {cam.height}, {cam.width})"
+                f"image has shape {tuple(image.shape)}: expected (B, 3, H, W) = "
+                f"({n}, 3, {cam.height}, {cam.width})"
             )
         return s_n, s_p, image.to(self.device, torch.float32)
 
@@ -315,7 +321,7 @@ class Agent:
         with torch.no_grad():
             z = self.vae.encode(image)[0].to(self.device, torch.float32)
         if z.shape != (n, self.L):
-            raise ValueError(f"vae.encode returned a mean of shape {tuple(z.shape)}: expected ({n}, {self.L})")
+            raise ValueError(f"vae.encode gave a mean of shape {tuple(z.shape)}: expected ({n}, {self.L})")
         self.mu = torch.stack([torch.cat([s_n, s_p, z], 1), torch.zeros(n, self.D, device=self.device)], 1)
         self.a = torch.zeros(n, 2, device=self.device)
         self.step_no = 1
@@ -384,7 +390,7 @@ class Agent:
         pitch_v = torch.rad2deg(torch.atan(half * g[:, 1] / cam.f))
         yaw_v = torch.rad2deg(torch.atan(-half * g[:, 0] / cam.f))
         dt = self.dt[:, None]
-        a_dot = dt * torch.stack([pitch_v, yaw_v], 1) - dt * eps_p  # Eq. 3.1-3.4 via Eq. 3.3 and 3.4
+        a_dot = dt * torch.stack([pitch_v, yaw_v], 1) - dt * eps_p  # Eq. 3.1, inverse models Eq. 3.3-3.4
 
         # 9. Euler integration, derivatives from the old values (Alg. 1 lines 14-15)
         mu = mu + dt * mu_dot

@@ -282,7 +282,7 @@ class World:
         n, fa = 0.01, 100.0
         t = 1.0 / math.tan(cam.fov_rad / 2.0)
         # column-major OpenGL projection; the off-axis terms move TinyRenderer's samples onto pixel centres
-        self._proj = [t, 0, 0, 0, 0, t * cam.width / cam.height, 0, 0, 1.0 / cam.width, 1.0 / cam.height,
+        self._glproj = [t, 0, 0, 0, 0, t * cam.width / cam.height, 0, 0, 1.0 / cam.width, 1.0 / cam.height,
                       -(fa + n) / (fa - n), -1, 0, 0, -2 * fa * n / (fa - n), 0]  # fmt: skip
         self.reset(seed, orientation)
 
@@ -385,7 +385,7 @@ class World:
             self.cam.width,
             self.cam.height,
             view,
-            self._proj,
+            self._glproj,
             renderer=pb.ER_TINY_RENDERER,
             shadow=0,
             lightAmbientCoeff=1.0,
@@ -414,10 +414,20 @@ class World:
     def _refresh_sensors(self):
         self._image = self.render()
         self._prop = self.proprioception()
+        self._uv = self.projections()
+        self._vis = self.visible()
 
     def sense(self) -> tuple[np.ndarray, np.ndarray]:
         """(image (3, H, W) float32, proprioception (2,) degrees) as last refreshed (every sensor period)."""
         return self._image, self._prop
+
+    def sensed_projections(self) -> np.ndarray:
+        """True projections (K, 2) px at the last sensor refresh: what the original logged beside each row."""
+        return self._uv
+
+    def visible_sensed(self) -> np.ndarray:
+        """(K,) visibility flags at the last sensor refresh."""
+        return self._vis
 
     def close(self):
         if getattr(self, "_cid", None) is not None:

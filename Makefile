@@ -1,0 +1,42 @@
+# The README's two commands: `make reproduce` (regenerate every figure) and `make test` (all the tests).
+# Both create .venv from environment.lock first when it is missing or older than the lock.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+PROFILE ?= default
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: reproduce test unit notebooks nbval lint venv clean lock
+
+$(STAMP): environment.lock pyproject.toml
+	rm -rf $(VENV)
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -r environment.lock
+	$(BIN)/python -m pip install --quiet --no-deps -e .
+	$(BIN)/python -m ipykernel install --sys-prefix --name python3 > /dev/null
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+reproduce: $(STAMP)
+	$(BIN)/aifpaper reproduce --profile $(PROFILE)
+
+test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/pytest -q tests
+	$(BIN)/aifpaper reproduce --profile smoke
+	AIFPAPER_PROFILE=smoke $(BIN)/pytest -q -p no:cacheprovider --nbval-lax notebooks
+
+lock:
+	rm -rf build/lockenv && $(PYTHON) -m venv build/lockenv
+	build/lockenv/bin/python -m pip install --quiet torch==2.13.0
+	build/lockenv/bin/python -m pip install --quiet -e '.[dev,dask]'
+	( echo "# aifpaper locked environment: every package pinned (pip format)."; \
+	  echo "# Regenerate: make lock (see README.md, 'The locked environment')."; \
+	  build/lockenv/bin/python -m pip freeze --exclude-editable | grep -v '^aifpaper' \
+	  | sed -E 's/^torch==([0-9.]+)\+cpu/torch==\1/' ) > environment.lock
+
+clean:
+	rm -rf build

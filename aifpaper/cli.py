@@ -1,0 +1,163 @@
+"""`aifpaper reproduce | collect | train | trial | bench`: the command line.
+
+Bad input (a config value out of range, an unknown preset, a broken checkpoint) ends with a one-line
+message on stderr and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from .profiles import ROOT
+
+
+def _reproduce(args) -> int:
+    import papermill as pm
+
+    from . import journal
+
+    nbs = sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+    if args.only:
+        nbs = [nb for nb in nbs if any(nb.name.startswith(o) for o in args.only)]
+    if not nbs:
+        raise ValueError(f"no notebooks match {args.only!r} in {ROOT / 'notebooks'}")
+    out = ROOT / "build" / "notebooks" / args.profile
+    out.mkdir(parents=True, exist_ok=True)
+    jpath = ROOT / "build" / f"journal-{args.profile}.jsonl"
+    jpath.unlink(missing_ok=True)
+    os.environ.update(AIFPAPER_PROFILE=args.profile, AIFPAPER_JOURNAL=str(jpath))
+    times, failed = {}, []
+    t_all = time.perf_counter()
+    for nb in nbs:
+        t0 = time.perf_counter()
+        print(f"[{args.profile}] {nb.name} ...", flush=True)
+        try:
+            pm.execute_notebook(
+                str(nb), str(out / nb.name), parameters={"profile": args.profile}, kernel_name="python3",
+                progress_bar=False, cwd=str(nb.parent), log_output=False,
+            )  # fmt: skip
+        except pm.PapermillExecutionError as err:
+            failed.append(nb.name)
+            journal.note("notebook-failed", notebook=nb.name, error=f"{err.ename}: {err.evalue}")
+        times[nb.stem] = round(time.perf_counter() - t0, 1)
+        print(f"[{args.profile}] {nb.name} {times[nb.stem]:.1f} s", flush=True)
+    times["total"] = round(time.perf_counter() - t_all, 1)
+    (ROOT / "build" / f"reproduce-{args.profile}.json").write_text(json.dumps(times, indent=1))
+    events = journal.read(str(jpath))
+    print(
+        f"\nreproduce ({args.profile}): {len(nbs)} notebooks in {times['total']:.0f} s; executed copies in {out}"
+    )
+    if events:
+        print(f"{len(events)} problem(s):")
+        for e in events:
+            print("  - " + ", ".join(f"{k}={v}" for k, v in e.items()))
+    else:
+        print("no failed notebooks, no diverged trials")
+    return 1 if failed else 0
+
+
+def _collect(args) -> int:
+    from .dataset import DatasetConfig, collect
+
+    frames = collect(DatasetConfig(n_frames=args.frames, seed=args.seed))
+    print(f"{len(frames)} frames; visible fraction per ball {frames.visible.mean(0).round(3).tolist()}")
+    return 0
+
+
+def _train(args) -> int:
+    from . import vae as V
+    from .dataset import DatasetConfig, collect
+
+    cfg = V.VAEConfig(arch=args.arch, epochs=args.epochs, batch_size=args.batch_size,
+                      prior_var_coord=args.prior_var_coord)  # fmt: skip
+    frames = collect(DatasetConfig(n_frames=args.frames, seed=0))
+    model, history = V.train(cfg, frames)
+    path = Path(args.out)
+    held_out = collect(DatasetConfig(n_frames=2000, seed=12345))
+    errs = V.coordinate_errors(model, held_out)
+    V.save_vae(model, path, card={"dataset": {"n_frames": args.frames, "seed": 0}, "errors": errs.get("summary")},
+               history=history)  # fmt: skip
+    print(f"saved {path}; held-out coordinate errors {errs.get('summary')}")
+    return 0
+
+
+def _trial(args) -> int:
+    import dataclasses
+
+    from . import metrics
+    from .trial import presets, run_trials
+    from .vae import load_vae
+
+    spec = presets[args.preset]
+    changes = {"seed": args.seed} if args.seed is not None else {}
+    if args.length:
+        changes["length"] = args.length
+    spec = dataclasses.replace(spec, **changes)
+    (log,) = run_trials([spec], load_vae())
+    if args.out:
+        log.to_csv(args.out, index=False)
+    m = metrics.summarize(log, target=spec.target, other=spec.other)
+    print(json.dumps({"preset": spec.name, "seed": spec.seed, "steps": len(log), **m}, indent=1))
+    return 0
+
+
+def _bench(args) -> int:
+    from .bench import run
+
+    run(quick=args.quick, json_path=args.json, reproduce=args.reproduce)
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="aifpaper", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("reproduce", help="run every notebook in order with papermill")
+    r.add_argument("--profile", default="default", choices=["smoke", "default", "full"])
+    r.add_argument("--only", nargs="*", help="notebook number prefixes, e.g. 03 04")
+    r.set_defaults(fn=_reproduce)
+    c = sub.add_parser("collect", help="render (or load from build/) the VAE training frames")
+    c.add_argument("--frames", type=int, default=47_000)
+    c.add_argument("--seed", type=int, default=0)
+    c.set_defaults(fn=_collect)
+    t = sub.add_parser("train", help="train a VAE on the collected frames")
+    t.add_argument("--arch", default="compact", choices=["compact", "resnet"])
+    t.add_argument("--epochs", type=int, default=250)
+    t.add_argument("--batch-size", type=int, default=1024)
+    t.add_argument("--prior-var-coord", type=float, default=1.0)
+    t.add_argument("--frames", type=int, default=47_000)
+    t.add_argument("--out", default=str(ROOT / "build" / "vae" / "vae.pt"))
+    t.set_defaults(fn=_train)
+    tr = sub.add_parser("trial", help="run one preset trial and print its metrics")
+    tr.add_argument("preset")
+    tr.add_argument("--seed", type=int)
+    tr.add_argument("--length", type=int)
+    tr.add_argument("--out", help="write the log as CSV")
+    tr.set_defaults(fn=_trial)
+    b = sub.add_parser("bench", help="benchmarks (ratios measured in one run)")
+    b.add_argument("--quick", action="store_true", help="a run under a minute")
+    b.add_argument("--json", help="write the results as JSON to this path")
+    b.add_argument("--reproduce", action="store_true", help="also time `make reproduce` (default profile)")
+    b.set_defaults(fn=_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except KeyboardInterrupt:
+        print("aifpaper: interrupted; finished results are kept, rerun to continue", file=sys.stderr)
+        return 130
+    except (ValueError, KeyError, FileNotFoundError, TypeError, FloatingPointError) as err:
+        msg = err.args[0] if isinstance(err, KeyError) and err.args else err
+        print(f"aifpaper: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

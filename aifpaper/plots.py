@@ -1,0 +1,928 @@
+"""One function per thesis figure type (chapters 4-5, Appendix B); notebooks only call these.
+
+Every function takes data (logs, arrays, tidy DataFrames), draws with matplotlib and returns the Figure; those
+that accept ``save=path`` also write a PNG there (parent folders created, written atomically: a temporary file
+in the same folder, then ``os.replace``). Logs are the package's DataFrames (one row per step, columns
+``step, t, est_u_<k>, est_v_<k>, true_u_<k>, true_v_<k>, attended, ...``; see ``aifpaper.trial`` and
+``aifpaper.reference``). Pixel coordinates follow ruling 8: origin at the image's top-left corner, u right,
+v down, pixel i covering [i, i + 1). Objects are coloured by ``OBJECT_COLORS`` (0 red, 1 blue).
+
+This module reads logs and arrays only; it imports none of the model (only aifpaper.metrics).
+"""
+
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.colors import LogNorm
+from matplotlib.figure import Figure
+from PIL import Image
+
+from aifpaper import metrics
+
+
+def _backend_is_set() -> bool:
+    """True if a backend was chosen (MPLBACKEND, as ipykernel's inline, or matplotlib.use / rcParams)."""
+    if os.environ.get("MPLBACKEND"):
+        return True
+    get = getattr(matplotlib.rcParams, "_get_backend_or_none", None)
+    return get is not None and get() is not None
+
+
+if not _backend_is_set():
+    matplotlib.use("Agg")  # headless by default; notebooks keep their inline backend
+
+OBJECT_COLORS: tuple[str, ...] = ("red", "blue", "green", "orange", "purple", "brown")
+"""Colour of object k (k = 0 red, 1 blue as in the thesis; more objects cycle through the rest)."""
+OBJECT_NAMES: tuple[str, ...] = ("red", "blue", "green", "orange", "purple", "brown")
+"""Display name of object k."""
+REFERENCE_COLOR = "0.55"  # gray of the original log's curves
+IMAGE_SIZE = 32  # px, width and height of the camera image
+CENTER = metrics.CENTER  # (u, v) image centre, px
+REACH_RADIUS_PX = 1.5  # target reached when its true radial distance is <= this, px
+OUT_OF_VIEW_PX = 16.0  # an object is out of view when its true radial distance is >= this, px
+CLIP_PX = (-10.0, 42.0)  # projections are clipped to this range on both axes, px
+DPI = 120
+
+
+# -----------------------------------------------------------------------------
+# helpers
+
+
+def color(k: int | str) -> str:
+    """Colour of object k (an index) or of a ball named like "red" / "blue"."""
+    if isinstance(k, str):
+        return k if k in OBJECT_COLORS else OBJECT_COLORS[abs(hash(k)) % len(OBJECT_COLORS)]
+    return OBJECT_COLORS[int(k) % len(OBJECT_COLORS)]
+
+
+def name(k: int) -> str:
+    """Display name of object k."""
+    return OBJECT_NAMES[k] if k < len(OBJECT_NAMES) else f"object {k}"
+
+
+def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = DPI) -> Path:
+    """Write fig as a PNG to path atomically (temp file in the same folder, then os.replace); return path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".png", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _finish(fig: Figure, save) -> Figure:
+    if save is not None:
+        save_figure(fig, save)
+    return fig
+
+
+def n_objects(log: pd.DataFrame) -> int:
+    """Number of objects K in a log (counted from its est_u_<k> columns)."""
+    k = 0
+    while f"est_u_{k}" in log.columns:
+        k += 1
+    return k
+
+
+def _steps(log: pd.DataFrame) -> np.ndarray:
+    return log["step"].to_numpy() if "step" in log.columns else np.arange(1, len(log) + 1)
+
+
+def _hwc(img) -> np.ndarray:
+    """(3, H, W) or (H, W, 3) image, float in [0, 1] or uint8 -> (H, W, 3) float in [0, 1]."""
+    a = np.asarray(img)
+    if a.ndim == 3 and a.shape[0] in (1, 3, 4) and a.shape[-1] not in (3, 4):
+        a = np.moveaxis(a, 0, -1)
+    a = a.astype(np.float64) / 255.0 if np.issubdtype(a.dtype, np.integer) else a.astype(np.float64)
+    if a.shape[-1] == 1:
+        a = np.repeat(a, 3, axis=-1)
+    return np.clip(a, 0.0, 1.0)
+
+
+def _imshow(ax, img) -> None:
+    """Show an image in pixel coordinates: pixel i covers [i, i + 1) on both axes, v down."""
+    a = _hwc(img)
+    h, w = a.shape[:2]
+    ax.imshow(a, extent=(0, w, h, 0), interpolation="nearest")
+    ax.set_xlim(0, w)
+    ax.set_ylim(h, 0)
+
+
+def _phases(log: pd.DataFrame, phase_period: int | None) -> list[tuple[float, float, int]]:
+    """Attention phases as (first step, last step + 1, object) triples.
+
+    With phase_period P: [0, P), [P, 2P), ... (0-based rows), the first attended to the object attended at
+    step 1, then cycling through the objects. Without: runs of equal values of the ``attended`` column.
+    """
+    steps = _steps(log).astype(float)
+    if len(steps) == 0:
+        return []
+    K = max(n_objects(log), 1)
+    has_att = "attended" in log.columns and log["attended"].notna().all()
+    if phase_period:
+        first = int(log["attended"].iloc[0]) if has_att else 0
+        out = []
+        for i, start in enumerate(range(0, len(steps), int(phase_period))):
+            stop = min(start + int(phase_period), len(steps))
+            out.append((steps[start], steps[stop - 1] + 1, (first + i) % K))
+        return out
+    if not has_att:
+        return []
+    att = log["attended"].to_numpy().astype(int)
+    change = np.flatnonzero(np.diff(att)) + 1
+    bounds = np.concatenate([[0], change, [len(att)]])
+    return [(steps[a], steps[b - 1] + 1, int(att[a])) for a, b in zip(bounds[:-1], bounds[1:])]
+
+
+def _shade_phases(ax, phases, alpha=0.08) -> None:
+    for a, b, k in phases:
+        ax.axvspan(a, b, color=color(k), alpha=alpha, lw=0)
+
+
+def _axes_pair(ax, nrows=2, figsize=(9, 6.5), sharex=True):
+    """(fig, axes) for a function drawing nrows panels: ax None -> a new figure; a sequence -> those."""
+    if ax is None:
+        fig, axes = plt.subplots(nrows, 1, figsize=figsize, sharex=sharex, squeeze=False)
+        return fig, list(axes[:, 0])
+    axes = list(np.ravel(ax)) if isinstance(ax, Sequence | np.ndarray) else [ax]
+    return axes[0].figure, axes
+
+
+# -----------------------------------------------------------------------------
+# chapter 5: trials
+
+
+def positions(
+    log: pd.DataFrame,
+    ax=None,
+    reference: pd.DataFrame | None = None,
+    phase_period: int | None = None,
+    title: str | None = None,
+    save=None,
+) -> Figure:
+    """Fig. 5.1 style: object projections and beliefs over a trial.
+
+    Row 1: radial distance from the image centre of each object, true r_k (solid) and believed rho_k
+    (dashed), with the reach radius (1.5 px) and attention phases shaded in the attended object's colour
+    (from ``phase_period`` if given, else from the ``attended`` column). Row 2: the u and v coordinates
+    (true solid, believed dashed; u darker, v lighter). ``reference``, an original log, is overlaid in thin
+    gray. ``ax``: None (new 2-row figure), one Axes (row 1 only) or two Axes.
+    """
+    fig, axes = _axes_pair(ax)
+    K = n_objects(log)
+    steps = _steps(log)
+    phases = _phases(log, phase_period)
+    ax_r = axes[0]
+    _shade_phases(ax_r, phases)
+    if reference is not None:
+        rs = _steps(reference)
+        for k in range(min(K, n_objects(reference))):
+            ax_r.plot(rs, metrics.radial(reference, k, "true"), color=REFERENCE_COLOR, lw=0.8, ls="-")
+            ax_r.plot(rs, metrics.radial(reference, k, "est"), color=REFERENCE_COLOR, lw=0.8, ls="--")
+        ax_r.plot([], [], color=REFERENCE_COLOR, lw=0.8, label="original (true / believed)")
+    for k in range(K):
+        c = color(k)
+        ax_r.plot(steps, metrics.radial(log, k, "true"), color=c, lw=1.5, label=f"{name(k)} true $r_{k}$")
+        ax_r.plot(
+            steps,
+            metrics.radial(log, k, "est"),
+            color=c,
+            lw=1.5,
+            ls="--",
+            label=f"{name(k)} believed $\\rho_{k}$",
+        )
+    ax_r.axhline(REACH_RADIUS_PX, color="k", lw=0.8, ls=":", label=f"reach radius {REACH_RADIUS_PX} px")
+    ax_r.set_ylabel("distance from centre (px)")
+    ax_r.set_xlabel("step")
+    ax_r.set_ylim(bottom=0)
+    ax_r.legend(fontsize="small", loc="upper right", ncol=2)
+    ax_r.set_title(title if title is not None else str(log.attrs.get("name", "positions")))
+    if len(axes) > 1:
+        ax_uv = axes[1]
+        _shade_phases(ax_uv, phases)
+        if reference is not None:
+            rs = _steps(reference)
+            for k in range(min(K, n_objects(reference))):
+                for c_ in "uv":
+                    ax_uv.plot(rs, reference[f"true_{c_}_{k}"], color=REFERENCE_COLOR, lw=0.6)
+                    ax_uv.plot(rs, reference[f"est_{c_}_{k}"], color=REFERENCE_COLOR, lw=0.6, ls="--")
+        for k in range(K):
+            for c_, alpha in (("u", 1.0), ("v", 0.5)):
+                ax_uv.plot(steps, log[f"true_{c_}_{k}"], color=color(k), alpha=alpha, label=f"{name(k)} {c_}")
+                ax_uv.plot(steps, log[f"est_{c_}_{k}"], color=color(k), alpha=alpha, ls="--")
+        ax_uv.axhline(CENTER[0], color="k", lw=0.6, ls=":")
+        ax_uv.plot([], [], color="k", label="true")
+        ax_uv.plot([], [], color="k", ls="--", label="believed")
+        ax_uv.set_xlabel("step")
+        ax_uv.set_ylabel("pixel coordinate (px)")
+        ax_uv.set_title("u (right) and v (down) coordinates")
+        ax_uv.legend(fontsize="small", loc="upper right", ncol=3)
+        ax_r.set_xlabel("step")
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
+def permanence(
+    log: pd.DataFrame,
+    other: int = 1,
+    reference: pd.DataFrame | None = None,
+    target: int | None = None,
+    title: str | None = None,
+    save=None,
+) -> Figure:
+    """Fig. 5.5: permanence of the belief over the other object.
+
+    Plots |r_other - rho_other| (the original's radial definition) and ||true - est|| (L2) of object
+    ``other`` over steps, with vertical lines at the first step it is out of view (r >= 16 px) and the first
+    step the target (default: the other of two objects) is reached (r <= 1.5 px). ``reference`` (an original
+    log) is overlaid in gray.
+    """
+    if target is None:
+        target = int(log.attrs.get("target", 0 if other != 0 else 1))
+    fig, ax = plt.subplots(figsize=(9, 4))
+    steps = _steps(log)
+    c = color(other)
+    if reference is not None:
+        rs = _steps(reference)
+        ax.plot(
+            rs,
+            metrics.perception_distance(reference, other, "original"),
+            color=REFERENCE_COLOR,
+            lw=0.8,
+            label="original |r - ρ|",
+        )
+        ax.plot(
+            rs,
+            metrics.perception_distance(reference, other, "vector"),
+            color=REFERENCE_COLOR,
+            lw=0.8,
+            ls="--",
+            label="original ||true - est||",
+        )
+    ax.plot(
+        steps,
+        metrics.perception_distance(log, other, "original"),
+        color=c,
+        lw=1.5,
+        label=f"{name(other)} $|r - \\rho|$",
+    )
+    ax.plot(
+        steps,
+        metrics.perception_distance(log, other, "vector"),
+        color=c,
+        lw=1.2,
+        ls="--",
+        label=f"{name(other)} $\\|$true $-$ believed$\\|$",
+    )
+    t_out = metrics.time_out_of_view(log, other, OUT_OF_VIEW_PX)
+    if t_out is not None:
+        ax.axvline(
+            steps[t_out], color=c, lw=1, ls=":", label=f"{name(other)} out of view (step {steps[t_out]})"
+        )
+    reached = np.flatnonzero(metrics.radial(log, target, "true") <= REACH_RADIUS_PX)
+    if reached.size:
+        s = steps[reached[0]]
+        ax.axvline(s, color=color(target), lw=1, ls="-.", label=f"{name(target)} reached (step {s})")
+    ax.set_xlabel("step")
+    ax.set_ylabel("perception error (px)")
+    ax.set_ylim(bottom=0)
+    ax.set_title(title if title is not None else f"Permanence of belief over the {name(other)} object")
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
+def pov(frame: Mapping, ax=None, title: str | None = None, save=None) -> Figure:
+    """Fig. 4.7: the agent's point of view at one step: sensed image | visual prediction.
+
+    frame: {"image": (3, H, W), "prediction": (3, H, W), "believed": (K, 2) px, "intended": (K, K, 2) px
+    (intention i's target pixel for object k), "attended": int, "mode": str}. Both panels show the believed
+    positions (circles) and arrows from each object's belief to its intended position under the attended
+    intention; the attended object's arrow is thick, the others thin. ax: None or two Axes.
+    """
+    if ax is None:
+        fig, axes = plt.subplots(1, 2, figsize=(8, 4.3))
+    else:
+        axes = list(np.ravel(ax))
+        fig = axes[0].figure
+    believed = np.asarray(frame.get("believed", np.zeros((0, 2))), dtype=float).reshape(-1, 2)
+    att = frame.get("attended")
+    intended = frame.get("intended")
+    arrows = None
+    if intended is not None and att is not None:
+        arrows = np.asarray(intended, dtype=float)[int(att)]
+    for a, key, label in zip(axes, ("image", "prediction"), ("sensed image", "prediction")):
+        if frame.get(key) is not None:
+            _imshow(a, frame[key])
+        else:
+            a.set_xlim(0, IMAGE_SIZE)
+            a.set_ylim(IMAGE_SIZE, 0)
+        for k, (u, v) in enumerate(believed):
+            a.plot(u, v, "o", mfc="none", mec=color(k), mew=1.5, ms=7, label=f"{name(k)} believed")
+            if arrows is not None and k < len(arrows):
+                highlight = att is not None and k == int(att)
+                a.annotate(
+                    "",
+                    xy=tuple(arrows[k]),
+                    xytext=(u, v),
+                    annotation_clip=False,
+                    arrowprops={
+                        "arrowstyle": "-|>",
+                        "color": "yellow" if highlight else color(k),
+                        "lw": 2.5 if highlight else 1.0,
+                        "alpha": 1.0 if highlight else 0.7,
+                        "shrinkA": 0,
+                        "shrinkB": 0,
+                    },
+                )
+        a.set_xlabel("u (px)")
+        a.set_ylabel("v (px)")
+        a.set_title(label)
+    if len(believed):
+        axes[0].legend(fontsize="x-small", loc="lower left")
+    parts = [title] if title else []
+    if att is not None:
+        parts.append(f"attended: {name(int(att))}")
+    if frame.get("mode"):
+        parts.append(f"mode: {frame['mode']}")
+    fig.suptitle(", ".join(parts) if parts else "point of view")
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
+def _figure_rgba(fig: Figure) -> np.ndarray:
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba()).copy()
+
+
+def pov_animation(frames: Mapping[int, Mapping], path: str | os.PathLike, fps: float = 10) -> Path:
+    """Animated GIF of pov() panels, one frame per step (in step order); written atomically; returns path."""
+    if not frames:
+        raise ValueError("pov_animation needs at least one frame")
+    images = []
+    for step in sorted(frames):
+        fig = pov(frames[step], title=f"step {step}")
+        images.append(Image.fromarray(_figure_rgba(fig)).convert("RGB"))
+        plt.close(fig)
+    size = images[0].size
+    images = [im if im.size == size else im.resize(size) for im in images]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".gif", dir=path.parent)
+    os.close(fd)
+    try:
+        images[0].save(
+            tmp,
+            format="GIF",
+            save_all=True,
+            append_images=images[1:],
+            duration=max(int(round(1000.0 / fps)), 10),
+            loop=0,
+            optimize=False,
+        )
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def compare(
+    ours: Sequence[pd.DataFrame],
+    original: pd.DataFrame | None,
+    k: int = 0,
+    title: str | None = None,
+    which: str = "true",
+    save=None,
+) -> Figure:
+    """Our runs (several seeds) vs the original log: radial distance of object k over steps.
+
+    Ours: median over seeds (line) and min-max band, over the steps all runs share; original: one gray line.
+    ``which``: "true" (r_k) or "est" (rho_k).
+    """
+    fig, ax = plt.subplots(figsize=(9, 4))
+    c = color(k)
+    sym = "r" if which == "true" else "\\rho"
+    if ours:
+        n = min(len(d) for d in ours)
+        r = np.stack([metrics.radial(d, k, which)[:n] for d in ours])
+        steps = _steps(ours[0])[:n]
+        ax.fill_between(
+            steps,
+            r.min(axis=0),
+            r.max(axis=0),
+            color=c,
+            alpha=0.2,
+            lw=0,
+            label=f"ours, min-max over {len(ours)} seeds",
+        )
+        ax.plot(steps, np.median(r, axis=0), color=c, lw=1.5, label="ours, median")
+    if original is not None:
+        ax.plot(
+            _steps(original), metrics.radial(original, k, which), color="k", lw=1.0, ls="--", label="original"
+        )
+    ax.axhline(REACH_RADIUS_PX, color="k", lw=0.8, ls=":", label=f"reach radius {REACH_RADIUS_PX} px")
+    ax.set_xlabel("step")
+    ax.set_ylabel(f"{name(k)} ${sym}_{k}$, distance from centre (px)")
+    ax.set_ylim(bottom=0)
+    ax.set_title(title if title is not None else f"{name(k)}: ours vs original")
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
+# -----------------------------------------------------------------------------
+# Appendix B and tables
+
+
+def _category_key(v):
+    try:
+        return (0, float(v), "")
+    except (TypeError, ValueError):
+        return (1, 0.0, str(v))
+
+
+def metric_bars(
+    df: pd.DataFrame,
+    x: str,
+    metrics: Sequence[str],
+    reference: pd.DataFrame | None = None,
+    baseline_band: Mapping[str, tuple[float, float]] | None = None,
+    title: str | None = None,
+    xlabel: str | None = None,
+    units: Mapping[str, str] | None = None,
+    ncols: int = 3,
+    save=None,
+) -> Figure:
+    """Appendix B style: each metric as a function of a swept parameter, one subplot per metric.
+
+    df is tidy: one row per (cell, seed), column ``x`` the parameter value and one column per metric. Each
+    subplot shows mean +- sd over seeds at categorical x positions (labelled with the values, as the grids are
+    non-uniform), the original single-run values from ``reference`` (a DataFrame with ``x`` and metric
+    columns) as black crosses and, from ``baseline_band`` (metric -> (mean, sd)), the baseline noise band.
+    ``units`` (metric -> unit string) labels the y axes; the defaults follow the metric names.
+    """
+    metrics_ = list(metrics)
+    values = set(df[x].dropna().tolist())
+    if reference is not None:
+        values |= set(reference[x].dropna().tolist())
+    cats = sorted(values, key=_category_key)
+    pos = {v: i for i, v in enumerate(cats)}
+    nc = max(1, min(ncols, len(metrics_)))
+    nr = int(np.ceil(len(metrics_) / nc))
+    fig, axes = plt.subplots(nr, nc, figsize=(4.2 * nc, 3.2 * nr), squeeze=False)
+    stats = df.groupby(x)[metrics_].agg(["mean", "std", "count"]) if len(df) else None
+    for i, m in enumerate(metrics_):
+        ax = axes.flat[i]
+        if baseline_band is not None and m in baseline_band and baseline_band[m] is not None:
+            mu, sd = baseline_band[m]
+            ax.axhspan(mu - sd, mu + sd, color="0.6", alpha=0.25, lw=0, label="baseline mean ± sd")
+            ax.axhline(mu, color="0.4", lw=0.8)
+        if stats is not None:
+            xs = [pos[v] for v in stats.index]
+            sd = stats[(m, "std")].fillna(0.0).to_numpy()
+            ax.errorbar(
+                xs,
+                stats[(m, "mean")].to_numpy(),
+                yerr=sd,
+                fmt="o-",
+                color="C0",
+                capsize=3,
+                ms=4,
+                label="ours, mean ± sd over seeds",
+            )
+        if reference is not None and m in reference.columns:
+            ref = reference[[x, m]].dropna()
+            ax.plot(
+                [pos[v] for v in ref[x]],
+                ref[m].to_numpy(dtype=float),
+                "x",
+                color="k",
+                ms=7,
+                mew=1.5,
+                label="original (single run)",
+            )
+        ax.set_xticks(range(len(cats)))
+        ax.set_xticklabels(
+            [f"{v:g}" if isinstance(v, float) else str(v) for v in cats], rotation=45, fontsize="small"
+        )
+        ax.set_xlabel(xlabel or x)
+        ax.set_ylabel(units.get(m, m) if units else _metric_label(m))
+        ax.set_title(m.replace("_", " "))
+        if i == 0:
+            ax.legend(fontsize="x-small")
+    for j in range(len(metrics_), nr * nc):
+        axes.flat[j].set_visible(False)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
+def _metric_label(m: str) -> str:
+    """Axis label with the unit of a summarize() metric (by its name)."""
+    n = m.lower()
+    if "time" in n:
+        unit = "steps"
+    elif "opm" in n:
+        unit = "1/px"
+    elif "angle" in n:
+        unit = "rad"
+    elif "err" in n or "stab" in n:
+        unit = "px"
+    else:
+        unit = "a.u."
+    return f"{m.replace('_', ' ')} ({unit})"
+
+
+def _cell(v, floatfmt: str) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float | np.floating):
+        return "" if np.isnan(v) else format(float(v), floatfmt)
+    if isinstance(v, np.integer):
+        return str(int(v))
+    return str(v).replace("|", "\\|").replace("\n", " ")
+
+
+def markdown_table(df: pd.DataFrame, floatfmt: str = ".3g", index: bool = False) -> str:
+    """A DataFrame as a GitHub Markdown table (header, separator, one line per row); NaN/None -> empty.
+
+    Floats use ``floatfmt``; numeric columns are right-aligned. ``index=True`` adds the index as a first
+    column.
+    """
+    d = df.reset_index() if index else df
+    cols = [str(c) for c in d.columns]
+    align = ["---:" if pd.api.types.is_numeric_dtype(d[c]) else "---" for c in d.columns]
+    lines = ["| " + " | ".join(c.replace("|", "\\|") for c in cols) + " |", "| " + " | ".join(align) + " |"]
+    for row in d.itertuples(index=False, name=None):
+        lines.append("| " + " | ".join(_cell(v, floatfmt) for v in row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+# -----------------------------------------------------------------------------
+# chapter 4: world, camera, dataset, VAE
+
+
+def world_schematic(
+    scene_positions: Mapping[str, Sequence[float]],
+    walls_y: tuple[float, float] = (-4.75, 4.75),
+    walls_z: tuple[float, float] = (-3.75, 5.75),
+    cam_pos: Sequence[float] = (0.0, 0.0, 1.0),
+    fov_deg: float = 80.0,
+    pitch: float = 0.0,
+    yaw: float = 0.0,
+    ball_radius: float = 0.5,
+    title: str | None = None,
+    save=None,
+) -> Figure:
+    """Side view (x-z) and top view (x-y) of the scene: camera, field of view, balls, walls.
+
+    scene_positions: ball name -> (x, y, z) world units (a name that is a colour, e.g. "red", is drawn in
+    it). Positive pitch looks down, positive yaw to the left (+y), as aifpaper.camera.rotation.
+    """
+    fig, (ax_side, ax_top) = plt.subplots(1, 2, figsize=(11, 4.5))
+    cx, cy, cz = (float(c) for c in cam_pos)
+    pts = np.array([p for p in scene_positions.values()], dtype=float).reshape(-1, 3)
+    reach = max(6.0, float(np.max(pts[:, 0])) + 1.5 if len(pts) else 6.0)
+    half = np.radians(fov_deg) / 2.0
+    p, y = np.radians(pitch), np.radians(yaw)
+    # side view: the optical axis points along (cos p, -sin p) in (x, z)
+    for ax, (c0, c1), ang, walls, sgn, ylab in (
+        (ax_side, (cx, cz), p, walls_z, -1.0, "z (m)"),
+        (ax_top, (cx, cy), y, walls_y, 1.0, "y (m)"),
+    ):
+        for w in walls:
+            ax.axhline(w, color="0.3", ls="--", lw=1)
+        for d in (-half, 0.0, half):
+            a = sgn * ang + d
+            ax.plot(
+                [c0, c0 + reach * np.cos(a)],
+                [c1, c1 + reach * np.sin(a)],
+                color="k",
+                lw=0.6 if d == 0 else 1.0,
+                ls=":" if d == 0 else "-",
+            )
+        ax.plot(c0, c1, "ks", ms=8, label="camera")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel(ylab)
+        ax.set_aspect("equal")
+    for nm, (bx, by, bz) in scene_positions.items():
+        c = color(str(nm))
+        ax_side.add_patch(plt.Circle((bx, bz), ball_radius, color=c, alpha=0.8, label=str(nm)))
+        ax_top.add_patch(plt.Circle((bx, by), ball_radius, color=c, alpha=0.8, label=str(nm)))
+    ax_side.plot([], [], color="0.3", ls="--", label="walls")
+    ax_side.plot([], [], color="k", label=f"field of view ({fov_deg:g}°)")
+    ax_side.set_title("side view")
+    ax_top.set_title("top view")
+    ax_side.set_xlim(min(cx, 0) - 1, reach + 0.5)
+    ax_top.set_xlim(min(cx, 0) - 1, reach + 0.5)
+    ax_side.set_ylim(walls_z[0] - 0.5, walls_z[1] + 0.5)
+    ax_top.set_ylim(walls_y[0] - 0.5, walls_y[1] + 0.5)
+    ax_side.legend(fontsize="x-small", loc="upper left")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
+def _image_grid(n: int, ncols: int, cell: float = 1.6):
+    ncols = max(1, min(ncols, n))
+    nrows = int(np.ceil(n / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(cell * ncols + 0.6, cell * nrows + 0.6), squeeze=False)
+    return fig, axes
+
+
+def _label_outer(axes) -> None:
+    nr, nc = axes.shape
+    for i in range(nr):
+        for j in range(nc):
+            a = axes[i, j]
+            if not a.get_visible():
+                continue
+            below = i + 1 < nr and axes[i + 1, j].get_visible()
+            if not below:
+                a.set_xlabel("u (px)", fontsize="small")
+            if j == 0:
+                a.set_ylabel(a.get_ylabel() or "v (px)", fontsize="small")
+            a.tick_params(labelsize="x-small")
+
+
+def frames_grid(
+    images,
+    labels: Sequence | None = None,
+    titles: Sequence[str] | None = None,
+    ncols: int = 6,
+    suptitle: str | None = None,
+    save=None,
+) -> Figure:
+    """A grid of camera frames (N, 3, H, W) float in [0, 1] or uint8, with optional (K, 2) px positions per
+    frame drawn as crosses in the objects' colours. Outer axes carry the pixel labels."""
+    images = np.asarray(images)
+    n = len(images)
+    fig, axes = _image_grid(n, ncols)
+    for i, a in enumerate(axes.flat):
+        if i >= n:
+            a.set_visible(False)
+            continue
+        _imshow(a, images[i])
+        if labels is not None and labels[i] is not None:
+            for k, (u, v) in enumerate(np.asarray(labels[i], dtype=float).reshape(-1, 2)):
+                a.plot(u, v, "x", color=color(k), ms=6, mew=1.5)
+        a.set_title(titles[i] if titles is not None else f"frame {i}", fontsize="small")
+    _label_outer(axes)
+    fig.suptitle(suptitle or "camera frames")
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
+def step_response(t, pitch, yaw, command, title: str | None = None, save=None) -> Figure:
+    """Camera controller response: pitch and yaw (degrees) over time (s) with the command (dashed).
+
+    command: a scalar or (T,) array (the same for both axes), or a pair (pitch command, yaw command) of
+    scalars / (T,) arrays, degrees.
+    """
+    t = np.asarray(t, dtype=float)
+    if isinstance(command, Sequence | np.ndarray) and len(command) == 2 and len(t) != 2:
+        cmd_p, cmd_y = command
+    else:
+        cmd_p = cmd_y = command
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for val, cmd, lab, c in ((pitch, cmd_p, "pitch", "C0"), (yaw, cmd_y, "yaw", "C1")):
+        ax.plot(t, np.asarray(val, dtype=float), color=c, lw=1.5, label=lab)
+        ax.plot(
+            t,
+            np.broadcast_to(np.asarray(cmd, dtype=float), t.shape),
+            color=c,
+            ls="--",
+            lw=1,
+            label=f"{lab} command",
+        )
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("angle (deg)")
+    ax.set_title(title or "camera controller step response")
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
+def trajectories(
+    t,
+    y_by_name: Mapping[str, Sequence[float]],
+    bounce: Sequence[float] | None = (-1.5, 1.5),
+    title: str | None = None,
+    save=None,
+) -> Figure:
+    """Ball y coordinate (m) over time (s) per ball, with the bounce positions as dashed lines."""
+    t = np.asarray(t, dtype=float)
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    for nm, y in y_by_name.items():
+        ax.plot(t, np.asarray(y, dtype=float), color=color(str(nm)), lw=1.5, label=str(nm))
+    if bounce is not None:
+        for i, b in enumerate(bounce):
+            ax.axhline(b, color="0.4", ls="--", lw=0.8, label="bounce" if i == 0 else None)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title or "ball trajectories")
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
+def coverage(
+    proj,
+    visible=None,
+    names: Sequence[str] | None = None,
+    bins: int = 52,
+    title: str | None = None,
+    save=None,
+) -> Figure:
+    """Dataset coverage: per ball, a 2-D histogram (log colour scale) of the true projections (N, K, 2) px
+    over the clip range [-10, 42]^2, with the image square [0, 32]^2 drawn; the title gives the visible
+    fraction when ``visible`` (N, K) is given."""
+    proj = np.asarray(proj, dtype=float)
+    K = proj.shape[1]
+    fig, axes = plt.subplots(1, K, figsize=(4.6 * K, 4.2), squeeze=False)
+    lo, hi = CLIP_PX
+    edges = np.linspace(lo, hi, bins + 1)
+    for k in range(K):
+        a = axes[0, k]
+        h, _, _ = np.histogram2d(proj[:, k, 0], proj[:, k, 1], bins=(edges, edges))
+        h = np.where(h > 0, h, np.nan)
+        vmax = np.nanmax(h) if np.isfinite(h).any() else 1.0
+        im = a.pcolormesh(edges, edges, h.T, norm=LogNorm(vmin=1, vmax=max(vmax, 1.0 + 1e-9)), cmap="viridis")
+        fig.colorbar(im, ax=a, label="frames")
+        a.add_patch(
+            plt.Rectangle((0, 0), IMAGE_SIZE, IMAGE_SIZE, fill=False, ec=color(k), lw=1.5, label="image")
+        )
+        a.set_xlim(lo, hi)
+        a.set_ylim(hi, lo)
+        a.set_aspect("equal")
+        a.set_xlabel("u (px)")
+        a.set_ylabel("v (px)")
+        nm = names[k] if names is not None else name(k)
+        t = f"{nm} ball"
+        if visible is not None:
+            t += f", visible in {100.0 * np.mean(np.asarray(visible)[:, k]):.0f}% of {len(proj)} frames"
+        a.set_title(t, fontsize="small")
+        a.legend(fontsize="x-small", loc="lower right")
+    fig.suptitle(title or "true projections in the dataset")
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
+def training_history(history: Mapping[str, Sequence[float]], title: str | None = None, save=None) -> Figure:
+    """VAE training: losses (log y) and per-ball coordinate errors (px) over epochs, with 1 and 2 px lines.
+
+    Tolerant: plots whichever of "train_loss", "val_loss", "val_err_mean_<k>", "val_err_p95_<k>" exist;
+    without "epoch" the epochs are 1, 2, ...
+    """
+    lengths = [len(v) for v in history.values() if isinstance(v, Sequence | np.ndarray)]
+    n = max(lengths) if lengths else 0
+    epoch = np.asarray(history.get("epoch", np.arange(1, n + 1)), dtype=float)
+    fig, (ax_l, ax_e) = plt.subplots(1, 2, figsize=(11, 4))
+
+    def _xy(key):
+        y = np.asarray(history[key], dtype=float)
+        return epoch[: len(y)], y[: len(epoch)]
+
+    for key, c in (("train_loss", "C0"), ("val_loss", "C1")):
+        if key in history and len(history[key]):
+            ax_l.plot(*_xy(key), color=c, label=key.replace("_", " "))
+    if ax_l.lines:
+        ax_l.set_yscale("log")
+        ax_l.legend(fontsize="small")
+    ax_l.set_xlabel("epoch")
+    ax_l.set_ylabel("loss (per image)")
+    ax_l.set_title("losses")
+    k = 0
+    keys = [key for key in history if key.startswith("val_err_")]
+    ks = sorted({int(key.rsplit("_", 1)[1]) for key in keys if key.rsplit("_", 1)[1].isdigit()})
+    for k in ks:
+        for kind, ls in (("mean", "-"), ("p95", "--")):
+            key = f"val_err_{kind}_{k}"
+            if key in history and len(history[key]):
+                ax_e.plot(*_xy(key), color=color(k), ls=ls, label=f"{name(k)} {kind}")
+    ax_e.axhline(1.0, color="0.3", ls=":", lw=1, label="1 px")
+    ax_e.axhline(2.0, color="0.5", ls="-.", lw=1, label="2 px")
+    ax_e.set_xlabel("epoch")
+    ax_e.set_ylabel("coordinate error (px)")
+    ax_e.set_ylim(bottom=0)
+    ax_e.set_title("validation coordinate error")
+    ax_e.legend(fontsize="small")
+    fig.suptitle(title or "VAE training history")
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
+def reconstructions(
+    snapshots: Mapping[int, np.ndarray], originals, title: str | None = None, save=None
+) -> Figure:
+    """Fig. 4.6: VAE reconstructions during training; rows = originals then one row per epoch (sorted),
+    columns = frames."""
+    originals = np.asarray(originals)
+    rows = [("original", originals)] + [(f"epoch {e}", np.asarray(snapshots[e])) for e in sorted(snapshots)]
+    ncols = len(originals)
+    fig, axes = plt.subplots(
+        len(rows), ncols, figsize=(1.5 * ncols + 0.8, 1.5 * len(rows) + 0.6), squeeze=False
+    )
+    for i, (lab, imgs) in enumerate(rows):
+        for j in range(ncols):
+            a = axes[i, j]
+            if j < len(imgs):
+                _imshow(a, imgs[j])
+            if i == 0:
+                a.set_title(f"frame {j}", fontsize="small")
+        axes[i, 0].set_ylabel(f"{lab}\nv (px)", fontsize="small")
+    _label_outer(axes)
+    fig.suptitle(title or "reconstructions during training")
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
+def error_hist(
+    errors_by_ball: Mapping[str, np.ndarray],
+    positions: Mapping[str, np.ndarray] | None = None,
+    bins: int = 40,
+    title: str | None = None,
+    save=None,
+) -> Figure:
+    """Histograms of coordinate errors (px) per ball; with ``positions`` (name -> (N, 2) true px, or (N,)
+    radial distances) a second panel scatters the error against the distance from the image centre.
+
+    Errors may be (N,) magnitudes or (N, 2) vectors (their L2 norm is used).
+    """
+
+    def _mag(e):
+        e = np.asarray(e, dtype=float)
+        return np.linalg.norm(e, axis=-1) if e.ndim == 2 else e.ravel()
+
+    errs = {nm: _mag(e) for nm, e in errors_by_ball.items()}
+    ncol = 2 if positions is not None else 1
+    fig, axes = plt.subplots(1, ncol, figsize=(5.5 * ncol, 4), squeeze=False)
+    ax_h = axes[0, 0]
+    finite = np.concatenate([e[np.isfinite(e)] for e in errs.values()]) if errs else np.zeros(0)
+    hi = float(np.max(finite)) if finite.size else 1.0
+    edges = np.linspace(0.0, max(hi, 1e-6), bins + 1)
+    for nm, e in errs.items():
+        e = e[np.isfinite(e)]
+        lab = f"{nm} (mean {np.mean(e):.2f}, p95 {np.percentile(e, 95):.2f} px)" if e.size else str(nm)
+        ax_h.hist(e, bins=edges, color=color(str(nm)), alpha=0.5, label=lab)
+    ax_h.set_xlabel("coordinate error (px)")
+    ax_h.set_ylabel("frames")
+    ax_h.set_title("error histogram")
+    ax_h.legend(fontsize="small")
+    if positions is not None:
+        ax_s = axes[0, 1]
+        for nm, e in errs.items():
+            if nm not in positions:
+                continue
+            p = np.asarray(positions[nm], dtype=float)
+            r = np.linalg.norm(p - np.asarray(CENTER), axis=-1) if p.ndim == 2 else p.ravel()
+            ax_s.scatter(r, e, s=4, color=color(str(nm)), alpha=0.4, label=str(nm))
+        ax_s.axvline(OUT_OF_VIEW_PX, color="0.4", ls=":", lw=1, label="image edge (16 px)")
+        ax_s.set_xlabel("true distance from centre (px)")
+        ax_s.set_ylabel("coordinate error (px)")
+        ax_s.set_title("error vs position")
+        ax_s.legend(fontsize="small")
+    fig.suptitle(title or "encoder coordinate errors")
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
+def traversal(
+    images, values, latent_names: Sequence[str] | None = None, title: str | None = None, save=None
+) -> Figure:
+    """Latent traversal grid: rows = latents, columns = traversal steps; images (n_latents, n_steps, 3, H, W).
+
+    values: (n_steps,) latent values shared by all rows, or (n_latents, n_steps).
+    """
+    images = np.asarray(images)
+    nl, ns = images.shape[:2]
+    vals = np.asarray(values, dtype=float)
+    vals = np.broadcast_to(vals, (nl, ns)) if vals.ndim == 1 else vals
+    fig, axes = plt.subplots(nl, ns, figsize=(1.4 * ns + 1.0, 1.4 * nl + 0.6), squeeze=False)
+    for i in range(nl):
+        for j in range(ns):
+            a = axes[i, j]
+            _imshow(a, images[i, j])
+            a.set_title(f"z = {vals[i, j]:.2g}", fontsize="x-small")
+        lab = latent_names[i] if latent_names is not None else f"z{i}"
+        axes[i, 0].set_ylabel(f"{lab}\nv (px)", fontsize="small")
+    _label_outer(axes)
+    fig.suptitle(title or "latent traversal (value in latent units)")
+    fig.tight_layout()
+    return _finish(fig, save)

@@ -1,0 +1,191 @@
+"""Parameter sweeps: a grid of cells x seeds, run batched, cached per cell under build/sweeps/.
+
+`run_sweep(base, {"alpha": [0.0, 0.5, 1.0]}, seeds=range(5))` returns a tidy DataFrame, one row per cell
+and seed: the swept parameters, the seed, every metric under both definitions (`<metric>` for the
+author's definitions, `<metric>_vector` for the thesis text's), and the status ("ok" or "diverged").
+A repeated or interrupted sweep recomputes only the cells it has no cached result for.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import itertools
+import json
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from concurrent.futures import Executor, as_completed
+from pathlib import Path
+
+import pandas as pd
+import torch
+from tqdm.auto import tqdm
+
+from . import __version__, journal, metrics
+from .agent import AgentParams, ModeSchedule
+from .profiles import ROOT
+from .trial import TrialSpec, run_trials
+from .world import Timing
+
+PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(AgentParams) if f.name != "n_orders")
+SPEC_FIELDS = ("length", "modes")
+TIMING_FIELDS = tuple(f.name for f in dataclasses.fields(Timing))
+VALID = PARAM_FIELDS + SPEC_FIELDS + TIMING_FIELDS
+METRICS = ("reach_error", "reach_time", "reach_stability", "perception_error", "perception_stability",
+           "perception_error_other", "perception_stability_other", "opm", "angle_std_other")  # fmt: skip
+
+
+def expand(grid: Mapping[str, Sequence] | Sequence[Mapping]) -> list[dict]:
+    """Cells of a grid: a mapping name -> values is a Cartesian product; a list of mappings is taken as is."""
+    cells = [dict(c) for c in grid] if isinstance(grid, Sequence) else None
+    if cells is None:
+        if not grid:
+            raise ValueError("run_sweep: the grid is empty (give at least one parameter with values)")
+        names = list(grid)
+        for n in names:
+            if len(grid[n]) == 0:
+                raise ValueError(f"run_sweep: parameter {n!r} has no values")
+        cells = [dict(zip(names, vals)) for vals in itertools.product(*(grid[n] for n in names))]
+    if not cells:
+        raise ValueError("run_sweep: the grid is empty")
+    for c in cells:
+        bad = [n for n in c if n not in VALID]
+        if bad:
+            raise ValueError(f"run_sweep: unknown parameter(s) {bad}; valid names: {', '.join(VALID)}")
+    return cells
+
+
+def apply(base: TrialSpec, cell: Mapping, seed: int) -> TrialSpec:
+    """The spec of one cell and seed (validated: a value out of range raises ValueError here)."""
+    p = {k: v for k, v in cell.items() if k in PARAM_FIELDS}
+    t = {k: v for k, v in cell.items() if k in TIMING_FIELDS}
+    s = {k: v for k, v in cell.items() if k in SPEC_FIELDS}
+    if isinstance(s.get("modes"), str):
+        s["modes"] = ModeSchedule.fixed(s["modes"])
+    return dataclasses.replace(
+        base, params=dataclasses.replace(base.params, **p), timing=dataclasses.replace(base.timing, **t),
+        seed=int(seed), **s,
+    )  # fmt: skip
+
+
+def model_hash(vae) -> str:
+    """SHA-256 (first 16 hex digits) of a model's weights: sweep caches belong to one VAE."""
+    buf = io.BytesIO()
+    torch.save({k: v.cpu() for k, v in vae.state_dict().items()}, buf)
+    return hashlib.sha256(buf.getvalue()).hexdigest()[:16]
+
+
+def _key(spec: TrialSpec, mhash: str) -> str:
+    blob = json.dumps(
+        {"spec": spec.to_dict(), "vae": mhash, "version": __version__}, sort_keys=True, default=str
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:24]
+
+
+def summarize_log(log: pd.DataFrame, spec: TrialSpec) -> dict:
+    """Both metric definitions of one trial log, flattened."""
+    row = {"status": log.attrs.get("status", "ok"), "error": log.attrs.get("error"), "steps": len(log)}
+    if row["status"] != "ok" or len(log) == 0:
+        return row | {m: None for m in METRICS} | {f"{m}_vector": None for m in METRICS}
+    orig = metrics.summarize(log, target=spec.target, other=spec.other, definition="original")
+    vec = metrics.summarize(log, target=spec.target, other=spec.other, definition="vector")
+    return row | orig | {f"{k}_vector": v for k, v in vec.items()}
+
+
+def run_batch(specs: Sequence[TrialSpec], vae, focus) -> list[dict]:
+    """Run one batch of trials (in this process) and return one summary row per spec."""
+    logs = run_trials(specs, vae, focus, progress=False, on_divergence="mark")
+    return [summarize_log(log, s) for log, s in zip(logs, specs)]
+
+
+def _write_atomic(path: Path, text: str):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def run_sweep(
+    base: TrialSpec,
+    grid: Mapping[str, Sequence] | Sequence[Mapping],
+    seeds: Sequence[int],
+    vae=None,
+    focus=None,
+    executor: Executor | None = None,
+    batch_size: int = 64,
+    cache: bool = True,
+    cache_dir: Path | None = None,
+    progress: bool = True,
+) -> pd.DataFrame:
+    """Run every cell of `grid` for every seed; one row per (cell, seed), in grid order then seed order.
+
+    vae/focus: default the shipped model. executor: any concurrent.futures.Executor (a ProcessPoolExecutor,
+    a Dask ``client.get_executor()``); None runs the batches in this process. Every cell is validated
+    before any trial runs.
+    """
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("run_sweep: no seeds given")
+    if not (isinstance(batch_size, int) and batch_size >= 1):
+        raise ValueError(f"run_sweep: batch_size = {batch_size!r} must be an integer >= 1")
+    cells = expand(grid)
+    jobs = [(c, s, apply(base, c, s)) for c in cells for s in seeds]  # validates every value first
+    if vae is None:
+        from .vae import load_vae
+
+        vae = load_vae()
+    if focus is None:
+        from .vae import load_focus
+
+        focus = load_focus()
+    folder = Path(cache_dir) if cache_dir else ROOT / "build" / "sweeps"
+    mhash = model_hash(vae)
+    keys = [_key(spec, mhash) for _, _, spec in jobs]
+    results: dict[str, dict] = {}
+    if cache:
+        for k in keys:
+            f = folder / f"{k}.json"
+            if f.exists():
+                try:
+                    results[k] = json.loads(f.read_text())
+                except json.JSONDecodeError:
+                    f.unlink()  # a torn file cannot exist (atomic writes); treat anything unreadable as missing
+    first = {k: i for i, k in reversed(list(enumerate(keys)))}  # a repeated cell runs once
+    todo = sorted(i for k, i in first.items() if k not in results)
+    batches = [todo[i : i + batch_size] for i in range(0, len(todo), batch_size)]
+
+    def done(batch, rows):
+        for i, row in zip(batch, rows):
+            results[keys[i]] = row
+            if cache:
+                _write_atomic(folder / f"{keys[i]}.json", json.dumps(row))
+            if row["status"] != "ok":
+                journal.note(
+                    "diverged", trial=jobs[i][2].name, cell=jobs[i][0], seed=jobs[i][1], error=row["error"]
+                )
+
+    bar = tqdm(total=len(todo), desc=f"sweep {base.name}", disable=not progress or not todo)
+    if executor is None:
+        for batch in batches:
+            done(batch, run_batch([jobs[i][2] for i in batch], vae, focus))
+            bar.update(len(batch))
+    else:
+        futures = {executor.submit(run_batch, [jobs[i][2] for i in b], vae, focus): b for b in batches}
+        for fut in as_completed(futures):
+            done(futures[fut], fut.result())
+            bar.update(len(futures[fut]))
+    bar.close()
+    rows = []
+    for (cell, seed, spec), k in zip(jobs, keys):
+        rows.append(
+            {**{n: _label(v) for n, v in cell.items()}, "seed": seed, "trial": spec.name, **results[k]}
+        )
+    return pd.DataFrame(rows)
+
+
+def _label(v):
+    return v.kind + (f"-{v.n}" if v.kind == "ratio" else f"-{v.block}" if v.kind == "toggle" else f"-{v.mode}") \
+        if isinstance(v, ModeSchedule) else v  # fmt: skip

@@ -1,0 +1,327 @@
+"""Trials: one spec per thesis run (Appendix A, chapter 5) and the lockstep runner.
+
+`run_trials(specs, vae)` steps one World per spec and one batched Agent for all of them, in lockstep, and
+returns one log (a pandas DataFrame, one row per step) per spec. A step is: sense (image and proprioception
+as last refreshed, needs), agent step, command the camera, advance the world.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pandas as pd
+import torch
+from tqdm.auto import tqdm
+
+from . import __version__
+from . import camera as C
+from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
+from .needs import ConstantNeeds, SinusoidNeeds, SwitchingNeeds
+from .world import SceneConfig, Timing, World
+
+Needs = ConstantNeeds | SwitchingNeeds | SinusoidNeeds
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """Everything that defines one trial."""
+
+    name: str
+    """Label of the trial (the preset name for presets)."""
+    scene: SceneConfig
+    """Balls, their motion, walls and background."""
+    length: int = 400
+    """Number of agent steps (= log rows)."""
+    params: AgentParams = AgentParams()
+    """Agent precisions, gains and step size (thesis baseline by default)."""
+    modes: ModeSchedule = ModeSchedule.toggle(5)
+    """Intention-mode schedule (Appendix A "50%" = toggle-5, ruling 4)."""
+    attention: Attention = Attention()
+    """Argmax of the needs belief, or an internal timer (ruling 5)."""
+    needs: Needs = ConstantNeeds((1.0, 0.0))
+    """The needs sensor signal."""
+    seed: int = 0
+    """Seed of the action noise and of random ball motion."""
+    timing: Timing = Timing()
+    """Simulated seconds per step, sensor period, camera controller."""
+    cam: C.CameraConfig = C.DEFAULT
+    """The camera."""
+    target: int = 0
+    """Object the trial is about (metrics' target)."""
+    other: int | None = 1
+    """The other object of the metrics (object permanence), None for one-ball scenes."""
+    reference: str | None = None
+    """Name of the original log this trial reproduces (aifpaper.reference.names())."""
+
+    def __post_init__(self):
+        if not (isinstance(self.length, int | np.integer) and self.length >= 1):
+            raise ValueError(
+                f"TrialSpec.length = {self.length!r} is outside the valid range: integer >= 1 steps"
+            )
+        if not isinstance(self.seed, int | np.integer) or isinstance(self.seed, bool):
+            raise ValueError(f"TrialSpec.seed = {self.seed!r} must be an integer")
+        K = len(self.scene.balls)
+        nk = self.needs.k
+        if nk != K:
+            raise ValueError(f"TrialSpec.needs has {nk} objects but the scene has K = {K} balls")
+        if not 0 <= self.target < K:
+            raise ValueError(f"TrialSpec.target = {self.target!r} is outside the valid range [0, {K - 1}]")
+        if self.other is not None and (not 0 <= self.other < K or self.other == self.target):
+            raise ValueError(f"TrialSpec.other = {self.other!r} must be another object index in [0, {K - 1}]")
+        if self.attention.kind == "timer" and self.attention.first >= K:
+            raise ValueError(f"TrialSpec.attention.first = {self.attention.first} >= K = {K}")
+
+    def to_dict(self) -> dict:
+        """A JSON-friendly description (for log attrs and cache keys)."""
+        return _plain(dataclasses.asdict(self)) | {"needs_kind": type(self.needs).__name__}
+
+
+def _plain(x):
+    if isinstance(x, Mapping):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+# -- presets: thesis Appendix A and chapter 5 (thesis-model.md section 3, reference_metrics.json) --------
+IN_VERTICAL = SceneConfig.static(red=(4, 0, 2), blue=(4, 0, 0))
+IN_VERTICAL_OFFSET = SceneConfig.static(red=(4, 0.25, 2), blue=(4, -0.25, 0))
+INVISIBLE = SceneConfig.static(red=(4, 2.5, 1), blue=(4, -2.5, 1))  # worlds/static_test.world
+VISIBLE = SceneConfig.static(red=(4, 1, 1), blue=(4, -1, 1))
+SHIFT_VISIBLE = SceneConfig.static(red=(4, 1.5, 1), blue=(4, -1.5, 1))
+MOVING_EX4 = SceneConfig.triangle(red_y=0.124, blue_y=-0.124, red_vy=-0.2)
+MOVING_EX5 = SceneConfig.triangle(red_y=0.363, blue_y=-0.363, red_vy=0.2)
+
+BLUE = ConstantNeeds((0.0, 1.0))
+MOVING_PARAMS = AgentParams(alpha=0.1, beta=0.07)
+
+
+def _presets() -> dict[str, TrialSpec]:
+    ex1, ex6, ex2, ex3 = "ex1-focus_on_static/ex1_", "ex6-mean_vs_closest/", "ex2-attn_change_static/", "ex3-"
+    closest, mean = ModeSchedule.fixed("closest"), ModeSchedule.fixed("mean")
+    P = {}
+
+    def add(name, scene, **kw):
+        P[name] = TrialSpec(name=name, scene=scene, **kw)
+
+    add("focus_static_visible_red", IN_VERTICAL, length=305, reference=ex1 + "red-in")
+    add("focus_static_visible_blue", IN_VERTICAL_OFFSET, length=305, needs=BLUE, target=1, other=0,
+        reference=ex1 + "blue-in")  # fmt: skip
+    add("focus_static_invisible_red", INVISIBLE, length=304, reference=ex1 + "red-out")
+    add("focus_static_invisible_blue", INVISIBLE, length=304, needs=BLUE, target=1, other=0,
+        reference=ex1 + "blue-out")  # fmt: skip
+    add("focus_moving", MOVING_EX4, length=400, params=MOVING_PARAMS, modes=closest,
+        reference="ex4-focus_on_moving/red")  # fmt: skip
+    add("shift_static_visible", SHIFT_VISIBLE, length=300, modes=closest, attention=Attention.timer(100),
+        reference=ex2 + "red_first")  # fmt: skip
+    add("shift_static_invisible", INVISIBLE, length=300, modes=closest, attention=Attention.timer(100),
+        reference=ex3 + "attn_change_static_obj_permanence/only_closest")  # fmt: skip
+    add("shift_static_invisible_toggle", INVISIBLE, length=300, attention=Attention.timer(100),
+        reference=ex3 + "attn_change_static_obj_permanence/exchanging_mean_closest")  # fmt: skip
+    add("shift_moving", MOVING_EX5, length=600, params=AgentParams(alpha=0.25, beta=0.07),
+        attention=Attention.timer(300), reference="ex5-attn_change_moving/attn300")  # fmt: skip
+    for vis, scene in (("visible", VISIBLE), ("invisible", INVISIBLE)):
+        for m, sched in (("mean", mean), ("closest", closest)):
+            add(
+                f"modes_{vis}_{m}",
+                scene,
+                length=400,
+                modes=sched,
+                reference=f"{ex6}{vis.replace('ible', '')}_{m}",
+            )
+    for label, n in (("10", 10), ("14", 7), ("20", 5), ("25", 4), ("50", 2)):
+        add(
+            f"ratio_{label}",
+            INVISIBLE,
+            length=400,
+            modes=ModeSchedule.ratio(n),
+            reference=f"{ex6}change_{label}",
+        )
+    add("precision_baseline", INVISIBLE, length=400, reference="ex8-precisions/alpha/alpha0.5")
+    return P
+
+
+class _Presets(dict):
+    def __missing__(self, key):
+        import difflib
+
+        close = difflib.get_close_matches(str(key), self.keys(), n=3)
+        hint = f" Did you mean {', '.join(close)}?" if close else ""
+        raise KeyError(f"unknown preset {key!r}.{hint} Valid presets: {', '.join(sorted(self))}")
+
+
+presets: Mapping[str, TrialSpec] = _Presets(_presets())
+
+
+# -- the runner ----------------------------------------------------------------------------------------------
+@dataclass
+class _Recorder:
+    """Per-trial arrays filled step by step, turned into a DataFrame at the end."""
+
+    spec: TrialSpec
+    cols: dict = field(default_factory=dict)
+    rows: int = 0
+    status: str = "ok"
+    error: str | None = None
+    pov: dict = field(default_factory=dict)
+
+
+def _columns(K: int) -> list[str]:
+    cols = ["step", "t"]
+    cols += [f"need_{k}" for k in range(K)]
+    for k in range(K):
+        cols += [f"est_u_{k}", f"est_v_{k}"]
+    for k in range(K):
+        cols += [f"true_u_{k}", f"true_v_{k}"]
+    cols += [f"visible_{k}" for k in range(K)]
+    cols += [
+        "pitch",
+        "yaw",
+        "mu_pitch",
+        "mu_yaw",
+        "a_pitch",
+        "a_yaw",
+        "cmd_pitch",
+        "cmd_yaw",
+        "attended",
+        "mode",
+    ]
+    return cols
+
+
+def run_trials(
+    specs: Sequence[TrialSpec],
+    vae,
+    focus: Sequence[torch.Tensor] | None = None,
+    pov_steps: Sequence[int] = (),
+    progress: bool = True,
+    on_divergence: str = "raise",
+) -> list[pd.DataFrame]:
+    """Run the trials in lockstep with one batched agent; one log per spec, in order.
+
+    vae: the trained VAE (aifpaper.vae.load_vae()); focus: the focus sets (default: those shipped with it).
+    pov_steps: 1-based steps at which to keep point-of-view frames (sensed image, prediction, believed and
+    intended pixel positions) in ``log.attrs["pov"]``. on_divergence: "raise" (DivergenceError naming the
+    step, the quantity and the parameters) or "mark" (that trial's log stops there, attrs status
+    "diverged"; the others go on).
+    """
+    specs = list(specs)
+    if not specs:
+        raise ValueError("run_trials: no specs given")
+    if on_divergence not in ("raise", "mark"):
+        raise ValueError(f"on_divergence = {on_divergence!r}; valid: 'raise', 'mark'")
+    K = len(specs[0].scene.balls)
+    cam = specs[0].cam
+    for s in specs:
+        if not isinstance(s, TrialSpec):
+            raise TypeError(f"run_trials expects TrialSpec objects, got {type(s).__name__}")
+        if len(s.scene.balls) != K or s.cam != cam:
+            raise ValueError("run_trials: all specs of one batch need the same number of balls and camera")
+    if int(vae.config.n_objects) != K:
+        raise ValueError(f"the VAE models {vae.config.n_objects} objects but the scenes have K = {K} balls")
+    if focus is None:
+        from .vae import load_focus
+
+        focus = load_focus()
+    torch.set_num_threads(1)
+
+    worlds = [World(s.scene, s.cam, s.timing, seed=s.seed) for s in specs]
+    agent = Agent(vae, focus, [s.params for s in specs], [s.modes for s in specs],
+                  [s.attention for s in specs], [s.seed for s in specs], cam=cam)  # fmt: skip
+    T = max(s.length for s in specs)
+    B, cols = len(specs), _columns(K)
+    data = np.full((B, T, len(cols) - 1), np.nan)  # all but "mode"
+    mode = np.empty((B, T), dtype=object)
+    recs = [_Recorder(s) for s in specs]
+    alive = np.ones(B, dtype=bool)
+    pov_steps = set(int(p) for p in pov_steps)
+    try:
+        for step in tqdm(range(1, T + 1), desc=f"{B} trial(s)", disable=not progress, mininterval=1.0):
+            sensed = [w.sense() for w in worlds]
+            image = torch.from_numpy(np.stack([im for im, _ in sensed]))
+            s_p = torch.from_numpy(np.stack([p for _, p in sensed]))
+            truth = np.stack([w.sensed_projections() for w in worlds])
+            s_n = torch.from_numpy(np.stack([s.needs(step, truth[b]) for b, s in enumerate(specs)]))
+            if step == 1:
+                agent.reset(s_n, s_p, image)
+            cmd = agent.step(s_n, s_p, image).numpy()
+            _check_divergence(agent, recs, alive, on_divergence, step)
+            est = agent.believed_pixels().numpy()
+            mu_p = agent.mu[:, 0, K : K + 2].numpy()
+            a = agent.a.numpy()
+            att, mm = agent.attended.numpy(), agent.mode_mean.numpy()
+            row = np.concatenate(
+                [np.full((B, 1), step), np.array([[step * s.timing.sim_dt_per_step] for s in specs]),
+                 s_n.numpy(), est.reshape(B, -1), truth.reshape(B, -1),
+                 np.stack([w.visible_sensed() for w in worlds]), s_p.numpy(), mu_p, a, cmd, att[:, None]],
+                axis=1,
+            )  # fmt: skip
+            for b, w in enumerate(worlds):
+                if not alive[b] or step > specs[b].length:
+                    continue
+                data[b, step - 1] = row[b]
+                mode[b, step - 1] = "mean" if mm[b] else "closest"
+                recs[b].rows = step
+                if step in pov_steps:
+                    recs[b].pov[step] = _pov(agent, b, image[b], K)
+                w.command(float(cmd[b, 0]), float(cmd[b, 1]))
+                w.step()
+    finally:
+        for w in worlds:
+            w.close()
+    logs = []
+    for b, r in enumerate(recs):
+        df = pd.DataFrame(data[b, : r.rows], columns=cols[:-1])
+        for c in ["step", "attended"]:
+            df[c] = df[c].astype(int)
+        for k in range(K):
+            df[f"visible_{k}"] = df[f"visible_{k}"].astype(bool)
+        df["mode"] = mode[b, : r.rows]
+        df.attrs.update(
+            spec=r.spec.to_dict(), params=dataclasses.asdict(r.spec.params), seed=r.spec.seed,
+            version=__version__, name=r.spec.name, status=r.status, error=r.error, pov=r.pov,
+            target=r.spec.target, other=r.spec.other, reference=r.spec.reference,
+        )  # fmt: skip
+        logs.append(df)
+    return logs
+
+
+def _check_divergence(agent: Agent, recs, alive, on_divergence: str, step: int):
+    if not bool(agent.diverged.any()):
+        return
+    if on_divergence == "raise":
+        agent.raise_if_diverged()
+    for r in agent.divergence_report():
+        b = r["agent"]
+        if alive[b]:
+            alive[b] = False
+            recs[b].status = "diverged"
+            recs[b].error = f"non-finite {r['quantity']} at step {r['step']} ({recs[b].spec.params})"
+
+
+def _pov(agent: Agent, b: int, image: torch.Tensor, K: int) -> dict:
+    """Point-of-view snapshot of agent b: sensed image, prediction, believed and intended pixels."""
+    h = agent.h[b]  # (K, D)
+    intended = C.latent_to_pixels(h[:, K + 2 : 3 * K + 2].reshape(K, K, 2), agent.cam)  # intention i -> obj k
+    return {
+        "image": image.numpy().copy(),
+        "prediction": agent.pred[b].clamp(0, 1).numpy().copy(),
+        "believed": agent.believed_pixels()[b].numpy().copy(),
+        "intended": intended.numpy().copy(),
+        "attended": int(agent.attended[b]),
+        "mode": "mean" if bool(agent.mode_mean[b]) else "closest",
+    }
+
+
+def with_seeds(spec: TrialSpec, seeds: Sequence[int]) -> list[TrialSpec]:
+    """Copies of `spec` with the given seeds."""
+    return [replace(spec, seed=int(s)) for s in seeds]
+
+
+__all__ = ["TrialSpec", "presets", "run_trials", "with_seeds", "DivergenceError"]

@@ -1,0 +1,536 @@
+"""Tests of aifpaper.agent. Expected values come from an independent float64 numpy transcription of
+thesis-model.md section 2.2 (with the thesis literals 16 px and f = 32 / (2 tan(1.3963 / 2))), from closed
+forms on a linear decoder, or are written out by hand; never from what the agent returns."""
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from aifpaper.agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
+from aifpaper.vae import decoder_vjp
+
+torch.set_num_threads(1)
+
+K, L, H, W = 2, 6, 32, 32
+D = K + 2 + L
+F_PX = 32 / (2 * math.tan(1.3963 / 2))  # 19.0673 px
+
+
+class LinearVAE:
+    """Test VAE: decoder D(z) = W z + b (so J^T e = W^T e), encoder mean E x."""
+
+    def __init__(self, Wd, bd, E, n_objects=K):
+        self.latent_dim = Wd.shape[1]
+        self.config = SimpleNamespace(n_objects=n_objects)
+        self.decoder = nn.Sequential(nn.Linear(self.latent_dim, 3 * H * W), nn.Unflatten(1, (3, H, W)))
+        with torch.no_grad():
+            self.decoder[0].weight.copy_(torch.as_tensor(Wd))
+            self.decoder[0].bias.copy_(torch.as_tensor(bd))
+        self.E = torch.as_tensor(E, dtype=torch.float32)
+
+    def encode(self, images):
+        m = images.flatten(1) @ self.E.T
+        return m, torch.zeros_like(m)
+
+
+def make_world(seed=0, w_scale=0.02, n_objects=K, latent=L):
+    rng = np.random.default_rng(seed)
+    Wd = (w_scale * rng.standard_normal((3 * H * W, latent))).astype(np.float32)
+    bd = (0.5 + 0.1 * rng.standard_normal(3 * H * W)).astype(np.float32)
+    E = (0.01 * rng.standard_normal((latent, 3 * H * W))).astype(np.float32)
+    focus = [(0.3 * rng.standard_normal((7 - i, latent))).astype(np.float32) for i in range(n_objects)]
+    return LinearVAE(Wd, bd, E, n_objects), Wd, bd, E, focus
+
+
+def images(rng, n):
+    return rng.random((n, 3, H, W)).astype(np.float32)
+
+
+# --- the independent float64 reference (thesis-model.md section 2.2) ---------------------------------------
+
+
+def deg(x):
+    return math.degrees(x)
+
+
+def ref_reset(s_n, s_p, img, E):
+    mu = np.concatenate([s_n, s_p, E.astype(np.float64) @ img.astype(np.float64).ravel()])
+    return mu, np.zeros_like(mu), np.zeros(2)
+
+
+def ref_step(state, s_n, s_p, img, p, mean_mode, j_timer, focus, Wd, bd):
+    mu, mu1, a = state
+    Wd, bd, img = Wd.astype(np.float64), bd.astype(np.float64), img.astype(np.float64).ravel()
+    k_, l_ = len(focus), Wd.shape[1]
+    z = mu[k_ + 2 :]
+    # 1. predictions
+    P = Wd @ z + bd
+    JTe = Wd.T @ (img - P)
+    # 2. intentions
+    h = np.zeros((k_, len(mu)))
+    for i in range(k_):
+        u, v = 16 * (z[2 * i] + 1), 16 * (z[2 * i + 1] + 1)
+        c = focus[i].astype(np.float64)
+        h[i, :k_] = mu[:k_]
+        h[i, k_ : k_ + 2] = mu[k_ : k_ + 2] + [
+            deg(math.atan2(v - 16, F_PX)),
+            deg(math.atan2(-(u - 16), F_PX)),
+        ]
+        h[i, k_ + 2 :] = c.mean(0) if mean_mode else c[np.argmin(np.linalg.norm(c - z, axis=1))]
+    # 3. attention
+    j = int(np.argmax(mu[:k_])) if j_timer is None else j_timer
+    Bj = np.array([1.0] * (k_ + 2) + [p.beta] * l_)
+    # 4. sensory errors
+    e_n, e_p = s_n - mu[:k_], s_p - mu[k_ : k_ + 2]
+    # 5. dynamics errors
+    E_i = p.k * (h - mu)
+    E_f = mu1 - E_i
+    # 6. likelihood
+    eps = np.concatenate([p.pi_need * e_n, p.alpha * p.pi_prop * e_p, (1 - p.alpha) * p.pi_vis * JTe])
+    # 7. belief derivative
+    mu_dot = mu1 + eps
+    mu1_dot = -Bj * E_f[j]
+    # 8. action derivative
+    gu, gv = eps[k_ + 2 + 2 * j], eps[k_ + 3 + 2 * j]
+    vis = np.array([deg(math.atan2(16 * gv, F_PX)), deg(math.atan2(-16 * gu, F_PX))])
+    a_dot = p.dt * vis - p.dt * p.alpha * p.pi_prop * e_p
+    # 9. integration
+    mu, mu1 = mu + p.dt * mu_dot, mu1 + p.dt * mu1_dot
+    a = np.clip(a + p.dt * a_dot, -p.a_max, p.a_max)
+    return (mu, mu1, a), s_p + p.dt * a
+
+
+REF_CASES = [
+    # params, modes, attention, mean mode at steps 1, 2, attended object at steps 1, 2 (None = needs argmax)
+    (AgentParams(pi_vis=0.05, noise_var=0.0), ModeSchedule.toggle(5), Attention(), (0, 0), (None, None)),
+    (
+        AgentParams(alpha=0.3, beta=0.7, pi_vis=0.08, pi_prop=0.9, pi_need=0.2, k=0.2, dt=0.3, noise_var=0.0),
+        ModeSchedule.ratio(1),
+        Attention.timer(2, first=1),
+        (0, 1),
+        (1, 0),
+    ),
+    (
+        AgentParams(alpha=0.8, pi_vis=0.5, a_max=0.05, noise_var=0.0),  # a_max small: the clip is active
+        ModeSchedule.fixed("mean"),
+        Attention.timer(1),
+        (1, 1),
+        (1, 0),
+    ),
+    (
+        AgentParams(alpha=0.0, k=0.5, noise_var=0.0),
+        ModeSchedule.fixed("closest"),
+        Attention(),
+        (0, 0),
+        (None, None),
+    ),
+]
+
+
+def test_two_steps_equal_hand_reference_for_a_batch_of_configurations():
+    vae, Wd, bd, E, focus = make_world(0)
+    rng = np.random.default_rng(1)
+    n = len(REF_CASES)
+    agent = Agent(
+        vae,
+        [torch.tensor(c) for c in focus],
+        params=[c[0] for c in REF_CASES],
+        modes=[c[1] for c in REF_CASES],
+        attention=[c[2] for c in REF_CASES],
+        seeds=range(n),
+    )
+    s_n = np.array([[0.9, 0.1], [0.2, 0.7], [0.5, 0.4], [0.3, 0.6]])
+    s_p = rng.uniform(-10, 10, (n, 2))
+    img = images(rng, n)
+    agent.reset(s_n, s_p, img)
+    states = [ref_reset(s_n[b], s_p[b], img[b], E) for b in range(n)]
+    for t in range(2):
+        s_n = np.clip(s_n + rng.normal(0, 0.05, s_n.shape), 0, 1)
+        s_p = s_p + rng.normal(0, 1.0, s_p.shape)
+        img = images(rng, n)
+        cmd = agent.step(torch.tensor(s_n), torch.tensor(s_p), torch.tensor(img)).numpy()
+        for b, (p, _, _, means, js) in enumerate(REF_CASES):
+            mu_old = states[b][0]
+            states[b], cmd_ref = ref_step(
+                states[b], s_n[b], s_p[b], img[b], p, means[t], js[t], focus, Wd, bd
+            )
+            mu, mu1, a = states[b]
+            np.testing.assert_allclose(agent.mu[b, 0].numpy(), mu, rtol=1e-5, atol=1e-5)
+            np.testing.assert_allclose(agent.mu[b, 1].numpy(), mu1, rtol=1e-5, atol=1e-5)
+            np.testing.assert_allclose(agent.a[b].numpy(), a, rtol=1e-5, atol=1e-5)
+            np.testing.assert_allclose(cmd[b], cmd_ref, rtol=1e-5, atol=1e-5)
+            pred_ref = (Wd.astype(np.float64) @ mu_old[4:] + bd).reshape(3, H, W)
+            np.testing.assert_allclose(agent.pred[b].numpy(), pred_ref, rtol=1e-5, atol=1e-5)
+            assert bool(agent.mode_mean[b]) == bool(means[t])
+            assert int(agent.attended[b]) == (int(np.argmax(mu_old[:2])) if js[t] is None else js[t])
+    assert float(agent.a[2].abs().max()) == pytest.approx(0.05)  # the clip was active in case 2
+
+
+def test_three_objects_follow_the_same_reference():
+    vae, Wd, bd, E, focus = make_world(9, n_objects=3, latent=9)  # D = 3 + 2 + 9
+    rng = np.random.default_rng(10)
+    p = AgentParams(pi_vis=0.05, noise_var=0.0)
+    agent = Agent(vae, focus, params=p, modes=ModeSchedule.ratio(2), attention=Attention.timer(2, first=2))
+    s_n, s_p = np.array([[0.1, 0.2, 0.9]]), np.array([[3.0, -4.0]])
+    img = images(rng, 1)
+    agent.reset(s_n, s_p, img)
+    assert agent.mu.shape == (1, 2, 14) and agent.K == 3
+    state = ref_reset(s_n[0], s_p[0], img[0], E)
+    for mean_mode, j in [(0, 2), (0, 0), (1, 0), (0, 1)]:  # ratio 2: mean at step 3; timer: 2, 0, 0, 1
+        img = images(rng, 1)
+        cmd = agent.step(s_n, s_p, img)
+        state, cmd_ref = ref_step(state, s_n[0], s_p[0], img[0], p, mean_mode, j, focus, Wd, bd)
+        np.testing.assert_allclose(agent.mu[0].numpy(), np.stack(state[:2]), rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(cmd[0].numpy(), cmd_ref, rtol=1e-5, atol=1e-5)
+        assert int(agent.attended[0]) == j and bool(agent.mode_mean[0]) == bool(mean_mode)
+        s_p = cmd.numpy()
+    assert agent.h.shape == (1, 3, 14) and agent.believed_pixels().shape == (1, 3, 2)
+    assert agent.attended.dtype == torch.long and agent.mode_mean.dtype == torch.bool
+    u_v = 16 * (state[0][5:11].reshape(3, 2) + 1)
+    np.testing.assert_allclose(agent.believed_pixels()[0].numpy(), u_v, rtol=1e-5, atol=1e-4)
+
+
+def run(agent, inputs):
+    """Reset on inputs[0] and step through the rest; returns (mu, a, command) stacked over steps."""
+    agent.reset(*inputs[0])
+    out = []
+    for s_n, s_p, img in inputs[1:]:
+        cmd = agent.step(s_n, s_p, img)
+        out.append((agent.mu.clone(), agent.a.clone(), cmd.clone()))
+    return [torch.stack(x) for x in zip(*out)]
+
+
+def make_inputs(n, steps, seed):
+    rng = np.random.default_rng(seed)
+    s_n = torch.tensor(rng.random((n, K)), dtype=torch.float32)
+    seq = []
+    for _ in range(steps + 1):
+        s_p = torch.tensor(rng.uniform(-20, 20, (n, 2)), dtype=torch.float32)
+        seq.append((s_n, s_p, torch.tensor(images(rng, n))))
+    return seq
+
+
+BATCH = [
+    (AgentParams(), ModeSchedule.toggle(5), Attention(), 11),
+    (AgentParams(alpha=0.2, beta=0.05, pi_vis=0.05, noise_var=1e-2), ModeSchedule.ratio(3), Attention(), 5),
+    (AgentParams(k=0.3, dt=0.2, a_max=0.5), ModeSchedule.fixed("mean"), Attention.timer(4, first=1), 7),
+    (
+        AgentParams(pi_vis=0.02, pi_prop=2.0, noise_var=0.1),
+        ModeSchedule.fixed("closest"),
+        Attention.timer(3),
+        5,
+    ),
+    (AgentParams(alpha=1.0, pi_need=1.5), ModeSchedule.toggle(2), Attention(), 123),
+]
+
+
+def test_a_batch_equals_the_agents_run_one_at_a_time():
+    vae, *_, focus = make_world(2)
+    n, steps = len(BATCH), 12
+    seq = make_inputs(n, steps, seed=3)
+    p, m, att, seeds = zip(*BATCH)
+    batch = run(Agent(vae, focus, params=p, modes=m, attention=att, seeds=seeds), seq)
+    for b in range(n):
+        single = Agent(vae, focus, params=p[b], modes=m[b], attention=att[b], seeds=[seeds[b]])
+        alone = run(single, [tuple(x[b : b + 1] for x in inp) for inp in seq])
+        for got, want in zip(batch, alone):
+            torch.testing.assert_close(got[:, b], want[:, 0], rtol=1e-5, atol=1e-5)
+
+
+def test_decoder_vjp_equals_finite_differences_of_the_squared_error():
+    torch.manual_seed(0)
+    dec = nn.Sequential(nn.Linear(L, 16), nn.Tanh(), nn.Linear(16, 3 * 8 * 8), nn.Unflatten(1, (3, 8, 8)))
+    dec = dec.double()
+    z = torch.randn(3, L, dtype=torch.float64)
+    img = torch.rand(3, 3, 8, 8, dtype=torch.float64)
+    pred, g = decoder_vjp(dec, z, img)
+    torch.testing.assert_close(pred, dec(z).detach())
+
+    def energy(zb, b):
+        with torch.no_grad():
+            return 0.5 * float(((img[b] - dec(zb[None])[0]) ** 2).sum())
+
+    eps = 1e-6
+    fd = torch.zeros_like(z)
+    for b in range(3):
+        for i in range(L):
+            dz = torch.zeros(L, dtype=torch.float64)
+            dz[i] = eps
+            fd[b, i] = (energy(z[b] + dz, b) - energy(z[b] - dz, b)) / (2 * eps)
+    # d/dz 0.5 ||s - D(z)||^2 = -J^T (s - D(z)), so the VJP is minus the gradient of the energy
+    torch.testing.assert_close(g, -fd, rtol=1e-6, atol=1e-8)
+
+
+def test_visual_belief_converges_to_the_true_latent_with_a_perfect_decoder():
+    vae, Wd, bd, *_ = make_world(4, w_scale=0.01)
+    focus = [torch.zeros(3, L), torch.zeros(3, L)]
+    z_true = torch.tensor([0.3, -0.2, -0.5, 0.4, 0.1, -0.1])
+    with torch.no_grad():
+        img = vae.decoder(z_true[None])
+    # W^T W ~ 3072 * 1e-4 I, so dt (1 - alpha) pi_vis W^T W ~ 0.25: a contraction of ~0.75 per step
+    p = AgentParams(alpha=0.0, beta=1e-9, k=1e-9, pi_vis=2.0, noise_var=0.0)
+    agent = Agent(vae, focus, params=p, seeds=[0])
+    s_n, s_p = torch.tensor([[1.0, 0.0]]), torch.zeros(1, 2)
+    agent.reset(s_n, s_p, img)
+    z0 = agent.mu[0, 0, K + 2 :].clone()
+    assert float((z0 - z_true).abs().max()) > 0.1
+    for _ in range(150):
+        agent.step(s_n, s_p, img)
+    torch.testing.assert_close(agent.mu[0, 0, K + 2 :], z_true, rtol=0, atol=1e-4)
+    u_v = 16 * (z_true[:4] + 1)
+    torch.testing.assert_close(agent.believed_pixels()[0], u_v.reshape(2, 2), rtol=0, atol=2e-3)
+
+
+def test_same_seed_same_trajectory_different_seed_differs_and_noise_has_the_set_variance():
+    vae, *_, focus = make_world(5)
+    seq = [tuple(x[:1].expand(3, *x.shape[1:]) for x in inp) for inp in make_inputs(1, 300, seed=6)]
+    p = AgentParams(noise_var=1e-2)
+    first = run(Agent(vae, focus, params=p, seeds=[7, 7, 8]), seq)
+    again = run(Agent(vae, focus, params=p, seeds=[7, 7, 8]), seq)
+    for x, y in zip(first, again):
+        assert torch.equal(x, y)
+    mu, a, cmd = first
+    for x in first:  # same inputs: agents 0 and 1 (seed 7) agree exactly
+        torch.testing.assert_close(x[:, 0], x[:, 1], rtol=0, atol=0)
+    # open loop, so seed 8 changes only the command: the noise never enters the belief or a
+    assert not torch.allclose(cmd[:, 0], cmd[:, 2])
+    torch.testing.assert_close(mu[:, 0], mu[:, 2], rtol=0, atol=0)
+    torch.testing.assert_close(a[:, 0], a[:, 2], rtol=0, atol=0)
+    s_p = torch.stack([inp[1] for inp in seq[1:]])
+    noise = (cmd - s_p) / p.dt - a  # command = s_p + dt (a + noise), the agent's own a is noise-free
+    assert float(noise[:, 2].var()) == pytest.approx(1e-2, rel=0.15)
+    assert float(noise[:, 2].mean().abs()) < 0.02
+
+
+def test_different_seeds_give_different_closed_loop_trajectories():
+    vae, *_, focus = make_world(5)
+    rng = np.random.default_rng(8)
+    img = torch.tensor(images(rng, 1)).expand(2, 3, H, W)
+    s_n, s_p = torch.tensor([[1.0, 0.0]] * 2), torch.zeros(2, 2)
+    agent = Agent(vae, focus, params=AgentParams(noise_var=1e-2), seeds=[7, 8])
+    agent.reset(s_n, s_p, img)
+    for _ in range(20):
+        s_p = agent.step(s_n, s_p, img)  # the camera does exactly what it is told
+    assert not torch.allclose(agent.mu[0], agent.mu[1])
+    assert not torch.allclose(agent.a[0], agent.a[1])
+
+
+# --- schedules -------------------------------------------------------------------------------------------
+
+
+def means(schedule, last=20):
+    return [s for s in range(1, last + 1) if schedule.mode_at(s) == "mean"]
+
+
+def test_mode_schedules():
+    assert means(ModeSchedule.fixed("closest")) == []
+    assert means(ModeSchedule.fixed("mean")) == list(range(1, 21))
+    assert means(ModeSchedule.ratio(5), 30) == [6, 11, 16, 21, 26]
+    assert means(ModeSchedule.ratio(2), 10) == [3, 5, 7, 9]
+    assert means(ModeSchedule.toggle(5), 30) == [6, 7, 8, 9, 10, 16, 17, 18, 19, 20, 26, 27, 28, 29, 30]
+    assert means(ModeSchedule(), 12) == [6, 7, 8, 9, 10]  # default: the committed toggle-5
+    mask = ModeSchedule.toggle(5).is_mean(torch.arange(1, 13))
+    assert mask.dtype == torch.bool and mask.tolist() == [False] * 5 + [True] * 5 + [False] * 2
+    assert ModeSchedule.ratio(5).is_mean([5, 6, 7]).tolist() == [False, True, False]
+
+
+def test_agent_uses_the_scheduled_mode_at_each_step():
+    vae, *_, focus = make_world(0)
+    seq = make_inputs(3, 12, seed=1)
+    modes = [ModeSchedule.toggle(5), ModeSchedule.ratio(5), ModeSchedule.fixed("mean")]
+    agent = Agent(vae, focus, modes=modes, seeds=[0, 1, 2])
+    agent.reset(*seq[0])
+    used = []
+    for inp in seq[1:]:
+        agent.step(*inp)
+        used.append(agent.mode_mean.tolist())
+    used = np.array(used)  # (step, agent)
+    assert np.flatnonzero(used[:, 0]).tolist() == [5, 6, 7, 8, 9]  # steps 6-10
+    assert np.flatnonzero(used[:, 1]).tolist() == [5, 10]  # steps 6, 11
+    assert used[:, 2].all()
+    # in mean mode the visual intention is the focus-set mean (Eq. 3.14)
+    torch.testing.assert_close(agent.h[2, :, K + 2 :], torch.stack([torch.tensor(c).mean(0) for c in focus]))
+
+
+def test_attention_timer_shifts_at_step_equal_to_period():
+    vae, *_, focus = make_world(0)
+    seq = make_inputs(3, 10, seed=2)
+    att = [Attention.timer(4), Attention.timer(3, first=1), Attention.needs()]
+    agent = Agent(vae, focus, attention=att, seeds=[0, 1, 2])
+    needs = torch.tensor([[0.2, 0.9]] * 3)  # the needs favour object 1 throughout
+    agent.reset(needs, *seq[0][1:])
+    got = []
+    for _, s_p, img in seq[1:]:
+        agent.step(needs, s_p, img)
+        got.append(agent.attended.tolist())
+    got = np.array(got)
+    assert got[:, 0].tolist() == [0, 0, 0, 1, 1, 1, 1, 0, 0, 0]  # switches at steps 4 and 8
+    assert got[:, 1].tolist() == [1, 1, 0, 0, 0, 1, 1, 1, 0, 0]  # steps 3, 6, 9
+    assert got[:, 2].tolist() == [1] * 10  # argmax of the needs belief
+    assert Attention.timer(100).timer_index(99, 2) == 0 and Attention.timer(100).timer_index(100, 2) == 1
+    assert (
+        Attention.timer(2, first=2).timer_index(1, 3) == 2
+        and Attention.timer(2, first=2).timer_index(2, 3) == 0
+    )
+
+
+def test_needs_attention_follows_the_belief_not_the_sensor():
+    vae, *_, focus = make_world(0)
+    seq = make_inputs(1, 8, seed=3)
+    agent = Agent(vae, focus, params=AgentParams(pi_need=0.5, dt=0.4), seeds=[0])
+    agent.reset(torch.tensor([[1.0, 0.0]]), *seq[0][1:])
+    got = []
+    for _, s_p, img in seq[1:]:
+        agent.step(torch.tensor([[0.0, 1.0]]), s_p, img)
+        got.append(int(agent.attended[0]))
+    # the needs belief closes 20 % of its error per step: mu_0 = 0.8^t, mu_1 = 1 - 0.8^t, they cross after
+    # t = 3.1 steps, so steps 1-4 (beliefs from t = 0..3) still attend object 0
+    assert got == [0, 0, 0, 0, 1, 1, 1, 1]
+
+
+# --- divergence (ruling 12) ------------------------------------------------------------------------------
+
+
+class NaNRows(nn.Module):
+    """Wraps a decoder; from its `start`-th call on, the output rows in `rows` are NaN."""
+
+    def __init__(self, inner, rows, start):
+        super().__init__()
+        self.inner, self.rows, self.start, self.calls = inner, rows, start, 0
+
+    def forward(self, z):
+        out = self.inner(z)
+        self.calls += 1
+        if self.calls >= self.start:
+            bad = torch.zeros(len(z), dtype=torch.bool)
+            bad[self.rows] = True
+            out = torch.where(bad[:, None, None, None], torch.full_like(out, math.nan), out)
+        return out
+
+
+def test_a_nan_prediction_flags_only_its_agents_and_names_step_and_quantity():
+    vae, *_, focus = make_world(0)
+    seq = make_inputs(3, 6, seed=4)
+    clean = run(Agent(vae, focus, seeds=[0, 1, 2]), seq)
+    vae.decoder = NaNRows(vae.decoder, rows=[0, 2], start=3)
+    agent = Agent(vae, focus, seeds=[0, 1, 2])
+    agent.reset(*seq[0])
+    for t, inp in enumerate(seq[1:], start=1):
+        agent.step(*inp)
+        assert agent.diverged.tolist() == ([True, False, True] if t >= 3 else [False] * 3)
+        if t < 3:
+            agent.raise_if_diverged()  # nothing to raise yet
+    assert agent.divergence_report() == [
+        {"agent": 0, "step": 3, "quantity": "prediction"},
+        {"agent": 2, "step": 3, "quantity": "prediction"},
+    ]
+    torch.testing.assert_close(agent.mu[1], clean[0][-1, 1], rtol=0, atol=0)  # agent 1 is untouched
+    with pytest.raises(DivergenceError) as err:
+        agent.raise_if_diverged()
+    msg = str(err.value)
+    assert "agent 0 diverged at step 3: non-finite prediction" in msg and "agent 2" in msg
+    assert "agent 1" not in msg and "AgentParams(alpha=0.5" in msg
+    assert isinstance(err.value, FloatingPointError)
+
+
+def test_a_huge_visual_precision_blows_up_the_belief_of_that_agent_only():
+    vae, *_, focus = make_world(0)
+    seq = make_inputs(2, 40, seed=5)
+    params = [AgentParams(), AgentParams(alpha=0.0, pi_vis=1e7)]
+    agent = Agent(vae, focus, params=params, seeds=[0, 1])
+    agent.reset(*seq[0])
+    for inp in seq[1:]:
+        agent.step(*inp)
+    assert agent.diverged.tolist() == [False, True]
+    (rep,) = agent.divergence_report()
+    assert rep["agent"] == 1 and rep["quantity"] == "mu" and 1 < rep["step"] < 40
+    assert torch.isfinite(agent.mu[0]).all() and torch.isfinite(agent.a[0]).all()
+    with pytest.raises(DivergenceError, match=rf"step {rep['step']}: non-finite mu .*pi_vis=10000000.0"):
+        agent.raise_if_diverged()
+
+
+# --- validation ------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "field, value, text",
+    [
+        ("alpha", 1.5, r"alpha = 1.5 is outside the valid range \[0.0, 1.0\]"),
+        ("alpha", math.nan, "alpha = nan"),
+        ("beta", 0.0, r"beta = 0.0 is outside the valid range \(0.0, inf\)"),
+        ("pi_vis", -1e-3, "pi_vis"),
+        ("pi_prop", math.inf, "pi_prop = inf"),
+        ("pi_need", -1.0, "pi_need"),
+        ("k", 0.0, "k = 0.0"),
+        ("dt", -0.4, "dt"),
+        ("a_max", 0.0, "a_max"),
+        ("noise_var", -1.0, "noise_var"),
+        ("n_orders", 3, "only 2"),
+    ],
+)
+def test_agent_params_validation(field, value, text):
+    with pytest.raises(ValueError, match=text):
+        AgentParams(**{field: value})
+
+
+def test_schedule_validation():
+    with pytest.raises(ValueError, match="kind"):
+        ModeSchedule(kind="sometimes")
+    with pytest.raises(ValueError, match="mode"):
+        ModeSchedule.fixed("nearest")
+    with pytest.raises(ValueError, match=r"n = 0"):
+        ModeSchedule.ratio(0)
+    with pytest.raises(ValueError, match=r"block = 2.5"):
+        ModeSchedule.toggle(2.5)
+    with pytest.raises(ValueError, match="1-based"):
+        ModeSchedule().is_mean(0)
+    with pytest.raises(ValueError, match="kind"):
+        Attention(kind="random")
+    with pytest.raises(ValueError, match="period = 0"):
+        Attention.timer(0)
+    with pytest.raises(ValueError, match="first = -1"):
+        Attention.timer(5, first=-1)
+
+
+def test_constructor_validation():
+    vae, *_, focus = make_world(0)
+    with pytest.raises(ValueError, match="got 1 focus sets for K = 2"):
+        Agent(vae, focus[:1])
+    with pytest.raises(ValueError, match=r"focus\[1\] has shape \(6, 4\)"):
+        Agent(vae, [focus[0], focus[1][:, :4]])
+    with pytest.raises(ValueError, match="params: got 2 entries for 3 agents"):
+        Agent(vae, focus, params=[AgentParams()] * 2, seeds=[0, 1, 2])
+    with pytest.raises(ValueError, match="modes: got 1 entries for 2 agents"):
+        Agent(vae, focus, modes=[ModeSchedule()], seeds=[0, 1])
+    with pytest.raises(ValueError, match=r"attention\[0\].first = 2"):
+        Agent(vae, focus, attention=Attention.timer(5, first=2))
+
+
+def test_input_validation():
+    vae, *_, focus = make_world(0)
+    agent = Agent(vae, focus, seeds=[0, 1])
+    s_n, s_p, img = make_inputs(2, 0, seed=0)[0]
+    with pytest.raises(RuntimeError, match="before Agent.reset"):
+        agent.step(s_n, s_p, img)
+    with pytest.raises(ValueError, match=r"image has shape \(2, 3, 16, 16\): expected .* \(2, 3, 32, 32\)"):
+        agent.reset(s_n, s_p, img[:, :, :16, :16])
+    agent.reset(s_n, s_p, img)
+    bad = [
+        ((s_n, s_p, img[:1]), r"image has shape \(1, 3, 32, 32\)"),
+        ((s_n, s_p, img[:, :1]), r"image has shape \(2, 1, 32, 32\)"),
+        ((s_n, s_p, (img * 255).to(torch.uint8)), "image has dtype torch.uint8: expected a floating dtype"),
+        ((s_n[:, :1], s_p, img), r"needs s_n has shape \(2, 1\): expected \(B, K\) = \(2, 2\)"),
+        ((torch.tensor([[0.5, math.nan], [1, 0]]), s_p, img), "needs s_n contains NaN"),
+        ((s_n, s_p[:, :1], img), r"proprioception s_p has shape \(2, 1\): expected \(B, 2\)"),
+        ((s_n, s_p[0], img), r"proprioception s_p has shape \(2,\)"),
+        ((s_n, s_p * math.inf, img), "proprioception s_p contains NaN or inf"),
+    ]
+    for args, text in bad:
+        with pytest.raises(ValueError, match=text):
+            agent.step(*args)
+    agent.step(s_n.double(), s_p.double(), img.double())  # other float dtypes are fine
+    assert agent.mu.dtype == torch.float32 and agent.step_no == 2

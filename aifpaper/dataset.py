@@ -227,3 +227,20 @@ class FrameDataset(torch.utils.data.Dataset):
 
     def __getitem__(self, i):
         return self.images[i].float() / 255.0, self.prior[i]
+
+
+def summary(frames: FrameSet, overlap_px: float = 4.8) -> dict:
+    """Fractions of frames with each ball out of view, both out of view, and the balls overlapping.
+
+    Overlap: both visible and their centres closer than `overlap_px` (about two apparent radii, 2.4 px).
+    """
+    out = ~frames.visible
+    both_vis = frames.visible.all(1) if frames.visible.shape[1] > 1 else frames.visible[:, 0]
+    d = np.linalg.norm(frames.proj[:, 0] - frames.proj[:, -1], axis=1)
+    return {
+        "frames": len(frames),
+        "out_of_view": out.mean(0).round(4).tolist(),
+        "any_out_of_view": float(out.any(1).mean()),
+        "all_out_of_view": float(out.all(1).mean()),
+        "overlapping": float((both_vis & (d < overlap_px)).mean()) if frames.visible.shape[1] > 1 else 0.0,
+    }

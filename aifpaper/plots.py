@@ -57,7 +57,7 @@ DPI = 120
 def color(k: int | str) -> str:
     """Colour of object k (an index) or of a ball named like "red" / "blue"."""
     if isinstance(k, str):
-        return k if k in OBJECT_COLORS else OBJECT_COLORS[abs(hash(k)) % len(OBJECT_COLORS)]
+        return k if k in OBJECT_COLORS else OBJECT_COLORS[sum(map(ord, k)) % len(OBJECT_COLORS)]
     return OBJECT_COLORS[int(k) % len(OBJECT_COLORS)]
 
 
@@ -288,9 +288,7 @@ def permanence(
     )
     t_out = metrics.time_out_of_view(log, other, OUT_OF_VIEW_PX)
     if t_out is not None:
-        ax.axvline(
-            steps[t_out], color=c, lw=1, ls=":", label=f"{name(other)} out of view (step {steps[t_out]})"
-        )
+        ax.axvline(steps[t_out], color=c, lw=1, ls=":", label=f"{name(other)} out of view (step {steps[t_out]})")
     reached = np.flatnonzero(metrics.radial(log, target, "true") <= REACH_RADIUS_PX)
     if reached.size:
         s = steps[reached[0]]
@@ -310,7 +308,8 @@ def pov(frame: Mapping, ax=None, title: str | None = None, save=None) -> Figure:
     frame: {"image": (3, H, W), "prediction": (3, H, W), "believed": (K, 2) px, "intended": (K, K, 2) px
     (intention i's target pixel for object k), "attended": int, "mode": str}. Both panels show the believed
     positions (circles) and arrows from each object's belief to its intended position under the attended
-    intention; the attended object's arrow is thick, the others thin. ax: None or two Axes.
+    intention, in the objects' colours; the attended object's arrow is thick and solid, the others thin and
+    dashed. ax: None or two Axes.
     """
     if ax is None:
         fig, axes = plt.subplots(1, 2, figsize=(8, 4.3))
@@ -340,9 +339,10 @@ def pov(frame: Mapping, ax=None, title: str | None = None, save=None) -> Figure:
                     annotation_clip=False,
                     arrowprops={
                         "arrowstyle": "-|>",
-                        "color": "yellow" if highlight else color(k),
+                        "color": color(k),
                         "lw": 2.5 if highlight else 1.0,
-                        "alpha": 1.0 if highlight else 0.7,
+                        "alpha": 1.0 if highlight else 0.6,
+                        "ls": "-" if highlight else "--",
                         "shrinkA": 0,
                         "shrinkB": 0,
                     },
@@ -431,9 +431,7 @@ def compare(
         )
         ax.plot(steps, np.median(r, axis=0), color=c, lw=1.5, label="ours, median")
     if original is not None:
-        ax.plot(
-            _steps(original), metrics.radial(original, k, which), color="k", lw=1.0, ls="--", label="original"
-        )
+        ax.plot(_steps(original), metrics.radial(original, k, which), color="k", lw=1.0, ls="--", label="original")
     ax.axhline(REACH_RADIUS_PX, color="k", lw=0.8, ls=":", label=f"reach radius {REACH_RADIUS_PX} px")
     ax.set_xlabel("step")
     ax.set_ylabel(f"{name(k)} ${sym}_{k}$, distance from centre (px)")
@@ -516,9 +514,7 @@ def metric_bars(
                 label="original (single run)",
             )
         ax.set_xticks(range(len(cats)))
-        ax.set_xticklabels(
-            [f"{v:g}" if isinstance(v, float) else str(v) for v in cats], rotation=45, fontsize="small"
-        )
+        ax.set_xticklabels([f"{v:g}" if isinstance(v, float) else str(v) for v in cats], rotation=45, fontsize="small")
         ax.set_xlabel(xlabel or x)
         ax.set_ylabel(units.get(m, m) if units else _metric_label(m))
         ax.set_title(m.replace("_", " "))
@@ -765,9 +761,7 @@ def coverage(
         vmax = np.nanmax(h) if np.isfinite(h).any() else 1.0
         im = a.pcolormesh(edges, edges, h.T, norm=LogNorm(vmin=1, vmax=max(vmax, 1.0 + 1e-9)), cmap="viridis")
         fig.colorbar(im, ax=a, label="frames")
-        a.add_patch(
-            plt.Rectangle((0, 0), IMAGE_SIZE, IMAGE_SIZE, fill=False, ec=color(k), lw=1.5, label="image")
-        )
+        a.add_patch(plt.Rectangle((0, 0), IMAGE_SIZE, IMAGE_SIZE, fill=False, ec=color(k), lw=1.5, label="image"))
         a.set_xlim(lo, hi)
         a.set_ylim(hi, lo)
         a.set_aspect("equal")
@@ -828,17 +822,13 @@ def training_history(history: Mapping[str, Sequence[float]], title: str | None =
     return _finish(fig, save)
 
 
-def reconstructions(
-    snapshots: Mapping[int, np.ndarray], originals, title: str | None = None, save=None
-) -> Figure:
+def reconstructions(snapshots: Mapping[int, np.ndarray], originals, title: str | None = None, save=None) -> Figure:
     """Fig. 4.6: VAE reconstructions during training; rows = originals then one row per epoch (sorted),
     columns = frames."""
     originals = np.asarray(originals)
     rows = [("original", originals)] + [(f"epoch {e}", np.asarray(snapshots[e])) for e in sorted(snapshots)]
     ncols = len(originals)
-    fig, axes = plt.subplots(
-        len(rows), ncols, figsize=(1.5 * ncols + 0.8, 1.5 * len(rows) + 0.6), squeeze=False
-    )
+    fig, axes = plt.subplots(len(rows), ncols, figsize=(1.5 * ncols + 0.8, 1.5 * len(rows) + 0.6), squeeze=False)
     for i, (lab, imgs) in enumerate(rows):
         for j in range(ncols):
             a = axes[i, j]
@@ -903,9 +893,7 @@ def error_hist(
     return _finish(fig, save)
 
 
-def traversal(
-    images, values, latent_names: Sequence[str] | None = None, title: str | None = None, save=None
-) -> Figure:
+def traversal(images, values, latent_names: Sequence[str] | None = None, title: str | None = None, save=None) -> Figure:
     """Latent traversal grid: rows = latents, columns = traversal steps; images (n_latents, n_steps, 3, H, W).
 
     values: (n_steps,) latent values shared by all rows, or (n_latents, n_steps).

@@ -443,3 +443,30 @@ class World:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def controller_response(pitch: float, yaw: float, ticks: int = 40, timing: Timing = Timing()) -> dict:
+    """Step response of the camera controller from (0, 0) to a (pitch, yaw) command in degrees.
+
+    Returns arrays t (s, one entry per controller tick), pitch and yaw (degrees), and the command.
+    """
+    ctrl = _Controller(timing)
+    ctrl.command(pitch, yaw)
+    out = {"t": [0.0], "pitch": [0.0], "yaw": [0.0]}
+    for i in range(1, ticks + 1):
+        ctrl.tick()
+        out["t"].append(i * timing.controller_dt)
+        out["pitch"].append(ctrl.pitch)
+        out["yaw"].append(ctrl.yaw)
+    return {k: np.asarray(v) for k, v in out.items()} | {"command": (ctrl.target[0], ctrl.target[1])}
+
+
+def trajectory(scene: SceneConfig, steps: int, timing: Timing = Timing(), seed: int = 0) -> dict:
+    """Ball positions over `steps` agent steps: t (steps,) in s and positions (steps, K, 3) world units."""
+    with World(scene, timing=timing, seed=seed) as w:
+        t, pos = [], []
+        for _ in range(steps):
+            w.step()
+            t.append(w.t)
+            pos.append(w.pos.copy())
+    return {"t": np.asarray(t), "positions": np.asarray(pos), "names": scene.names}

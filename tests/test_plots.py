@@ -1,18 +1,14 @@
 """Tests of aifpaper.plots: every figure function draws on small synthetic data or original logs, labels its
 axes, and writes non-empty PNG / GIF files."""
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.figure import Figure
+from PIL import Image, ImageSequence
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-import pytest  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from PIL import Image, ImageSequence  # noqa: E402
-
-from aifpaper import plots, reference  # noqa: E402
+from aifpaper import plots, reference
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -1,0 +1,290 @@
+"""Tests of aifpaper.vae: the loss against its closed form, the VJP against finite differences, training,
+the thesis network's size, checkpoint validation, focus sets and the shipped model's accuracy bar."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from aifpaper import vae as V
+from aifpaper.dataset import DatasetConfig, collect
+
+torch.set_num_threads(1)
+
+
+class FixedEncoder(nn.Module):
+    """Returns the same (N, 2L) [mu | logvar] rows whatever the image."""
+
+    def __init__(self, out: torch.Tensor):
+        super().__init__()
+        self.register_buffer("out", out)
+
+    def forward(self, x):
+        return self.out[: len(x)]
+
+
+class AffineDecoder(nn.Module):
+    """D(z) = a * sum_j w_j z_j + b, with fixed images a, b (3, 32, 32) and weights w (L,)."""
+
+    def __init__(self, a, b, w):
+        super().__init__()
+        self.register_buffer("a", a)
+        self.register_buffer("b", b)
+        self.register_buffer("w", w)
+
+    def forward(self, z):
+        return self.a * (z @ self.w)[:, None, None, None] + self.b
+
+
+def tiny_cfg(**kw) -> V.VAEConfig:
+    return V.VAEConfig(width=4, dec_width=2, enc_hidden=16, **kw)
+
+
+def test_loss_equals_closed_form():
+    rng = np.random.default_rng(1)
+    cfg = tiny_cfg(n_objects=1, n_free=1, prior_var_coord=0.04, prior_var_free=1.5, kl_weight=2.0)
+    L, N = 3, 2
+    mu, logvar = rng.normal(size=(N, L)), rng.normal(scale=0.5, size=(N, L))
+    a, b, w = rng.normal(size=(3, 32, 32)), rng.uniform(size=(3, 32, 32)), rng.normal(size=L)
+    x, y, eps = rng.uniform(size=(N, 3, 32, 32)), rng.normal(size=(N, L)), rng.normal(size=(N, L))
+    vae = V.VAE(cfg)
+    t = torch.from_numpy
+    vae.encoder = FixedEncoder(t(np.concatenate([mu, logvar], 1)))
+    vae.decoder = AffineDecoder(t(a), t(b), t(w))
+    got = V.loss(vae, t(x), t(y), eps=t(eps))
+
+    # by hand, float64
+    z = mu + np.exp(logvar / 2) * eps
+    pred = a[None] * (z @ w)[:, None, None, None] + b[None]
+    recon = np.mean([np.sum(0.5 * (math.log(2 * math.pi) + (x[n] - pred[n]) ** 2)) for n in range(N)]) / 3072
+    pv = np.array([0.04, 0.04, 1.5])
+    kl = 0.0
+    for n in range(N):
+        for d in range(L):
+            var = math.exp(logvar[n, d])
+            kl += 0.5 * (math.log(pv[d] / var) + (var + (mu[n, d] - y[n, d]) ** 2) / pv[d] - 1)
+    kl = kl / N / 3072
+    assert got["recon"].item() == pytest.approx(recon, rel=1e-12)
+    assert got["kl"].item() == pytest.approx(kl, rel=1e-12)
+    assert got["total"].item() == pytest.approx(recon + 2.0 * kl, rel=1e-12)
+
+
+def test_kl_is_zero_when_the_encoder_matches_the_prior():
+    cfg = tiny_cfg(prior_var_coord=0.01, prior_var_free=1.0)
+    y = torch.tensor([[0.1, -0.2, 0.5, 0.9, 0.0, 0.0], [-1.0, 0.3, 0.2, -0.4, 0.0, 0.0]], dtype=torch.float64)
+    logvar = torch.log(torch.tensor([0.01] * 4 + [1.0] * 2, dtype=torch.float64)).expand(2, -1)
+    vae = V.VAE(cfg).double()
+    vae.encoder = FixedEncoder(torch.cat([y, logvar], 1))
+    out = V.loss(vae, torch.rand(2, 3, 32, 32, dtype=torch.float64), y)
+    assert abs(out["kl"].item()) < 1e-15
+    # and positive when the mean is off by 1 px (1/16 latent unit) in one coordinate
+    vae.encoder = FixedEncoder(torch.cat([y + torch.tensor([1 / 16, 0, 0, 0, 0, 0]), logvar], 1))
+    kl = V.loss(vae, torch.rand(2, 3, 32, 32, dtype=torch.float64), y)["kl"].item()
+    assert kl == pytest.approx(0.5 * (1 / 16) ** 2 / 0.01 / 3072, rel=1e-12)
+
+
+def test_decoder_vjp_equals_finite_differences():
+    torch.manual_seed(0)
+    dec = V.VAE(tiny_cfg()).decoder.double()
+    z = torch.randn(2, 6, dtype=torch.float64) * 0.5
+    image = torch.rand(2, 3, 32, 32, dtype=torch.float64)
+    pred, g = V.decoder_vjp(dec, z, image)
+    with torch.no_grad():
+        assert torch.allclose(pred, dec(z))
+        e = image - dec(z)
+        h = 1e-6
+        fd = torch.empty_like(z)
+        for j in range(6):
+            dz = torch.zeros_like(z)
+            dz[:, j] = h
+            fd[:, j] = ((dec(z + dz) - dec(z - dz)) / (2 * h) * e).flatten(1).sum(1)
+    assert torch.allclose(g, fd, rtol=1e-6, atol=1e-8)
+
+
+@pytest.fixture(scope="module")
+def small_frames():
+    return collect(DatasetConfig(n_frames=300, seed=4242), cache=False, progress=False)
+
+
+def test_one_epoch_lowers_the_loss(small_frames):
+    cfg = tiny_cfg(epochs=1, batch_size=32, warmup_steps=0, prior_var_coord=0.01)
+    x = torch.from_numpy(small_frames.images).double() / 255
+    y = torch.from_numpy(V._prior(small_frames.proj, cfg)).double()
+    eps = torch.randn(len(x), 6, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    torch.manual_seed(cfg.seed)
+    before = V.VAE(cfg).double()  # the initialisation train() starts from
+    vae, hist = V.train(cfg, small_frames, progress=False)
+    with torch.no_grad():
+        l0 = V.loss(before, x, y, eps)["total"].item()
+        l1 = V.loss(vae.double(), x, y, eps)["total"].item()
+    assert l1 < l0
+    assert len(hist["epochs"]) == 1 and set(hist["recon"]) == {1}
+    row = hist["epochs"][0]
+    assert len(row["val_err_mean"]) == 2 and row["seconds"] > 0
+    assert hist["recon"][1].dtype == np.uint8 and hist["recon"][1].shape == (8, 3, 32, 32)
+
+
+def test_resnet_parameter_counts():
+    n = V.VAE(V.VAEConfig(arch="resnet", n_objects=2, n_free=2)).n_params()
+    assert f"{n['encoder'] / 1e6:.3g}" == "5.33"
+    assert f"{n['decoder'] / 1e6:.3g}" == "4.1"  # 4.10 M
+    assert round(n["decoder"] / 1e4) == 410
+
+
+def test_resnet_shapes():
+    vae = V.VAE(V.VAEConfig(arch="resnet"))
+    mu, logvar = vae.encode(torch.rand(2, 3, 32, 32))
+    assert mu.shape == logvar.shape == (2, 6)
+    assert vae.decode(mu).shape == (2, 3, 32, 32)
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("arch", "mlp"),
+        ("n_objects", 0),
+        ("n_free", -1),
+        ("image_size", 64),
+        ("prior_var_coord", 0.0),
+        ("prior_var_free", float("nan")),
+        ("kl_weight", -1.0),
+        ("lr", 0.0),
+        ("lr_schedule", "step"),
+        ("batch_size", 0),
+        ("epochs", 2.5),
+        ("val_fraction", 1.0),
+        ("warmup_steps", -5),
+        ("width", 2),
+    ],
+)
+def test_config_validation(field, value):
+    with pytest.raises(ValueError, match=rf"VAEConfig\.{field} = .*valid range"):
+        V.VAEConfig(**{field: value})
+
+
+def test_config_lr_min_above_lr():
+    with pytest.raises(ValueError, match=r"VAEConfig\.lr_min = 0\.1 .*lr = 0\.001"):
+        V.VAEConfig(lr_min=0.1)
+
+
+def test_lr_schedule():
+    cfg = V.VAEConfig(lr=1e-3, lr_min=1e-5, warmup_steps=10, lr_schedule="cosine")
+    f = V.lr_factor(cfg, total_steps=110)
+    assert f(0) == pytest.approx(0.01) and f(10) == pytest.approx(1.0) and f(110) == pytest.approx(0.01)
+    assert f(60) == pytest.approx(0.5 * (1 + 0.01))
+    g = V.lr_factor(V.VAEConfig(warmup_steps=10), total_steps=110)
+    assert g(5) == pytest.approx(0.505) and g(100) == 1.0
+
+
+@pytest.fixture()
+def saved(tmp_path):
+    torch.manual_seed(0)
+    vae = V.VAE(tiny_cfg()).eval()
+    path = tmp_path / "m" / "tiny.pt"
+    card = V.save_vae(vae, path, {"note": "test"}, history={"epochs": [{"epoch": 1}]})
+    return vae, path, card
+
+
+def test_save_and_load_roundtrip(saved):
+    vae, path, card = saved
+    assert card["sha256"] == V._sha256(path) and card["note"] == "test" and card["arch"] == "compact"
+    assert json.loads(path.with_suffix("").with_suffix(".history.json").read_text())["epochs"] == [{"epoch": 1}]
+    blob = torch.load(path, weights_only=True)
+    assert set(blob) == {"config", "state_dict"}
+    loaded = V.load_vae(path, expect_arch="compact", expect_latent=6)
+    assert not loaded.training
+    x = torch.rand(3, 3, 32, 32)
+    assert torch.equal(loaded.encode(x)[0], vae.encode(x)[0])
+    assert not list(path.parent.glob("*.tmp"))
+
+
+def test_missing_checkpoint(tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"nothere\.pt.*aifpaper train"):
+        V.load_vae(tmp_path / "nothere.pt")
+
+
+def test_missing_card(saved):
+    _, path, _ = saved
+    path.with_suffix(".card.json").unlink()
+    with pytest.raises(FileNotFoundError, match=r"tiny\.card\.json"):
+        V.load_vae(path)
+
+
+def test_hash_mismatch(saved):
+    _, path, _ = saved
+    data = bytearray(path.read_bytes())
+    data[-100] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=r"tiny\.pt has SHA-256 .*expects .*aifpaper train"):
+        V.load_vae(path)
+
+
+def test_truncated_checkpoint(saved):
+    _, path, _ = saved
+    path.write_bytes(path.read_bytes()[:200])
+    with pytest.raises(ValueError, match=r"tiny\.pt has SHA-256"):
+        V.load_vae(path)
+    # and when the card is made to agree with the damaged file, loading itself fails, naming the file
+    card_path = path.with_suffix(".card.json")
+    card = json.loads(card_path.read_text())
+    card["sha256"] = V._sha256(path)
+    card_path.write_text(json.dumps(card))
+    with pytest.raises(ValueError, match=r"tiny\.pt is unreadable.*save_vae"):
+        V.load_vae(path)
+
+
+def test_wrong_arch_or_latent(saved):
+    _, path, _ = saved
+    with pytest.raises(ValueError, match=r"tiny\.pt has arch 'compact', but the caller expects 'resnet'"):
+        V.load_vae(path, expect_arch="resnet")
+    with pytest.raises(ValueError, match=r"tiny\.pt has latent size 6, but the caller expects 8"):
+        V.load_vae(path, expect_latent=8)
+    card_path = path.with_suffix(".card.json")
+    card = json.loads(card_path.read_text())
+    card["latent_dim"] = 10
+    card_path.write_text(json.dumps(card))
+    with pytest.raises(ValueError, match=r"tiny\.pt has latent size 6, but its card expects 10"):
+        V.load_vae(path)
+
+
+def test_focus_sets(saved, small_frames):
+    vae, path, _ = saved
+    sets, radii = V.build_focus_sets(vae, small_frames, target_count=20)
+    centre = np.array([16.0, 16.0])
+    mu = V.encode_means(vae, small_frames)
+    for k in range(2):
+        d = np.linalg.norm(small_frames.proj[:, k] - centre, axis=1)
+        assert len(sets[k]) == int(np.sum(d <= radii[k])) >= 20
+        assert np.sum(d < radii[k]) < 20  # r is the smallest radius giving the target count
+        assert torch.allclose(sets[k], mu[torch.from_numpy(d <= radii[k])])
+    V.save_focus(sets, radii, path)
+    back = V.load_focus(path)
+    assert [s.shape for s in back] == [s.shape for s in sets]
+    assert all(torch.allclose(a, b, rtol=1e-6, atol=1e-7) for a, b in zip(back, sets))
+    card = V.read_card(path)
+    assert card["focus"]["counts"] == [len(s) for s in sets]
+    assert card["focus"]["radius_px"] == pytest.approx(radii)
+    V.load_vae(path)  # rewriting the card keeps the hash valid
+
+
+@pytest.mark.skipif(not V.DEFAULT_PATH.exists(), reason=f"the shipped {V.DEFAULT_PATH} is not there yet")
+def test_shipped_checkpoint_meets_the_bar(tmp_path):
+    vae = V.load_vae(expect_arch="compact", expect_latent=6)
+    frames = collect(DatasetConfig(n_frames=1000, seed=2468), cache=False, progress=False)
+    err = V.coordinate_errors(vae, frames)
+    for k, p in enumerate(err["per_ball"]):
+        assert p["n"] > 500
+        assert p["mean"] <= 1.0, f"ball {k}: mean error {p['mean']:.2f} px > 1.0 px"
+        assert p["p95"] <= 2.0, f"ball {k}: p95 error {p['p95']:.2f} px > 2.0 px"
+    focus = V.load_focus()
+    assert len(focus) == 2 and all(f.shape[1] == 6 and len(f) >= 400 for f in focus)
+    # a copy elsewhere loads too (the card travels with it)
+    for suffix in (".pt", ".card.json"):
+        shutil.copy(V.DEFAULT_PATH.with_suffix(suffix), tmp_path / f"copy{suffix}")
+    V.load_vae(tmp_path / "copy.pt")

@@ -21,7 +21,7 @@ from dataclasses import dataclass, fields
 
 import torch
 import torch.nn.functional as F
-from torch import Tensor
+from torch import Tensor, nn
 
 from .camera import CameraConfig, latent_to_pixels, pixels_to_angles
 from .vae import decoder_vjp
@@ -271,6 +271,15 @@ class Agent:
         self._timer_first = col([a.first for a in self.attention], torch.long)
         self._timer_period = col([a.period for a in self.attention], torch.long)
         self.mu = None
+        self._fast_for = self._fast = None
+
+    def decoder_vjp(self, z: Tensor, image: Tensor) -> tuple[Tensor, Tensor]:
+        """P_v = D(z) (B, 3, H, W) and J_D(z)^T (image - P_v) (B, L): `vae.decoder_vjp`, run on the sub-pixel
+        form of the decoder where it has upsample + conv stages (_SubpixelDecoder, the same function)."""
+        dec = self.vae.decoder
+        if dec is not self._fast_for:
+            self._fast_for, self._fast = dec, _SubpixelDecoder(dec) if _SubpixelDecoder.supports(dec) else None
+        return decoder_vjp(self._fast or dec, z, image)
 
     # --- per-agent schedules, vectorised ------------------------------------------------------------------
     def _modes_for(self, step: int) -> Tensor:
@@ -349,7 +358,7 @@ class Agent:
 
         # 1. predictions (Alg. 1 line 3): identity for needs and prop, the decoder for vision
         p_n, p_p = mu[:, :K], mu[:, K : K + 2]
-        P_v, JTe_v = decoder_vjp(self.vae.decoder, z, s_v)  # P_v = D(z), J_D(z)^T (s_v - P_v): one VJP
+        P_v, JTe_v = self.decoder_vjp(z, s_v)  # P_v = D(z), J_D(z)^T (s_v - P_v): one VJP
 
         # 2. intentions h (Alg. 1 line 4), (B, K, D)
         px = latent_to_pixels(z[:, : 2 * K].reshape(n, K, 2), cam)  # extract_pixels: (u, v) of each object
@@ -448,3 +457,59 @@ class Agent:
                 for r in report
             ]
             raise DivergenceError("\n".join(lines))
+
+
+# --- the decoder and its VJP, fast path (performance only: same function, same values to float rounding) ----
+# Nearest x2 upsampling followed by a 3x3 convolution (the compact decoder's stages) equals one 3x3
+# convolution at the low resolution with 4 C_out channels, one set per output phase (a, b) in {0, 1}^2,
+# followed by a pixel shuffle: output pixel (2i + a, 2j + b) reads upsampled rows 2i + a + dy, dy in {-1, 0, 1},
+# that is low-resolution row i + (a + dy) // 2. Same multiply-adds, no upsampled tensor, and larger GEMMs.
+_PHASE = torch.tensor([[[1.0, 0, 0], [0, 1, 1], [0, 0, 0]], [[0, 0, 0], [1, 1, 0], [0, 0, 1]]])
+"""_PHASE[a, r, d]: 1 where tap d (dy = d - 1) of output phase a reads low-resolution offset r - 1."""
+
+
+def _is_up2_conv3(up: nn.Module, conv: nn.Module) -> bool:
+    return (
+        type(up) is nn.Upsample and up.size is None and up.mode == "nearest"
+        and up.scale_factor in (2, 2.0, (2, 2), (2.0, 2.0))
+        and type(conv) is nn.Conv2d and conv.kernel_size == (3, 3) and conv.stride == (1, 1)
+        and conv.padding == (1, 1) and conv.dilation == (1, 1) and conv.groups == 1
+        and conv.padding_mode == "zeros"
+    )  # fmt: skip
+
+
+class _SubpixelDecoder:
+    """A Sequential decoder with every (Upsample x2 nearest, Conv2d 3x3 pad 1) pair run as one low-resolution
+    conv + pixel shuffle. The phase weights are recomputed whenever a parameter of the decoder changes."""
+
+    def __init__(self, decoder: nn.Sequential):
+        self.decoder, self.mods, self._key, self._w = decoder, list(decoder), None, {}
+
+    @staticmethod
+    def supports(decoder: nn.Module) -> bool:
+        mods = list(decoder) if type(decoder) is nn.Sequential else []
+        return any(_is_up2_conv3(u, c) for u, c in zip(mods, mods[1:]))
+
+    def _weights(self) -> dict:
+        key = tuple((p.data_ptr(), p._version) for p in self.decoder.parameters())
+        if key != self._key:
+            self._w, self._key = {}, key
+            for i, (up, conv) in enumerate(zip(self.mods, self.mods[1:])):
+                if _is_up2_conv3(up, conv):
+                    w, b = conv.weight.detach(), conv.bias
+                    ph = _PHASE.to(w)
+                    w4 = torch.einsum("ard,bse,oide->oabirs", ph, ph, w).reshape(4 * w.shape[0], *w.shape[1:])
+                    b4 = None if b is None else b.detach().repeat_interleave(4)
+                    self._w[i] = (w4.contiguous(), b4)
+        return self._w
+
+    def __call__(self, z: Tensor) -> Tensor:
+        w, x, i = self._weights(), z, 0
+        while i < len(self.mods):
+            if i in w:
+                x = F.pixel_shuffle(F.conv2d(x, *w[i], padding=1), 2)
+                i += 2
+            else:
+                x = self.mods[i](x)
+                i += 1
+        return x

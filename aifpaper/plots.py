@@ -666,7 +666,7 @@ def frames_grid(
     save=None,
 ) -> Figure:
     """A grid of camera frames (N, 3, H, W) float in [0, 1] or uint8, with optional (K, 2) px positions per
-    frame drawn as crosses in the objects' colours. Outer axes carry the pixel labels."""
+    frame drawn as black crosses on the balls. Outer axes carry the pixel labels."""
     images = np.asarray(images)
     n = len(images)
     fig, axes = _image_grid(n, ncols)
@@ -676,8 +676,8 @@ def frames_grid(
             continue
         _imshow(a, images[i])
         if labels is not None and labels[i] is not None:
-            for k, (u, v) in enumerate(np.asarray(labels[i], dtype=float).reshape(-1, 2)):
-                a.plot(u, v, "x", color=color(k), ms=6, mew=1.5)
+            for u, v in (np.asarray(labels[i], dtype=float).reshape(-1, 2)):
+                a.plot(u, v, "+", color="black", ms=7, mew=1.2)  # black: a cross in the ball colour would vanish
         a.set_title(titles[i] if titles is not None else f"frame {i}", fontsize="small")
     _label_outer(axes)
     fig.suptitle(suptitle or "camera frames")

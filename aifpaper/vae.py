@@ -78,6 +78,8 @@ class VAEConfig:
     """compact only: hidden units of the encoder's fully connected head. Valid: >= 8."""
     coord_channels: bool = True
     """compact only: append the x/y coordinate maps (CoordConv, values in [-1, 1]) to the encoder input."""
+    keypoint_head: bool = False
+    """compact only: add per-object soft-argmax keypoints (16x16 heatmaps) to the coordinate means."""
     prior_var_coord: float = 1.0
     """Prior variance of the 2K coordinate latents, latent units^2 (thesis 1.0; 1 latent unit = 16 px).
     Valid (0, inf)."""
@@ -106,9 +108,7 @@ class VAEConfig:
 
     def __post_init__(self):
         def bad(name: str, valid: str):
-            raise ValueError(
-                f"VAEConfig.{name} = {getattr(self, name)!r} is outside the valid range: {valid}"
-            )
+            raise ValueError(f"VAEConfig.{name} = {getattr(self, name)!r} is outside the valid range: {valid}")
 
         def is_int(v) -> bool:
             return isinstance(v, int | np.integer) and not isinstance(v, bool)
@@ -133,8 +133,9 @@ class VAEConfig:
             bad("seed", "an integer")
         if self.image_size != 32:
             bad("image_size", "32 pixels")
-        if not isinstance(self.coord_channels, bool):
-            bad("coord_channels", "True or False")
+        for name in ("coord_channels", "keypoint_head"):
+            if not isinstance(getattr(self, name), bool):
+                bad(name, "True or False")
         for name in ("prior_var_coord", "prior_var_free"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
@@ -161,8 +162,9 @@ class VAEConfig:
         return 2 * self.n_objects
 
     def prior_var(self) -> torch.Tensor:
-        """Prior variances per latent (L,): prior_var_coord for the 2K coordinates, prior_var_free after."""
-        return torch.tensor([self.prior_var_coord] * self.n_coord + [self.prior_var_free] * self.n_free)
+        """Prior variances per latent (L,) float64: prior_var_coord for the 2K coordinates, then prior_var_free."""
+        pv = [self.prior_var_coord] * self.n_coord + [self.prior_var_free] * self.n_free
+        return torch.tensor(pv, dtype=torch.float64)
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -191,17 +193,13 @@ class ResBlock(nn.Module):
             "down": nn.Conv2d(h, h, 3, stride=2, padding=1),
             "up": nn.ConvTranspose2d(h, h, 4, stride=2, padding=1),
         }[scale]
-        self.main = nn.Sequential(
-            *_pre(c_in), nn.Conv2d(c_in, h, 1), *_pre(h), mid, *_pre(h), nn.Conv2d(h, c_out, 1)
-        )
+        self.main = nn.Sequential(*_pre(c_in), nn.Conv2d(c_in, h, 1), *_pre(h), mid, *_pre(h), nn.Conv2d(h, c_out, 1))
         if c_in == c_out and scale == "same":
             self.skip = nn.Identity()
         elif scale == "up":
             self.skip = nn.Sequential(*_pre(c_in), nn.Conv2d(c_in, c_out, 1), nn.Upsample(scale_factor=2))
         else:
-            self.skip = nn.Sequential(
-                *_pre(c_in), nn.Conv2d(c_in, c_out, 1, stride=2 if scale == "down" else 1)
-            )
+            self.skip = nn.Sequential(*_pre(c_in), nn.Conv2d(c_in, c_out, 1, stride=2 if scale == "down" else 1))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.main(x) + self.skip(x)
@@ -260,9 +258,12 @@ class CoordChannels(nn.Module):
         return torch.cat([x, self.grid.expand(len(x), -1, -1, -1).to(x.dtype)], dim=1)
 
 
-def compact_encoder(cfg: VAEConfig) -> nn.Sequential:
+def compact_encoder(cfg: VAEConfig) -> nn.Module:
     """(B, 3, 32, 32) -> (B, 2L): [CoordConv] three stride-2 3x3 convs c (16x16), 2c (8x8), 4c (4x4), ReLU,
-    then a fully connected head 4c*16 -> enc_hidden -> 2L ([mu | logvar])."""
+    then a fully connected head 4c*16 -> enc_hidden -> 2L ([mu | logvar]); with cfg.keypoint_head, plus
+    per-object soft-argmax keypoints (KeypointEncoder)."""
+    if cfg.keypoint_head:
+        return KeypointEncoder(cfg)
     c = cfg.width
     coord = [CoordChannels(cfg.image_size)] if cfg.coord_channels else []
     c0 = 3 + 2 * cfg.coord_channels
@@ -279,6 +280,47 @@ def compact_encoder(cfg: VAEConfig) -> nn.Sequential:
         nn.ReLU(),
         nn.Linear(cfg.enc_hidden, 2 * cfg.latent_dim),
     )
+
+
+class KeypointEncoder(nn.Module):
+    """Compact encoder with a soft-argmax keypoint per object added to the coordinate means.
+
+    A 16x16 trunk (conv c stride 2, conv c) feeds (a) a 1x1 conv to K heatmaps whose spatial softmax
+    expectation over the 16x16 cell centres gives each object's (u, v) in latent units, and (b) the strided
+    convs 2c (8x8), 4c (4x4) and the fully connected head of the plain encoder, whose 2L outputs are added to
+    [keypoints, 0 | 0]: the head corrects the keypoints (e.g. for objects outside the view) and gives logvar.
+    """
+
+    def __init__(self, cfg: VAEConfig):
+        super().__init__()
+        c, K, L = cfg.width, cfg.n_objects, cfg.latent_dim
+        self.coord = CoordChannels(cfg.image_size) if cfg.coord_channels else nn.Identity()
+        c0 = 3 + 2 * cfg.coord_channels
+        self.trunk = nn.Sequential(
+            nn.Conv2d(c0, c, 3, stride=2, padding=1), nn.ReLU(), nn.Conv2d(c, c, 3, padding=1), nn.ReLU()
+        )
+        self.heat = nn.Conv2d(c, K, 1)
+        self.head = nn.Sequential(
+            nn.Conv2d(c, 2 * c, 3, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(2 * c, 4 * c, 3, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Flatten(),
+            nn.Linear(4 * c * 16, cfg.enc_hidden),
+            nn.ReLU(),
+            nn.Linear(cfg.enc_hidden, 2 * L),
+        )
+        s = cfg.image_size // 2
+        centres = C.pixels_to_latent(torch.arange(s, dtype=torch.float32) * 2.0 + 1.0)  # cell centres
+        self.register_buffer("cu", centres.repeat(s), persistent=False)  # (s*s,) row-major: u varies fastest
+        self.register_buffer("cv", centres.repeat_interleave(s), persistent=False)
+        self.n_pad = 2 * L - 2 * K
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.trunk(self.coord(x))
+        p = torch.softmax(self.heat(h).flatten(2), dim=-1)  # (B, K, s*s)
+        kp = torch.stack([p @ self.cu.to(p), p @ self.cv.to(p)], dim=-1).flatten(1)  # (B, 2K) u0 v0 u1 v1
+        return self.head(h) + torch.cat([kp, kp.new_zeros(len(x), self.n_pad)], dim=1)
 
 
 def compact_decoder(cfg: VAEConfig) -> nn.Sequential:
@@ -365,9 +407,7 @@ def loss(
     return {"total": recon + cfg.kl_weight * kl, "recon": recon, "kl": kl}
 
 
-def decoder_vjp(
-    decoder: nn.Module, z: torch.Tensor, image: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
+def decoder_vjp(decoder: nn.Module, z: torch.Tensor, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Prediction and the visual prediction-error gradient for a batch (thesis Eq. 3.7, `vae.get_grad`).
 
     z: (B, L) latents; image: (B, C, H, W) sensed images in [0, 1].
@@ -574,9 +614,7 @@ def train(
         out_of_time = max_minutes is not None and time.perf_counter() - t0 > 60 * max_minutes
         if epoch in history_epochs or epoch == cfg.epochs or out_of_time:
             history["recon"][epoch] = reconstruct(vae, val_images[recon_idx])
-        bar.set_postfix(
-            loss=f"{row['val_loss']:.4f}", err=f"{err['worst_mean']:.2f}/{err['worst_p95']:.2f}px"
-        )
+        bar.set_postfix(loss=f"{row['val_loss']:.4f}", err=f"{err['worst_mean']:.2f}/{err['worst_p95']:.2f}px")
         if out_dir is not None:
             _save_pt(vae, Path(out_dir) / "checkpoint.pt")
         if out_of_time:
@@ -652,8 +690,7 @@ def save_vae(vae: VAE, path: str | Path, card: dict, history: dict | None = None
         "arch": cfg.arch,
         "config": asdict(cfg),
         "latent_dim": cfg.latent_dim,
-        "latent_layout": [f"obj{k}_{a}" for k in range(K) for a in "uv"]
-        + [f"free{j}" for j in range(cfg.n_free)],
+        "latent_layout": [f"obj{k}_{a}" for k in range(K) for a in "uv"] + [f"free{j}" for j in range(cfg.n_free)],
         "latent_units": "coordinates z = px / 16 - 1 (camera.pixels_to_latent); free latents unitless",
         "params": vae.n_params(),
         "prior_var_coord": cfg.prior_var_coord,
@@ -666,9 +703,7 @@ def save_vae(vae: VAE, path: str | Path, card: dict, history: dict | None = None
     }
     _write_json(p["card"], full)
     if history is not None:
-        _write_json(
-            p["history"], _jsonable({k: v for k, v in history.items() if k not in ("recon", "recon_truth")})
-        )
+        _write_json(p["history"], _jsonable({k: v for k, v in history.items() if k not in ("recon", "recon_truth")}))
         if history.get("recon"):
             arrays = {f"epoch_{e}": a for e, a in history["recon"].items()}
             arrays["truth"] = history["recon_truth"]
@@ -687,9 +722,7 @@ def read_card(path: str | Path | None = None) -> dict:
         raise ValueError(f"model card {p['card']} is unreadable ({err}); {REGENERATE}") from err
 
 
-def load_vae(
-    path: str | Path | None = None, expect_arch: str | None = None, expect_latent: int | None = None
-) -> VAE:
+def load_vae(path: str | Path | None = None, expect_arch: str | None = None, expect_latent: int | None = None) -> VAE:
     """Load a checkpoint written by save_vae (default: the shipped data/vae_compact.pt), in eval mode.
 
     Checks, each failing with an error naming the file, what was expected and the fix: the .pt and its card
@@ -726,16 +759,12 @@ def load_vae(
         checks.append(("latent size", cfg.latent_dim, expect_latent, "the caller"))
     for what, got, want, who in checks:
         if got != want:
-            raise ValueError(
-                f"VAE checkpoint {p['pt']} has {what} {got!r}, but {who} expects {want!r}; {REGENERATE}"
-            )
+            raise ValueError(f"VAE checkpoint {p['pt']} has {what} {got!r}, but {who} expects {want!r}; {REGENERATE}")
     vae = VAE(cfg)
     try:
         vae.load_state_dict(state)
     except RuntimeError as err:
-        raise ValueError(
-            f"VAE checkpoint {p['pt']} does not fit its config {cfg}: {err}; {REGENERATE}"
-        ) from err
+        raise ValueError(f"VAE checkpoint {p['pt']} does not fit its config {cfg}: {err}; {REGENERATE}") from err
     return vae.eval()
 
 

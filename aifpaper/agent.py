@@ -31,9 +31,7 @@ class DivergenceError(FloatingPointError):
     """A NaN or inf appeared in an agent's belief, action or visual prediction (ruling 12)."""
 
 
-def _check(
-    owner: str, name: str, value, lo: float, hi: float = math.inf, lo_open=False, hi_open=False
-) -> None:
+def _check(owner: str, name: str, value, lo: float, hi: float = math.inf, lo_open=False, hi_open=False) -> None:
     v = float(value)
     ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
     if not ok:
@@ -246,6 +244,10 @@ class Agent:
                 raise ValueError(f"focus[{i}] contains NaN or inf")
             self.focus.append(c)
         self.focus_mean = torch.stack([c.mean(0) for c in self.focus])  # (K, L), Eq. 3.14
+        n_max = max(len(c) for c in self.focus)  # the K sets as one (K, N_max, L) tensor, padded with inf
+        self._focus_pad = torch.full((K, n_max, L), math.inf, device=dev)
+        for i, c in enumerate(self.focus):
+            self._focus_pad[i, : len(c)] = c
 
         self.params = _per_agent("params", params, AgentParams, n)
         self.modes = _per_agent("modes", modes, ModeSchedule, n)
@@ -270,24 +272,34 @@ class Agent:
         self._timer = col([a.kind == "timer" for a in self.attention], torch.bool)
         self._timer_first = col([a.first for a in self.attention], torch.long)
         self._timer_period = col([a.period for a in self.attention], torch.long)
+        self._B_j = torch.cat([torch.ones(n, K + 2, device=dev), self.beta[:, None].expand(n, L)], 1)  # Eq. 3.11
         self.mu = None
         self._fast_for = self._fast = None
 
     def decoder_vjp(self, z: Tensor, image: Tensor) -> tuple[Tensor, Tensor]:
-        """P_v = D(z) (B, 3, H, W) and J_D(z)^T (image - P_v) (B, L): `vae.decoder_vjp`, run on the sub-pixel
-        form of the decoder where it has upsample + conv stages (_SubpixelDecoder, the same function)."""
+        """P_v = D(z) (B, 3, H, W) and J_D(z)^T (image - P_v) (B, L), as `vae.decoder_vjp`; decoders built of
+        Linear, ReLU, Unflatten and upsample + conv stages (compact) take the hand-written _FastDecoder."""
         dec = self.vae.decoder
         if dec is not self._fast_for:
-            self._fast_for, self._fast = dec, _SubpixelDecoder(dec) if _SubpixelDecoder.supports(dec) else None
-        return decoder_vjp(self._fast or dec, z, image)
+            self._fast_for, self._fast = dec, _FastDecoder(dec)
+        return self._fast.vjp(z, image) if self._fast.supports else decoder_vjp(dec, z, image)
 
     # --- per-agent schedules, vectorised ------------------------------------------------------------------
     def _modes_for(self, step: int) -> Tensor:
-        s = torch.tensor(step, device=self.device)
+        s = torch.as_tensor(step, device=self.device)
         return _mean_mask(self._mode_kind, self._mode_fixed_mean, self._mode_n, self._mode_block, s)
 
     def _timer_for(self, step: int) -> Tensor:
         return (self._timer_first + step // self._timer_period) % self.K
+
+    def _schedules(self, step: int) -> tuple[Tensor, Tensor]:
+        """(mean mode, timer object) of every agent at the 1-based `step`, computed noise_chunk steps at once."""
+        if not self._sched_start <= step < self._sched_start + self.noise_chunk:
+            s = torch.arange(step, step + self.noise_chunk, device=self.device)[:, None]  # (chunk, 1)
+            self._sched = (self._modes_for(s), self._timer_for(s))  # (chunk, B) each
+            self._sched_start = step
+        i = step - self._sched_start
+        return self._sched[0][i], self._sched[1][i]
 
     def _noise(self) -> Tensor:
         if self._noise_at == self.noise_chunk:
@@ -306,18 +318,17 @@ class Agent:
         image = torch.as_tensor(image)
         if s_n.shape != (n, K):
             raise ValueError(f"needs s_n has shape {tuple(s_n.shape)}: expected (B, K) = ({n}, {K})")
-        if not bool(torch.isfinite(s_n).all()):
-            raise ValueError(f"needs s_n contains NaN or inf: {s_n.tolist()}")
         if s_p.shape != (n, 2):
             raise ValueError(f"proprioception s_p has shape {tuple(s_p.shape)}: expected (B, 2) = ({n}, 2)")
-        if not bool(torch.isfinite(s_p).all()):
+        if not bool(torch.isfinite(torch.cat([s_n, s_p], 1)).all()):  # one check for both on the good path
+            if not bool(torch.isfinite(s_n).all()):
+                raise ValueError(f"needs s_n contains NaN or inf: {s_n.tolist()}")
             raise ValueError(f"proprioception s_p contains NaN or inf: {s_p.tolist()}")
         if not image.is_floating_point():
             raise ValueError(f"image has dtype {image.dtype}: expected a floating dtype, values in [0, 1]")
         if image.shape != (n, 3, cam.height, cam.width):
             raise ValueError(
-                f"image has shape {tuple(image.shape)}: expected (B, 3, H, W) = "
-                f"({n}, 3, {cam.height}, {cam.width})"
+                f"image has shape {tuple(image.shape)}: expected (B, 3, H, W) = ({n}, 3, {cam.height}, {cam.width})"
             )
         return s_n, s_p, image.to(self.device, torch.float32)
 
@@ -336,7 +347,8 @@ class Agent:
         self.step_no = 1
         self._gens = [torch.Generator().manual_seed(s) for s in self.seeds]
         self._noise_at = self.noise_chunk
-        self._next_mean, self._next_timer = self._modes_for(1), self._timer_for(1)
+        self._sched_start = -self.noise_chunk
+        self._next_mean, self._next_timer = self._schedules(1)
         self.pred = self.h = self.attended = self.mode_mean = self.command = None
         self.diverged = ~torch.isfinite(self.mu).flatten(1).all(1)
         self._div_step = torch.zeros(n, dtype=torch.long, device=self.device)
@@ -351,7 +363,7 @@ class Agent:
         if self.mu is None:
             raise RuntimeError("Agent.step called before Agent.reset")
         s_n, s_p, s_v = self._inputs(s_n, s_p, image)
-        n, K, L, cam = self.n_agents, self.K, self.L, self.cam
+        n, K, cam = self.n_agents, self.K, self.cam
         mu, mu1 = self.mu[:, 0], self.mu[:, 1]
         z = mu[:, K + 2 :]
         mean_mode = self._next_mean
@@ -365,15 +377,15 @@ class Agent:
         pitch, yaw = pixels_to_angles(px[..., 0], px[..., 1], cam)
         h_n = p_n[:, None].expand(n, K, K)  # Eq. 3.12
         h_p = p_p[:, None] + torch.stack([pitch, yaw], -1)  # Eq. 3.13
-        closest = torch.stack([c[((z[:, None] - c) ** 2).sum(-1).argmin(1)] for c in self.focus], 1)
+        d2 = ((z[:, None, None] - self._focus_pad) ** 2).sum(-1)  # (B, K, N_max) squared distances
+        closest = self._focus_pad[torch.arange(K, device=z.device), d2.argmin(2)]  # (B, K, L)
         h_v = torch.where(mean_mode[:, None, None], self.focus_mean, closest)  # Eq. 3.14 / Eq. 3.15
         h = torch.cat([h_n, h_p, h_v], -1)
 
         # 3. attention (Alg. 1 line 5): one-hot Gamma on j, row j of B = [1]*K, [1, 1], [beta]*L
         j = torch.where(self._timer, self._next_timer, p_n.argmax(1))
         Gamma = F.one_hot(j, K).to(mu.dtype)
-        B_j = torch.cat([torch.ones(n, K + 2, device=mu.device), self.beta[:, None].expand(n, L)], 1)
-        gamma = Gamma[:, :, None] * B_j[:, None, :]  # Eq. 3.11
+        gamma = Gamma[:, :, None] * self._B_j[:, None, :]  # Eq. 3.11
 
         # 4. sensory errors (Alg. 1 line 8); e_v = s_v - P_v lives inside decoder_vjp
         e_n = s_n - p_n  # Eq. 3.8
@@ -413,8 +425,7 @@ class Agent:
         self._flag_divergence()
 
         # 11. mode switch and attention timer for the next step
-        self._next_mean = self._modes_for(self.step_no + 1)
-        self._next_timer = self._timer_for(self.step_no + 1)
+        self._next_mean, self._next_timer = self._schedules(self.step_no + 1)
         self.step_no += 1
         return command
 
@@ -427,13 +438,9 @@ class Agent:
     _QUANTITIES = ("prediction", "mu", "a")
 
     def _flag_divergence(self) -> None:
-        bad = torch.stack(
-            [
-                ~torch.isfinite(self.pred).flatten(1).all(1),
-                ~torch.isfinite(self.mu).flatten(1).all(1),
-                ~torch.isfinite(self.a).all(1),
-            ],
-            1,
+        # 0 * x is 0 for finite x and NaN for NaN or inf, and a sum of zeros cannot overflow: one cheap pass
+        bad = ~torch.isfinite(
+            torch.stack([(0 * self.pred).flatten(1).sum(1), (0 * self.mu).flatten(1).sum(1), (0 * self.a).sum(1)], 1)
         )
         new = bad.any(1) & ~self.diverged
         self._div_step = torch.where(new, self.step_no, self._div_step)
@@ -478,38 +485,63 @@ def _is_up2_conv3(up: nn.Module, conv: nn.Module) -> bool:
     )  # fmt: skip
 
 
-class _SubpixelDecoder:
-    """A Sequential decoder with every (Upsample x2 nearest, Conv2d 3x3 pad 1) pair run as one low-resolution
-    conv + pixel shuffle. The phase weights are recomputed whenever a parameter of the decoder changes."""
+class _FastDecoder:
+    """Forward pass and VJP by hand of a Sequential of Linear, ReLU, Unflatten and (Upsample x2 nearest,
+    Conv2d 3x3 pad 1) stages, the compact decoder: each stage runs as one low-resolution conv + pixel shuffle
+    (above), and the VJP needs no autograd graph. `supports` says whether a decoder has this form."""
 
-    def __init__(self, decoder: nn.Sequential):
-        self.decoder, self.mods, self._key, self._w = decoder, list(decoder), None, {}
+    _KINDS = {nn.Linear: "linear", nn.ReLU: "relu", nn.Unflatten: "unflatten"}
 
-    @staticmethod
-    def supports(decoder: nn.Module) -> bool:
-        mods = list(decoder) if type(decoder) is nn.Sequential else []
-        return any(_is_up2_conv3(u, c) for u, c in zip(mods, mods[1:]))
-
-    def _weights(self) -> dict:
-        key = tuple((p.data_ptr(), p._version) for p in self.decoder.parameters())
-        if key != self._key:
-            self._w, self._key = {}, key
-            for i, (up, conv) in enumerate(zip(self.mods, self.mods[1:])):
-                if _is_up2_conv3(up, conv):
-                    w, b = conv.weight.detach(), conv.bias
-                    ph = _PHASE.to(w)
-                    w4 = torch.einsum("ard,bse,oide->oabirs", ph, ph, w).reshape(4 * w.shape[0], *w.shape[1:])
-                    b4 = None if b is None else b.detach().repeat_interleave(4)
-                    self._w[i] = (w4.contiguous(), b4)
-        return self._w
-
-    def __call__(self, z: Tensor) -> Tensor:
-        w, x, i = self._weights(), z, 0
-        while i < len(self.mods):
-            if i in w:
-                x = F.pixel_shuffle(F.conv2d(x, *w[i], padding=1), 2)
+    def __init__(self, decoder: nn.Module):
+        mods, self.layers, i = list(decoder) if type(decoder) is nn.Sequential else [], [], 0
+        while i < len(mods):
+            if i + 1 < len(mods) and _is_up2_conv3(mods[i], mods[i + 1]):
+                self.layers.append(("stage", mods[i + 1]))
                 i += 2
             else:
-                x = self.mods[i](x)
+                self.layers.append((self._KINDS.get(type(mods[i])), mods[i]))
                 i += 1
-        return x
+        self.supports = bool(mods) and all(kind is not None for kind, _ in self.layers)
+        self._key, self._w = None, {}
+
+    def _stage_weights(self) -> dict:
+        """Per stage conv: (phase weights (4 C_out, C_in, 3, 3), bias (4 C_out), weights of the input VJP)."""
+        convs = [m for kind, m in self.layers if kind == "stage"]
+        key = tuple((id(p), p.data_ptr(), p._version) for c in convs for p in (c.weight, c.bias) if p is not None)
+        if key != self._key:
+            self._key, self._w = key, {}
+            for c in convs:
+                w = c.weight.detach()
+                ph = _PHASE.to(w)
+                w4 = torch.einsum("ard,bse,oide->oabirs", ph, ph, w).reshape(4 * w.shape[0], *w.shape[1:])
+                b4 = None if c.bias is None else c.bias.detach().repeat_interleave(4)
+                self._w[id(c)] = (w4.contiguous(), b4, w4.flip(2, 3).transpose(0, 1).contiguous())
+        return self._w
+
+    @torch.no_grad()
+    def vjp(self, z: Tensor, image: Tensor) -> tuple[Tensor, Tensor]:
+        """(P = decoder(z), J(z)^T (image - P)), as `vae.decoder_vjp`."""
+        w, x, saved = self._stage_weights(), z, []
+        for kind, m in self.layers:
+            saved.append(x.shape)
+            if kind == "linear":
+                x = F.linear(x, m.weight, m.bias)
+            elif kind == "relu":
+                x = torch.relu(x)
+                saved[-1] = x > 0
+            elif kind == "unflatten":
+                x = m(x)
+            else:
+                w4, b4, _ = w[id(m)]
+                x = F.pixel_shuffle(F.conv2d(x, w4, b4, padding=1), 2)
+        g = image - x
+        for (kind, m), s in zip(reversed(self.layers), reversed(saved)):
+            if kind == "linear":
+                g = g @ m.weight
+            elif kind == "relu":
+                g = g * s
+            elif kind == "unflatten":
+                g = g.reshape(s)
+            else:
+                g = F.conv2d(F.pixel_unshuffle(g, 2), w[id(m)][2], padding=1)  # conv transpose of the stage
+        return x, g

@@ -262,9 +262,9 @@ def _table(res: dict) -> str:
     rows.append(("collect", f"{res['collect_fps']:,.0f} frames/s"))
     for arch in ARCHS:
         rows.append((f"train ({arch}, batch {res['train_batch']})", f"{res['train_images_per_s'][arch]:,.0f} images/s"))
-    v = res["vjp"]
-    rows.append((f"decoder fwd+VJP B={v['batch']}", f"{v['gflops']:,.1f} GFLOP/s = "
-                 f"{100 * res['vjp_fraction_of_peak']:.0f}% of peak ({v['gflop']:.3f} GFLOP in {1e3 * v['seconds']:.1f} ms)"))  # fmt: skip
+    v, frac = res["vjp"], 100 * res["vjp_fraction_of_peak"]
+    detail = f"{v['gflop']:.3f} GFLOP in {1e3 * v['seconds']:.1f} ms"
+    rows.append((f"decoder fwd+VJP B={v['batch']}", f"{v['gflops']:,.1f} GFLOP/s = {frac:.0f}% of peak ({detail})"))
     if "reproduce_default_s" in res:
         rows.append(("reproduce --profile default", f"{res['reproduce_default_s']['total']:,.0f} s"))
     w = max(len(a) for a, _ in rows)
@@ -279,8 +279,9 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
     """
     cfg = _Cfg(quick, _tiny)
     threads_before = torch.get_num_threads()
-    res: dict = {"quick": bool(quick), "machine": {"cpu_count": os.cpu_count(), "torch": torch.__version__,
-                 "python": platform.python_version(), "processor": platform.processor() or platform.machine()}}  # fmt: skip
+    machine = {"cpu_count": os.cpu_count(), "torch": torch.__version__, "python": platform.python_version(),
+               "processor": platform.processor() or platform.machine()}  # fmt: skip
+    res: dict = {"quick": bool(quick), "machine": machine}
     t_start = time.perf_counter()
     try:
         torch.set_num_threads(1)
@@ -305,8 +306,13 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
         res["agent_steps_per_s"], res["batched_speedup"] = rates, speedup
 
         res["trial_steps_per_s"] = {
-            str(B): trial_rate(c_vae, c_focus, B, cfg.trial_length if B < 64 else max(4, cfg.trial_length // 2),
-                               max(1, cfg.repeats // 2))  # fmt: skip
+            str(B): trial_rate(
+                c_vae,
+                c_focus,
+                B,
+                cfg.trial_length if B < 64 else max(4, cfg.trial_length // 2),
+                max(1, cfg.repeats // 2),
+            )  # fmt: skip
             for B in cfg.trial_batches
         }
         res["render_fps"] = render_fps(cfg.renders, cfg.repeats)

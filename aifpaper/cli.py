@@ -16,6 +16,18 @@ from pathlib import Path
 from .profiles import ROOT
 
 
+def stderr_outputs(path: Path) -> list[str]:
+    """The text every code cell of an executed notebook wrote to stderr (notebooks must write none)."""
+    nb = json.loads(Path(path).read_text())
+    return [
+        "".join(o.get("text", ""))
+        for c in nb["cells"]
+        if c["cell_type"] == "code"
+        for o in c.get("outputs", [])
+        if o.get("output_type") == "stream" and o.get("name") == "stderr"
+    ]
+
+
 def _reproduce(args) -> int:
     import papermill as pm
 
@@ -44,14 +56,17 @@ def _reproduce(args) -> int:
         except pm.PapermillExecutionError as err:
             failed.append(nb.name)
             journal.note("notebook-failed", notebook=nb.name, error=f"{err.ename}: {err.evalue}")
+        if (out / nb.name).exists() and nb.name not in failed:
+            for text in stderr_outputs(out / nb.name):
+                journal.note("stderr", notebook=nb.name, text=text.strip()[:300])
+                if args.profile == "smoke":
+                    failed.append(nb.name)
         times[nb.stem] = round(time.perf_counter() - t0, 1)
         print(f"[{args.profile}] {nb.name} {times[nb.stem]:.1f} s", flush=True)
     times["total"] = round(time.perf_counter() - t_all, 1)
     (ROOT / "build" / f"reproduce-{args.profile}.json").write_text(json.dumps(times, indent=1))
     events = journal.read(str(jpath))
-    print(
-        f"\nreproduce ({args.profile}): {len(nbs)} notebooks in {times['total']:.0f} s; executed copies in {out}"
-    )
+    print(f"\nreproduce ({args.profile}): {len(nbs)} notebooks in {times['total']:.0f} s; executed copies in {out}")
     if events:
         print(f"{len(events)} problem(s):")
         for e in events:
@@ -90,20 +105,33 @@ def _trial(args) -> int:
     import dataclasses
 
     from . import metrics
+    from .sweep import apply
     from .trial import presets, run_trials
     from .vae import load_vae
 
     spec = presets[args.preset]
-    changes = {"seed": args.seed} if args.seed is not None else {}
+    cell = dict(_assignment(a) for a in args.set or [])
+    spec = apply(spec, cell, args.seed if args.seed is not None else spec.seed)
     if args.length:
-        changes["length"] = args.length
-    spec = dataclasses.replace(spec, **changes)
-    (log,) = run_trials([spec], load_vae())
+        spec = dataclasses.replace(spec, length=args.length)
+    vae = load_vae(args.vae)
+    (log,) = run_trials([spec], vae, load_focus(args.vae))
     if args.out:
         log.to_csv(args.out, index=False)
     m = metrics.summarize(log, target=spec.target, other=spec.other)
     print(json.dumps({"preset": spec.name, "seed": spec.seed, "steps": len(log), **m}, indent=1))
     return 0
+
+
+def _assignment(text: str) -> tuple[str, object]:
+    """'alpha=0.3' -> ("alpha", 0.3); 'modes=mean' -> ("modes", "mean")."""
+    if "=" not in text:
+        raise ValueError(f"--set {text!r}: expected NAME=VALUE, e.g. --set alpha=0.3")
+    name, value = text.split("=", 1)
+    try:
+        return name.strip(), int(value) if value.strip().lstrip("-").isdigit() else float(value)
+    except ValueError:
+        return name.strip(), value.strip()
 
 
 def _bench(args) -> int:
@@ -137,6 +165,8 @@ def parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=int)
     tr.add_argument("--length", type=int)
     tr.add_argument("--out", help="write the log as CSV")
+    tr.add_argument("--set", action="append", metavar="NAME=VALUE", help="change a parameter, e.g. alpha=0.3")
+    tr.add_argument("--vae", help="checkpoint to use (default: the shipped data/vae_compact.pt)")
     tr.set_defaults(fn=_trial)
     b = sub.add_parser("bench", help="benchmarks (ratios measured in one run)")
     b.add_argument("--quick", action="store_true", help="a run under a minute")

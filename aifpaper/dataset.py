@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from . import __version__
 from . import camera as C
+from .progress import bar
 from .world import Ball, SceneConfig, World
 
 BUILD = Path(os.environ.get("AIFPAPER_BUILD", Path(__file__).resolve().parent.parent / "build"))
@@ -52,9 +52,7 @@ class DatasetConfig:
 
     def __post_init__(self):
         if not (isinstance(self.n_frames, int | np.integer) and self.n_frames >= 1):
-            raise ValueError(
-                f"DatasetConfig.n_frames = {self.n_frames!r} is outside the valid range: integer >= 1"
-            )
+            raise ValueError(f"DatasetConfig.n_frames = {self.n_frames!r} is outside the valid range: integer >= 1")
         if len(self.balls) < 1 or len(set(self.balls)) != len(self.balls):
             raise ValueError(f"DatasetConfig.balls = {self.balls!r} must be one or more distinct names")
         for name in ("p_in_view", "p_overlap"):
@@ -62,13 +60,9 @@ class DatasetConfig:
             if not (math.isfinite(v) and 0.0 <= v <= 1.0):
                 raise ValueError(f"DatasetConfig.{name} = {v!r} is outside the valid range [0, 1]")
         if not (math.isfinite(self.depth_x) and self.depth_x > 0.6):
-            raise ValueError(
-                f"DatasetConfig.depth_x = {self.depth_x!r} is outside the valid range (0.6, inf)"
-            )
+            raise ValueError(f"DatasetConfig.depth_x = {self.depth_x!r} is outside the valid range (0.6, inf)")
         if not (math.isfinite(self.overlap_px) and self.overlap_px > 0):
-            raise ValueError(
-                f"DatasetConfig.overlap_px = {self.overlap_px!r} is outside the valid range (0, inf)"
-            )
+            raise ValueError(f"DatasetConfig.overlap_px = {self.overlap_px!r} is outside the valid range (0, inf)")
         for name in ("pitch_range_deg", "yaw_range_deg"):
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi) and -60 <= lo < hi <= 60):
@@ -99,9 +93,7 @@ class FrameSet:
         return len(self.images)
 
     def subset(self, idx) -> FrameSet:
-        return FrameSet(
-            self.images[idx], self.proj[idx], self.orient[idx], self.visible[idx], self.positions[idx]
-        )
+        return FrameSet(self.images[idx], self.proj[idx], self.orient[idx], self.visible[idx], self.positions[idx])
 
 
 def _backproject(u: float, v: float, pitch: float, yaw: float, x: float, cam: C.CameraConfig):
@@ -149,7 +141,7 @@ def collect(
         np.empty((N, K, 3), np.float32),
     )
     with World(scene, cam) as world:
-        for n in tqdm(range(N), desc="collect frames", disable=not progress, mininterval=1.0):
+        for n in bar(range(N), progress, desc="collect frames"):
             pitch, yaw = rng.uniform(*cfg.pitch_range_deg), rng.uniform(*cfg.yaw_range_deg)
             pos = np.empty((K, 3))
             for k in range(K):
@@ -184,9 +176,7 @@ def save_frames(frames: FrameSet, path: Path, cfg: DatasetConfig | None = None):
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
     os.close(fd)
     try:
-        np.savez_compressed(
-            tmp, meta=np.array(meta), **{k: getattr(frames, k) for k in FrameSet.__dataclass_fields__}
-        )
+        np.savez_compressed(tmp, meta=np.array(meta), **{k: getattr(frames, k) for k in FrameSet.__dataclass_fields__})
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

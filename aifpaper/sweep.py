@@ -21,11 +21,11 @@ from pathlib import Path
 
 import pandas as pd
 import torch
-from tqdm.auto import tqdm
 
 from . import __version__, journal, metrics
 from .agent import AgentParams, ModeSchedule
 from .profiles import ROOT
+from .progress import bar as progress_bar
 from .trial import TrialSpec, run_trials
 from .world import Timing
 
@@ -78,9 +78,7 @@ def model_hash(vae) -> str:
 
 
 def _key(spec: TrialSpec, mhash: str) -> str:
-    blob = json.dumps(
-        {"spec": spec.to_dict(), "vae": mhash, "version": __version__}, sort_keys=True, default=str
-    )
+    blob = json.dumps({"spec": spec.to_dict(), "vae": mhash, "version": __version__}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
@@ -163,11 +161,9 @@ def run_sweep(
             if cache:
                 _write_atomic(folder / f"{keys[i]}.json", json.dumps(row))
             if row["status"] != "ok":
-                journal.note(
-                    "diverged", trial=jobs[i][2].name, cell=jobs[i][0], seed=jobs[i][1], error=row["error"]
-                )
+                journal.note("diverged", trial=jobs[i][2].name, cell=jobs[i][0], seed=jobs[i][1], error=row["error"])
 
-    bar = tqdm(total=len(todo), desc=f"sweep {base.name}", disable=not progress or not todo)
+    bar = progress_bar(None, progress and bool(todo), total=len(todo), desc=f"sweep {base.name}")
     if executor is None:
         for batch in batches:
             done(batch, run_batch([jobs[i][2] for i in batch], vae, focus))
@@ -180,9 +176,7 @@ def run_sweep(
     bar.close()
     rows = []
     for (cell, seed, spec), k in zip(jobs, keys):
-        rows.append(
-            {**{n: _label(v) for n, v in cell.items()}, "seed": seed, "trial": spec.name, **results[k]}
-        )
+        rows.append({**{n: _label(v) for n, v in cell.items()}, "seed": seed, "trial": spec.name, **results[k]})
     return pd.DataFrame(rows)
 
 

@@ -58,9 +58,7 @@ class TrialSpec:
 
     def __post_init__(self):
         if not (isinstance(self.length, int | np.integer) and self.length >= 1):
-            raise ValueError(
-                f"TrialSpec.length = {self.length!r} is outside the valid range: integer >= 1 steps"
-            )
+            raise ValueError(f"TrialSpec.length = {self.length!r} is outside the valid range: integer >= 1 steps")
         if not isinstance(self.seed, int | np.integer) or isinstance(self.seed, bool):
             raise ValueError(f"TrialSpec.seed = {self.seed!r} must be an integer")
         K = len(self.scene.balls)
@@ -241,12 +239,19 @@ def run_trials(
     recs = [_Recorder(s) for s in specs]
     alive = np.ones(B, dtype=bool)
     pov_steps = set(int(p) for p in pov_steps)
+    dt = np.array([s.timing.sim_dt_per_step for s in specs])
+    lengths = np.array([s.length for s in specs])
+    prev = None
     try:
         for step in tqdm(range(1, T + 1), desc=f"{B} trial(s)", disable=not progress, mininterval=1.0):
             sensed = [w.sense() for w in worlds]
-            image = torch.from_numpy(np.stack([im for im, _ in sensed]))
-            s_p = torch.from_numpy(np.stack([p for _, p in sensed]))
-            truth = np.stack([w.sensed_projections() for w in worlds])
+            images = [im for im, _ in sensed]  # kept alive until the next step, so `is` is a safe test
+            if prev is None or any(im is not p for im, p in zip(images, prev)):  # restack after a refresh only
+                image = torch.from_numpy(np.stack(images))
+                s_p = torch.from_numpy(np.stack([p for _, p in sensed]))
+                truth = np.stack([w.sensed_projections() for w in worlds])
+                visible = np.stack([w.visible_sensed() for w in worlds])
+                prev = images
             s_n = torch.from_numpy(np.stack([s.needs(step, truth[b]) for b, s in enumerate(specs)]))
             if step == 1:
                 agent.reset(s_n, s_p, image)
@@ -257,21 +262,19 @@ def run_trials(
             a = agent.a.numpy()
             att, mm = agent.attended.numpy(), agent.mode_mean.numpy()
             row = np.concatenate(
-                [np.full((B, 1), step), np.array([[step * s.timing.sim_dt_per_step] for s in specs]),
-                 s_n.numpy(), est.reshape(B, -1), truth.reshape(B, -1),
-                 np.stack([w.visible_sensed() for w in worlds]), s_p.numpy(), mu_p, a, cmd, att[:, None]],
+                [np.full((B, 1), step), (step * dt)[:, None], s_n.numpy(), est.reshape(B, -1),
+                 truth.reshape(B, -1), visible, s_p.numpy(), mu_p, a, cmd, att[:, None]],
                 axis=1,
             )  # fmt: skip
-            for b, w in enumerate(worlds):
-                if not alive[b] or step > specs[b].length:
-                    continue
-                data[b, step - 1] = row[b]
-                mode[b, step - 1] = "mean" if mm[b] else "closest"
+            live = np.flatnonzero(alive & (step <= lengths))
+            data[live, step - 1] = row[live]
+            mode[live, step - 1] = np.where(mm[live], "mean", "closest")
+            for b in live:
                 recs[b].rows = step
                 if step in pov_steps:
                     recs[b].pov[step] = _pov(agent, b, image[b], K)
-                w.command(float(cmd[b, 0]), float(cmd[b, 1]))
-                w.step()
+                worlds[b].command(float(cmd[b, 0]), float(cmd[b, 1]))
+                worlds[b].step()
     finally:
         for w in worlds:
             w.close()

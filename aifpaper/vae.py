@@ -512,6 +512,9 @@ def _atomic_write(path: Path, write: Callable[[str], None]):
     os.close(fd)
     try:
         write(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files; give the usual permissions
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -553,6 +556,11 @@ def train(
     if frames_val is None:
         perm = torch.randperm(len(frames_train), generator=gen).numpy()
         n_val = int(round(cfg.val_fraction * len(frames_train)))
+        if n_val < 1:
+            raise ValueError(
+                f"train: val_fraction = {cfg.val_fraction} of {len(frames_train)} frames leaves no validation "
+                "frames; pass frames_val or a larger val_fraction"
+            )
         frames_val, frames_train = (
             frames_train.subset(np.sort(perm[:n_val])),
             frames_train.subset(np.sort(perm[n_val:])),

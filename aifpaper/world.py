@@ -83,24 +83,18 @@ class Ball:
             raise ValueError(f"Ball({self.name}).position = {self.position!r} must be (x, y, z)")
         if self.color is None:
             if self.name not in _COLORS:
-                raise ValueError(
-                    f"Ball({self.name}).color is needed: the name is not one of {sorted(_COLORS)}"
-                )
+                raise ValueError(f"Ball({self.name}).color is needed: the name is not one of {sorted(_COLORS)}")
             object.__setattr__(self, "color", _COLORS[self.name])
         col = _finite(f"Ball({self.name}).color", self.color)
         if len(col) != 3 or not all(0.0 <= c <= 1.0 for c in col):
             raise ValueError(f"Ball({self.name}).color = {self.color!r} must be three values in [0, 1]")
         object.__setattr__(self, "color", col)
         if not (math.isfinite(self.radius) and self.radius > 0):
-            raise ValueError(
-                f"Ball({self.name}).radius = {self.radius!r} is outside the valid range (0, inf)"
-            )
+            raise ValueError(f"Ball({self.name}).radius = {self.radius!r} is outside the valid range (0, inf)")
         if self.motion not in MOTIONS:
             raise ValueError(f"Ball({self.name}).motion = {self.motion!r}; valid: {MOTIONS}")
         if not (math.isfinite(self.bounce_y) and self.bounce_y > 0):
-            raise ValueError(
-                f"Ball({self.name}).bounce_y = {self.bounce_y!r} is outside the valid range (0, inf)"
-            )
+            raise ValueError(f"Ball({self.name}).bounce_y = {self.bounce_y!r} is outside the valid range (0, inf)")
 
 
 @dataclass(frozen=True)
@@ -130,9 +124,7 @@ class SceneConfig:
         if len(set(colors)) != len(colors):
             raise ValueError(f"SceneConfig.balls: two balls share a colour: {dict(zip(names, colors))}")
         if not 0.0 <= self.background <= 1.0:
-            raise ValueError(
-                f"SceneConfig.background = {self.background!r} is outside the valid range [0, 1]"
-            )
+            raise ValueError(f"SceneConfig.background = {self.background!r} is outside the valid range [0, 1]")
         for axis, (lo, hi) in (("walls_y", self.walls_y), ("walls_z", self.walls_z)):
             if not lo < hi:
                 raise ValueError(f"SceneConfig.{axis} = {(lo, hi)!r} must have lo < hi")
@@ -141,13 +133,9 @@ class SceneConfig:
             lo_z, hi_z = self.walls_z[0] + b.radius, self.walls_z[1] - b.radius
             y, z = b.position[1], b.position[2]
             if not lo_y <= y <= hi_y:
-                raise ValueError(
-                    f"Ball {b.name!r}: position y = {y} is outside the walls, valid [{lo_y}, {hi_y}]"
-                )
+                raise ValueError(f"Ball {b.name!r}: position y = {y} is outside the walls, valid [{lo_y}, {hi_y}]")
             if not lo_z <= z <= hi_z:
-                raise ValueError(
-                    f"Ball {b.name!r}: position z = {z} is outside the walls, valid [{lo_z}, {hi_z}]"
-                )
+                raise ValueError(f"Ball {b.name!r}: position z = {z} is outside the walls, valid [{lo_z}, {hi_z}]")
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -273,12 +261,14 @@ class World:
             vs = pb.createVisualShape(
                 pb.GEOM_SPHERE, radius=b.radius, rgbaColor=[*b.color, 1.0], physicsClientId=self._cid
             )
-            self._bodies.append(
-                pb.createMultiBody(0, -1, vs, basePosition=b.position, physicsClientId=self._cid)
-            )
+            self._bodies.append(pb.createMultiBody(0, -1, vs, basePosition=b.position, physicsClientId=self._cid))
         self._palette = np.full((len(self._bodies) + 1, 3), scene.background, dtype=np.float32)
         for i, b in enumerate(scene.balls):
             self._palette[i] = b.color  # segmentation id i -> colour; id -1 (background) -> last row
+        # the same colours as a channel-first lookup table indexed by pybullet's segmentation value + 1
+        self._lut = np.full((3, max(self._bodies) + 2), scene.background, dtype=np.float32)
+        for body, b in zip(self._bodies, scene.balls):
+            self._lut[:, body + 1] = b.color
         n, fa = 0.01, 100.0
         t = 1.0 / math.tan(cam.fov_rad / 2.0)
         # column-major OpenGL projection; the off-axis terms move TinyRenderer's samples onto pixel centres
@@ -333,9 +323,7 @@ class World:
     def command(self, pitch: float, yaw: float):
         """Set the controller's target orientation (pitch, yaw) in degrees; NaN/inf is an error."""
         if not (math.isfinite(pitch) and math.isfinite(yaw)):
-            raise ValueError(
-                f"orientation command (pitch, yaw) = ({pitch!r}, {yaw!r}) degrees must be finite"
-            )
+            raise ValueError(f"orientation command (pitch, yaw) = ({pitch!r}, {yaw!r}) degrees must be finite")
         self.ctrl.command(float(pitch), float(yaw))
 
     # -- time -------------------------------------------------------------------------------------------
@@ -393,11 +381,8 @@ class World:
             lightSpecularCoeff=0.0,
             physicsClientId=self._cid,
         )
-        seg = np.asarray(seg, dtype=np.int64).reshape(self.cam.height, self.cam.width)
-        idx = np.full_like(seg, len(self._bodies))
-        for i, body in enumerate(self._bodies):
-            idx[seg == body] = i
-        return np.ascontiguousarray(self._palette[idx].transpose(2, 0, 1))
+        seg = np.asarray(seg).reshape(self.cam.height, self.cam.width)  # body id, -1 for the background
+        return np.take(self._lut, seg + 1, axis=1)  # (3, H, W) float32, C-contiguous
 
     def projections(self) -> np.ndarray:
         """True pixel coordinates (K, 2) of the ball centres, (u right, v down), clipped (ruling 2)."""
@@ -414,8 +399,10 @@ class World:
     def _refresh_sensors(self):
         self._image = self.render()
         self._prop = self.proprioception()
-        self._uv = self.projections()
-        self._vis = self.visible()
+        uv, in_front = C.project_unclipped(self.pos, *self.orientation(), self.cam)  # once for both (as
+        self._uv = C.clip(uv, self.cam)  # projections() and visible(), from one projection)
+        inside = (uv[..., 0] >= 0) & (uv[..., 0] < self.cam.width) & (uv[..., 1] >= 0) & (uv[..., 1] < self.cam.height)
+        self._vis = in_front & inside
 
     def sense(self) -> tuple[np.ndarray, np.ndarray]:
         """(image (3, H, W) float32, proprioception (2,) degrees) as last refreshed (every sensor period)."""

@@ -144,6 +144,33 @@ def test_resnet_shapes():
     assert vae.decode(mu).shape == (2, 3, 32, 32)
 
 
+def test_keypoint_encoder_adds_soft_argmax_keypoints():
+    vae = V.VAE(tiny_cfg(keypoint_head=True))
+    enc = vae.encoder
+    nn.init.zeros_(enc.head[-1].weight)  # a silent head: mu = [keypoints, 0, 0], logvar = 0
+    nn.init.zeros_(enc.head[-1].bias)
+    x = torch.rand(2, 3, 32, 32)
+    with torch.no_grad():
+        enc.heat.weight.zero_()
+        enc.heat.bias.zero_()
+        mu, logvar = vae.encode(x)  # uniform heat: the mean of the cell centres, the image centre
+        assert torch.allclose(mu[:, :4], torch.zeros(2, 4), atol=1e-6)
+        assert torch.equal(mu[:, 4:], torch.zeros(2, 2)) and torch.equal(logvar, torch.zeros(2, 6))
+        # peaked heat: object 0 at cell (row 3, column 10), object 1 at (row 12, column 5); centres 2i + 1 px
+        h = torch.zeros(2, 4, 16, 16)
+        h[:, 0, 3, 10] = h[:, 1, 12, 5] = 100.0
+        enc.trunk = FixedEncoder(h)
+        enc.heat.weight[0, 0] = enc.heat.weight[1, 1] = 1.0
+        mu, _ = vae.encode(x)
+    want = torch.tensor([21.0, 7.0, 11.0, 25.0]) / 16 - 1
+    assert torch.allclose(mu[:, :4], want.expand(2, -1), atol=1e-6)
+
+
+def test_train_needs_validation_frames(small_frames):
+    with pytest.raises(ValueError, match="val_fraction = 0"):
+        V.train(tiny_cfg(val_fraction=0.0, epochs=1), small_frames, progress=False)
+
+
 @pytest.mark.parametrize(
     "field, value",
     [

@@ -107,7 +107,7 @@ def _trial(args) -> int:
     from . import metrics
     from .sweep import apply
     from .trial import presets, run_trials
-    from .vae import load_vae
+    from .vae import load_focus, load_vae
 
     spec = presets[args.preset]
     cell = dict(_assignment(a) for a in args.set or [])

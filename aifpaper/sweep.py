@@ -51,14 +51,19 @@ def expand(grid: Mapping[str, Sequence] | Sequence[Mapping]) -> list[dict]:
     if not cells:
         raise ValueError("run_sweep: the grid is empty")
     for c in cells:
-        bad = [n for n in c if n not in VALID]
-        if bad:
-            raise ValueError(f"run_sweep: unknown parameter(s) {bad}; valid names: {', '.join(VALID)}")
+        _check_names(c)
     return cells
+
+
+def _check_names(cell: Mapping):
+    bad = [n for n in cell if n not in VALID]
+    if bad:
+        raise ValueError(f"unknown parameter(s) {bad}; valid names: {', '.join(VALID)}")
 
 
 def apply(base: TrialSpec, cell: Mapping, seed: int) -> TrialSpec:
     """The spec of one cell and seed (validated: a value out of range raises ValueError here)."""
+    _check_names(cell)
     p = {k: v for k, v in cell.items() if k in PARAM_FIELDS}
     t = {k: v for k, v in cell.items() if k in TIMING_FIELDS}
     s = {k: v for k, v in cell.items() if k in SPEC_FIELDS}

@@ -1,0 +1,99 @@
+"""Validated inputs: every config dataclass rejects bad values with a ValueError naming the field, the value
+and the valid range, and accepts every valid one (property tests); the CLI turns them into one line + exit 2."""
+
+import dataclasses
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from aifpaper import cli
+from aifpaper.agent import AgentParams, Attention, ModeSchedule
+from aifpaper.camera import CameraConfig
+from aifpaper.dataset import DatasetConfig
+from aifpaper.trial import presets
+from aifpaper.vae import VAEConfig
+from aifpaper.world import Ball, SceneConfig, Timing
+
+finite = st.floats(allow_nan=False, allow_infinity=False, width=32)
+bad_float = st.sampled_from([math.nan, math.inf, -math.inf])
+
+# field -> (strategy of valid values, strategy of invalid values)
+AGENT = {
+    "alpha": (st.floats(0, 1), st.floats(1.0001, 1e6) | st.floats(-1e6, -1e-4) | bad_float),
+    "beta": (st.floats(1e-6, 1e3), st.floats(-1e3, 0) | bad_float),
+    "pi_vis": (st.floats(0, 1e3), st.floats(-1e3, -1e-9) | bad_float),
+    "pi_prop": (st.floats(0, 1e3), st.floats(-1e3, -1e-9) | bad_float),
+    "k": (st.floats(1e-6, 10), st.floats(-10, 0) | bad_float),
+    "dt": (st.floats(1e-4, 10), st.floats(-10, 0) | bad_float),
+    "a_max": (st.floats(1e-3, 100), st.floats(-100, 0) | bad_float),
+    "noise_var": (st.floats(0, 1), st.floats(-1, -1e-9) | bad_float),
+}
+CAMERA = {
+    "fov_rad": (st.floats(0.01, 3.1), st.floats(3.1416, 100) | st.floats(-10, 0) | bad_float),
+    "width": (st.integers(8, 256), st.integers(-5, 7)),
+    "height": (st.integers(8, 256), st.integers(-5, 7)),
+}
+TIMING = {
+    "sim_dt_per_step": (st.floats(1e-4, 1), st.floats(-1, 0) | bad_float),
+    "sensor_period_steps": (st.integers(1, 10), st.integers(-3, 0)),
+    "controller_speed": (st.floats(1e-3, 10), st.floats(-1, 0) | bad_float),
+}
+VAE = {
+    "prior_var_coord": (st.floats(1e-4, 10), st.floats(-1, 0) | bad_float),
+    "kl_weight": (st.floats(0, 10), st.floats(-10, -1e-6) | bad_float),
+    "lr": (st.floats(1e-4, 1), st.floats(-1, 0) | bad_float),  # lr_min defaults to 1e-5
+    "epochs": (st.integers(1, 500), st.integers(-5, 0)),
+    "batch_size": (st.integers(1, 4096), st.integers(-5, 0)),
+}
+DATASET = {
+    "n_frames": (st.integers(1, 10**6), st.integers(-5, 0)),
+    "p_in_view": (st.floats(0, 1), st.floats(1.001, 5) | st.floats(-5, -0.001) | bad_float),
+}
+CASES = [(AgentParams, AGENT), (CameraConfig, CAMERA), (Timing, TIMING), (VAEConfig, VAE), (DatasetConfig, DATASET)]
+FIELDS = [(cls, name, ok, bad) for cls, table in CASES for name, (ok, bad) in table.items()]
+
+
+@pytest.mark.parametrize("cls, name, ok, bad", FIELDS, ids=[f"{c.__name__}.{n}" for c, n, _, _ in FIELDS])
+@settings(max_examples=25, deadline=None)
+@given(data=st.data())
+def test_field_validation(cls, name, ok, bad, data):
+    cls(**{name: data.draw(ok)})  # valid: constructs
+    value = data.draw(bad)
+    with pytest.raises(ValueError) as err:
+        cls(**{name: value})
+    assert name in str(err.value), f"the message must name the field: {err.value}"
+
+
+@settings(max_examples=30, deadline=None)
+@given(y=st.floats(-10, 10), z=st.floats(-10, 10), r=st.floats(-1, 2))
+def test_scene_validation(y, z, r):
+    inside = r > 0 and -4.75 + r <= y <= 4.75 - r and -3.75 + r <= z <= 5.75 - r
+    if inside:
+        SceneConfig((Ball("red", (4, y, z), radius=r),))
+    else:
+        with pytest.raises(ValueError, match="radius|walls"):
+            SceneConfig((Ball("red", (4, y, z), radius=r),))
+
+
+def test_schedule_and_trial_validation():
+    for bad in (lambda: ModeSchedule.ratio(0), lambda: ModeSchedule.toggle(-1), lambda: ModeSchedule.fixed("avg"),
+                lambda: Attention.timer(0), lambda: dataclasses.replace(presets["focus_moving"], length=-3)):  # fmt: skip
+        with pytest.raises(ValueError):
+            bad()
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [(["trial", "focus_statik_visible_red"], ["unknown preset", "focus_static_visible_red"]),
+     (["trial", "focus_moving", "--set", "alpha=1.5"], ["alpha", "1.5", "[0.0, 1.0]"]),
+     (["trial", "focus_moving", "--set", "alpah=0.5"], ["unknown parameter", "alpha"]),
+     (["trial", "focus_moving", "--vae", "/nonexistent/vae.pt"], ["/nonexistent/vae.pt", "missing"])],
+)  # fmt: skip
+def test_cli_errors_are_one_line(argv, words, capsys):
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("aifpaper: error:") and "\n" not in err and "Traceback" not in err
+    for w in words:
+        assert w in err

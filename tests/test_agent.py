@@ -155,9 +155,7 @@ def test_two_steps_equal_hand_reference_for_a_batch_of_configurations():
         cmd = agent.step(torch.tensor(s_n), torch.tensor(s_p), torch.tensor(img)).numpy()
         for b, (p, _, _, means, js) in enumerate(REF_CASES):
             mu_old = states[b][0]
-            states[b], cmd_ref = ref_step(
-                states[b], s_n[b], s_p[b], img[b], p, means[t], js[t], focus, Wd, bd
-            )
+            states[b], cmd_ref = ref_step(states[b], s_n[b], s_p[b], img[b], p, means[t], js[t], focus, Wd, bd)
             mu, mu1, a = states[b]
             np.testing.assert_allclose(agent.mu[b, 0].numpy(), mu, rtol=1e-5, atol=1e-5)
             np.testing.assert_allclose(agent.mu[b, 1].numpy(), mu1, rtol=1e-5, atol=1e-5)
@@ -372,10 +370,7 @@ def test_attention_timer_shifts_at_step_equal_to_period():
     assert got[:, 1].tolist() == [1, 1, 0, 0, 0, 1, 1, 1, 0, 0]  # steps 3, 6, 9
     assert got[:, 2].tolist() == [1] * 10  # argmax of the needs belief
     assert Attention.timer(100).timer_index(99, 2) == 0 and Attention.timer(100).timer_index(100, 2) == 1
-    assert (
-        Attention.timer(2, first=2).timer_index(1, 3) == 2
-        and Attention.timer(2, first=2).timer_index(2, 3) == 0
-    )
+    assert Attention.timer(2, first=2).timer_index(1, 3) == 2 and Attention.timer(2, first=2).timer_index(2, 3) == 0
 
 
 def test_needs_attention_follows_the_belief_not_the_sensor():

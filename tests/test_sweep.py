@@ -14,9 +14,7 @@ BASE = dataclasses.replace(presets["precision_baseline"], length=30)
 
 def test_expand_grid():
     cells = sweep.expand({"alpha": [0.1, 0.2], "k": [0.05, 0.06, 0.07]})
-    assert (
-        len(cells) == 6 and cells[0] == {"alpha": 0.1, "k": 0.05} and cells[-1] == {"alpha": 0.2, "k": 0.07}
-    )
+    assert len(cells) == 6 and cells[0] == {"alpha": 0.1, "k": 0.05} and cells[-1] == {"alpha": 0.2, "k": 0.07}
     assert sweep.expand([{"beta": 1.0}, {"pi_vis": 1e-3}]) == [{"beta": 1.0}, {"pi_vis": 1e-3}]
 
 

@@ -88,9 +88,7 @@ def test_same_seed_identical_logs(tiny_vae, tiny_focus):
 
 
 def test_divergence_raises_or_marks(tiny_vae, tiny_focus):
-    bad = dataclasses.replace(
-        presets["precision_baseline"], length=60, params=AgentParams(pi_vis=1e30, alpha=0.0)
-    )
+    bad = dataclasses.replace(presets["precision_baseline"], length=60, params=AgentParams(pi_vis=1e30, alpha=0.0))
     good = dataclasses.replace(presets["precision_baseline"], length=60)
     with pytest.raises(DivergenceError, match="step"):
         run_trials([bad], tiny_vae, tiny_focus, progress=False)

@@ -96,9 +96,7 @@ def test_triangle_motion_reverses_at_bounce():
             w.step()
             ys.append(w.pos[:, 1].copy())
         ys = np.array(ys)
-        assert ys[:, 0].max() == pytest.approx(1.5, abs=0.02) and ys[:, 0].min() == pytest.approx(
-            -1.5, abs=0.02
-        )
+        assert ys[:, 0].max() == pytest.approx(1.5, abs=0.02) and ys[:, 0].min() == pytest.approx(-1.5, abs=0.02)
         np.testing.assert_allclose(ys[:, 0], -ys[:, 1], atol=1e-12)  # antiphase
         # first reversal after 1.5 / 0.2 = 7.5 s = 75 steps
         assert int(np.argmax(ys[:150, 0])) in (73, 74, 75)

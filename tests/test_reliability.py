@@ -1,0 +1,106 @@
+"""Reliability and reproducibility (issue 7), one section per point. Validated inputs: test_validation.py;
+notebook hygiene: test_notebooks.py; checkpoint checks: test_vae.py."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from aifpaper import dataset, journal, sweep
+from aifpaper.agent import AgentParams, DivergenceError
+from aifpaper.cli import stderr_outputs
+from aifpaper.trial import presets, run_trials
+
+BASE = dataclasses.replace(presets["precision_baseline"], length=40)
+
+
+# -- determinism ----------------------------------------------------------------------------------------------
+def test_trial_twice_bit_identical(tiny_vae, tiny_focus):
+    specs = [dataclasses.replace(presets["shift_moving"], length=50, seed=s) for s in (0, 1)]
+    a = run_trials(specs, tiny_vae, tiny_focus, progress=False)
+    b = run_trials(specs, tiny_vae, tiny_focus, progress=False)
+    for x, y in zip(a, b):
+        pd.testing.assert_frame_equal(x, y, check_exact=True)
+
+
+def test_sweep_twice_bit_identical(tiny_vae, tiny_focus):
+    run = lambda: sweep.run_sweep(BASE, {"k": [0.04, 0.08]}, [0, 1], vae=tiny_vae, focus=tiny_focus, cache=False,
+                                  progress=False)  # fmt: skip
+    pd.testing.assert_frame_equal(run(), run(), check_exact=True)
+
+
+def test_collection_deterministic_by_seed():
+    cfg = dataset.DatasetConfig(n_frames=30, seed=3)
+    a, b = (dataset.collect(cfg, cache=False, progress=False) for _ in range(2))
+    c = dataset.collect(dataclasses.replace(cfg, seed=4), cache=False, progress=False)
+    assert np.array_equal(a.images, b.images) and np.array_equal(a.proj, b.proj)
+    assert not np.array_equal(a.images, c.images)
+
+
+def test_collection_cache_is_hit(tmp_path, monkeypatch):
+    monkeypatch.setattr(dataset, "BUILD", tmp_path)
+    cfg = dataset.DatasetConfig(n_frames=20, seed=9)
+    first = dataset.collect(cfg, progress=False)
+    monkeypatch.setattr(dataset, "World", None)  # a second call must not render
+    second = dataset.collect(cfg, progress=False)
+    assert np.array_equal(first.images, second.images)
+
+
+# -- divergence and failure -----------------------------------------------------------------------------------
+def test_divergence_names_step_quantity_and_params(tiny_vae, tiny_focus):
+    bad = dataclasses.replace(BASE, params=AgentParams(pi_vis=1e30, alpha=0.0))
+    with pytest.raises(DivergenceError) as err:
+        run_trials([bad], tiny_vae, tiny_focus, progress=False)
+    msg = str(err.value)
+    assert "step" in msg and ("mu" in msg or "prediction" in msg or " a " in msg) and "pi_vis=1e+30" in msg
+
+
+def test_diverged_cell_is_journaled(tiny_vae, tiny_focus, tmp_path, monkeypatch):
+    monkeypatch.setenv("AIFPAPER_JOURNAL", str(tmp_path / "j.jsonl"))
+    df = sweep.run_sweep(BASE, [{"pi_vis": 1e30, "alpha": 0.0}, {"alpha": 0.5}], [0], vae=tiny_vae, focus=tiny_focus,
+                         cache=False, progress=False)  # fmt: skip
+    assert df["status"].tolist() == ["diverged", "ok"]
+    events = journal.read(str(tmp_path / "j.jsonl"))
+    assert len(events) == 1 and events[0]["kind"] == "diverged" and "step" in events[0]["error"]
+
+
+# -- safe artefacts -------------------------------------------------------------------------------------------
+def test_interrupted_dataset_write_leaves_nothing(tmp_path, monkeypatch):
+    frames = dataset.collect(dataset.DatasetConfig(n_frames=5, seed=1), cache=False, progress=False)
+    target = tmp_path / "frames.npz"
+
+    def dies(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(np, "savez_compressed", dies)
+    with pytest.raises(KeyboardInterrupt):
+        dataset.save_frames(frames, target)
+    assert list(tmp_path.iterdir()) == []  # no target, no temporary file
+
+
+def test_corrupted_dataset_cache_names_file_and_fix(tmp_path):
+    bad = tmp_path / "frames-x.npz"
+    bad.write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(ValueError) as err:
+        dataset.load_frames(bad)
+    assert str(bad) in str(err.value) and "aifpaper collect" in str(err.value)
+
+
+def test_sweep_cache_keyed_by_model(tiny_vae, tiny_focus, tmp_path):
+    sweep.run_sweep(BASE, {"k": [0.05]}, [0], vae=tiny_vae, focus=tiny_focus, cache_dir=tmp_path, progress=False)
+    other = type(tiny_vae)(tiny_vae.config)  # same architecture, other weights
+    sweep.run_sweep(BASE, {"k": [0.05]}, [0], vae=other.eval(), focus=tiny_focus, cache_dir=tmp_path, progress=False)
+    assert len(list(tmp_path.glob("*.json"))) == 2
+    for f in tmp_path.glob("*.json"):
+        json.loads(f.read_text())
+
+
+# -- notebook hygiene: the stderr check of executed notebooks ------------------------------------------------
+def test_stderr_outputs_found(tmp_path):
+    nb = {"cells": [{"cell_type": "code", "outputs": [{"output_type": "stream", "name": "stderr", "text": ["w"]},
+                                                      {"output_type": "stream", "name": "stdout", "text": ["ok"]}]},
+                    {"cell_type": "markdown", "source": "x"}]}  # fmt: skip
+    (tmp_path / "a.ipynb").write_text(json.dumps(nb))
+    assert stderr_outputs(tmp_path / "a.ipynb") == ["w"]

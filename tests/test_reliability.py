@@ -26,8 +26,10 @@ def test_trial_twice_bit_identical(tiny_vae, tiny_focus):
 
 
 def test_sweep_twice_bit_identical(tiny_vae, tiny_focus):
-    run = lambda: sweep.run_sweep(BASE, {"k": [0.04, 0.08]}, [0, 1], vae=tiny_vae, focus=tiny_focus, cache=False,
-                                  progress=False)  # fmt: skip
+    def run():
+        return sweep.run_sweep(BASE, {"k": [0.04, 0.08]}, [0, 1], vae=tiny_vae, focus=tiny_focus, cache=False,
+                               progress=False)  # fmt: skip
+
     pd.testing.assert_frame_equal(run(), run(), check_exact=True)
 
 

@@ -78,10 +78,12 @@ def test_scene_validation(y, z, r):
 
 
 def test_schedule_and_trial_validation():
-    for bad in (lambda: ModeSchedule.ratio(0), lambda: ModeSchedule.toggle(-1), lambda: ModeSchedule.fixed("avg"),
-                lambda: Attention.timer(0), lambda: dataclasses.replace(presets["focus_moving"], length=-3)):  # fmt: skip
+    cases = [(ModeSchedule.ratio, 0), (ModeSchedule.toggle, -1), (ModeSchedule.fixed, "avg"), (Attention.timer, 0)]
+    for make, value in cases:
         with pytest.raises(ValueError):
-            bad()
+            make(value)
+    with pytest.raises(ValueError, match="length"):
+        dataclasses.replace(presets["focus_moving"], length=-3)
 
 
 @pytest.mark.parametrize(

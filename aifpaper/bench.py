@@ -68,13 +68,15 @@ class _Cfg:
         self.agent_steps = 3 if tiny else 20 if quick else 60  # steps per timing of one batch
         self.seq_agents = 4 if tiny else 16 if q else 64  # distinct agents of the one-at-a-time baseline
         self.resnet_steps = 1 if tiny else 3 if quick else 10
-        self.trial_length = 4 if tiny else 20 if quick else 100
-        self.trial_batches = (1, 8) if tiny else BATCHES
+        lengths = {1: 4, 8: 4} if tiny else {1: 100, 8: 50, 64: 20, 256: 10} if quick else {1: 300, 8: 200}
+        self.trial_lengths = lengths if q else lengths | {64: 200, 256: 100}  # steps per trial, per batch size
+        self.trial_repeats = 1 if tiny else 2 if quick else 3
         self.renders = 20 if tiny else 200 if quick else 1000
         self.collect_frames = 20 if tiny else 200 if quick else 1000
-        self.train_batch = 8 if tiny else 64
-        self.train_steps = 1 if tiny else 2 if quick else 5
-        self.vjp_batch = 64 if tiny else 1024
+        # per architecture: (batch, optimizer steps per timing, warm-up calls, repeats)
+        self.train = {"compact": (8, 1, 0, 1) if tiny else (64, 1, 1, 2) if quick else (64, 3, 1, 5),
+                      "resnet": (4, 1, 0, 1) if tiny else (16, 1, 0, 1) if quick else (64, 1, 1, 3)}  # fmt: skip
+        self.vjp_batches = (64,) if tiny else (256, 1024)  # the first is reported: the agent's largest batch
 
 
 # -- models ------------------------------------------------------------------------------------------------
@@ -180,7 +182,7 @@ def collect_fps(n: int, repeats: int) -> float:
     return n / _median_time(lambda: collect(cfg, cache=False, progress=False), repeats, warmup=0)
 
 
-def train_rate(arch: str, batch: int, steps: int, repeats: int) -> float:
+def train_rate(arch: str, batch: int, steps: int, warmup: int, repeats: int) -> float:
     """Training images per second: AdamW steps of the thesis loss on random frames (all torch threads)."""
     torch.manual_seed(0)
     cfg = V.VAEConfig(arch=arch)
@@ -196,7 +198,7 @@ def train_rate(arch: str, batch: int, steps: int, repeats: int) -> float:
             V.loss(vae, x, prior)["total"].backward()
             opt.step()
 
-    return batch * steps / _median_time(run, repeats)
+    return batch * steps / _median_time(run, repeats, warmup=warmup)
 
 
 def decoder_flops(decoder: nn.Module, z: torch.Tensor) -> int:
@@ -257,14 +259,17 @@ def _table(res: dict) -> str:
         r, s = res["agent_steps_per_s"][str(B)], res["batched_speedup"][str(B)]
         rows.append((f"agent B={B} (compact)", f"{r:,.0f} agent-steps/s = {s:,.1f}x one at a time"))
     for B, r in res["trial_steps_per_s"].items():
-        rows.append((f"run_trials B={B}", f"{r:,.0f} agent-steps/s (worlds, agent, logs)"))
+        L = res["trial_length"][B]
+        rows.append((f"run_trials B={B}, {L} steps", f"{r:,.0f} agent-steps/s (whole call: worlds, agent, logs)"))
     rows.append(("render", f"{res['render_fps']:,.0f} frames/s"))
     rows.append(("collect", f"{res['collect_fps']:,.0f} frames/s"))
     for arch in ARCHS:
-        rows.append((f"train ({arch}, batch {res['train_batch']})", f"{res['train_images_per_s'][arch]:,.0f} images/s"))
-    v, frac = res["vjp"], 100 * res["vjp_fraction_of_peak"]
-    detail = f"{v['gflop']:.3f} GFLOP in {1e3 * v['seconds']:.1f} ms"
-    rows.append((f"decoder fwd+VJP B={v['batch']}", f"{v['gflops']:,.1f} GFLOP/s = {frac:.0f}% of peak ({detail})"))
+        label = f"train ({arch}, batch {res['train_batch'][arch]}, {res['train_threads']} threads)"
+        rows.append((label, f"{res['train_images_per_s'][arch]:,.1f} images/s"))
+    for v in res["vjp_by_batch"].values():
+        detail = f"{v['gflop']:.3f} GFLOP in {1e3 * v['seconds']:.1f} ms"
+        frac = 100 * v["fraction_of_peak"]
+        rows.append((f"decoder fwd+VJP B={v['batch']}", f"{v['gflops']:,.1f} GFLOP/s = {frac:.0f}% of peak ({detail})"))
     if "reproduce_default_s" in res:
         rows.append(("reproduce --profile default", f"{res['reproduce_default_s']['total']:,.0f} s"))
     w = max(len(a) for a, _ in rows)
@@ -297,37 +302,35 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
         res["agent_b1_vs_20hz"] = {a: r / ORIGINAL_HZ for a, r in b1.items()}
 
         rates, speedup = {}, {}
-        for B in BATCHES:
+        for B in BATCHES:  # B = 1 is the baseline itself: speedup 1 by definition
             steps = max(cfg.agent_steps // max(1, B // 16), 3)
             rates[str(B)] = b1["compact"] if B == 1 else agent_rate(c_vae, c_focus, B, steps, cfg.repeats)
-            n_seq = min(B, cfg.seq_agents)
+            if B == 1:
+                speedup[str(B)] = 1.0
+                continue
+            n_seq = min(B, cfg.seq_agents)  # distinct single agents stepped in turn (capped: same per-step cost)
             seq = sequential_rate(c_vae, c_focus, n_seq, max(n_seq, 2 * cfg.agent_steps), cfg.repeats)
             speedup[str(B)] = rates[str(B)] / seq
         res["agent_steps_per_s"], res["batched_speedup"] = rates, speedup
 
+        res["trial_length"] = {str(B): L for B, L in cfg.trial_lengths.items()}
         res["trial_steps_per_s"] = {
-            str(B): trial_rate(
-                c_vae,
-                c_focus,
-                B,
-                cfg.trial_length if B < 64 else max(4, cfg.trial_length // 2),
-                max(1, cfg.repeats // 2),
-            )  # fmt: skip
-            for B in cfg.trial_batches
+            str(B): trial_rate(c_vae, c_focus, B, L, cfg.trial_repeats) for B, L in cfg.trial_lengths.items()
         }
         res["render_fps"] = render_fps(cfg.renders, cfg.repeats)
         res["collect_fps"] = collect_fps(cfg.collect_frames, max(1, cfg.repeats // 2))
 
-        v = vjp_rate(c_vae, cfg.vjp_batch, cfg.repeats)
-        res["vjp"] = v | {"batch": cfg.vjp_batch, "what": "compact decoder, forward + backward to the input"}
-        res["vjp_fraction_of_peak"] = v["gflops"] / res["matmul_peak_gflops"]
+        vjps = [vjp_rate(c_vae, B, cfg.repeats) | {"batch": B} for B in cfg.vjp_batches]
+        for v in vjps:
+            v["fraction_of_peak"] = v["gflops"] / res["matmul_peak_gflops"]
+        res["vjp"] = vjps[0] | {"what": "compact decoder, forward + backward to the input (Agent.decoder_vjp)"}
+        res["vjp_by_batch"] = {str(v["batch"]): v for v in vjps}
+        res["vjp_fraction_of_peak"] = vjps[0]["fraction_of_peak"]
 
         torch.set_num_threads(threads_before)  # training may use every core
-        res["train_batch"] = cfg.train_batch
+        res["train_batch"] = {a: cfg.train[a][0] for a in ARCHS}
         res["train_threads"] = torch.get_num_threads()
-        res["train_images_per_s"] = {
-            a: train_rate(a, cfg.train_batch, cfg.train_steps, max(2, cfg.repeats // 2)) for a in ARCHS
-        }
+        res["train_images_per_s"] = {a: train_rate(a, *cfg.train[a]) for a in ARCHS}
     finally:
         torch.set_num_threads(threads_before)
     res["bench_s"] = time.perf_counter() - t_start

@@ -24,6 +24,9 @@ def specs_for(name: str, profile: Profile, n_seeds: int | None = None, **changes
     spec = presets[name]
     n = profile.seeds if n_seeds is None else n_seeds
     length = changes.pop("length", profile.length(spec.length))
+    if spec.attention.kind == "timer" and "attention" not in changes:  # shortened trials keep their phases
+        period = max(5, round(spec.attention.period * length / spec.length))
+        changes["attention"] = dataclasses.replace(spec.attention, period=period)
     return [dataclasses.replace(spec, seed=s, length=length, **changes) for s in range(n)]
 
 

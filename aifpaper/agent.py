@@ -9,7 +9,7 @@ Object i owns the coordinate latents 2i, 2i + 1 = (u, v) in units px / (W/2) - 1
 red ball, 1 the blue one. K comes from the VAE (`vae.config.n_objects`); nothing assumes two balls.
 
 `Agent.step` is thesis-model.md section 2.2 steps 1-9 and 11, in that order, for all B agents at once: one
-decoder call and one vector-Jacobian product (`vae.decoder_vjp`) serve the whole batch, per-agent parameters,
+decoder call and one vector-Jacobian product (`Agent.decoder_vjp`) serve the whole batch, per-agent parameters,
 modes and attention are (B,) tensors, and every batch row is independent of the others.
 """
 
@@ -378,7 +378,7 @@ class Agent:
         h_n = p_n[:, None].expand(n, K, K)  # Eq. 3.12
         h_p = p_p[:, None] + torch.stack([pitch, yaw], -1)  # Eq. 3.13
         d2 = ((z[:, None, None] - self._focus_pad) ** 2).sum(-1)  # (B, K, N_max) squared distances
-        closest = self._focus_pad[torch.arange(K, device=z.device), d2.argmin(2)]  # (B, K, L)
+        closest = self._focus_pad[torch.arange(K, device=z.device), d2.argmin(2)]  # (B, K, L), Eq. 3.15
         h_v = torch.where(mean_mode[:, None, None], self.focus_mean, closest)  # Eq. 3.14 / Eq. 3.15
         h = torch.cat([h_n, h_p, h_v], -1)
 

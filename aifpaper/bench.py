@@ -17,7 +17,8 @@ The agent's VJP is one forward pass and one backward pass to the input only (no 
 formed), and the backward-to-input of each of these layers costs as many FLOPs as its forward pass, so the
 forward + VJP counts 2x the forward FLOPs (not the 3x of a training step, which also forms the weight
 gradients). Elementwise work (bias, ReLU, upsampling, the error image) is not counted. The peak is a
-float32 (n x n) @ (n x n) matmul on one thread, 2 n^3 FLOPs, timed in the same run.
+float32 (n x n) @ (n x n) matmul on one thread, 2 n^3 FLOPs, timed in alternation with the VJP (the
+`matmul_peak_gflops` key is a separate, earlier measurement of the same product).
 """
 
 from __future__ import annotations
@@ -75,7 +76,7 @@ class _Cfg:
         self.collect_frames = 20 if tiny else 200 if quick else 1000
         # per architecture: (batch, optimizer steps per timing, warm-up calls, repeats)
         self.train = {"compact": (8, 1, 0, 1) if tiny else (64, 1, 1, 2) if quick else (64, 3, 1, 5),
-                      "resnet": (4, 1, 0, 1) if tiny else (16, 1, 0, 1) if quick else (64, 1, 1, 3)}  # fmt: skip
+                      "resnet": (4, 1, 0, 1) if tiny else (8, 1, 0, 1) if quick else (64, 1, 1, 3)}  # fmt: skip
         self.vjp_batches = (64,) if tiny else (256, 1024)  # the first is reported: the agent's largest batch
 
 
@@ -228,16 +229,28 @@ def decoder_flops(decoder: nn.Module, z: torch.Tensor) -> int:
     return total
 
 
-def vjp_rate(vae: V.VAE, batch: int, repeats: int) -> dict:
-    """The agent's batched decoder forward + VJP at `batch`: seconds, counted GFLOP and GFLOP/s."""
+def vjp_rate(vae: V.VAE, batch: int, repeats: int, matmul_n: int) -> dict:
+    """The agent's batched decoder forward + VJP at `batch` (seconds, counted GFLOP, GFLOP/s) and its fraction
+    of the matmul peak, the two timed in alternation so that a load change on a shared machine hits both."""
     from .agent import Agent
 
     agent = Agent(vae, _focus(vae, 8), seeds=[0])
     s_n, s_p, image = _inputs(batch, vae.config.n_objects)
     z = torch.randn(batch, vae.latent_dim, generator=torch.Generator().manual_seed(0))
     flops = 2 * decoder_flops(vae.decoder, z)
-    sec = _median_time(lambda: agent.decoder_vjp(z, image), repeats)
-    return {"seconds": sec, "gflop": flops / 1e9, "gflops": flops / sec / 1e9}
+    secs, peaks = [], []
+    for _ in range(repeats):
+        secs.append(_median_time(lambda: agent.decoder_vjp(z, image), 1))
+        peaks.append(matmul_peak_gflops(matmul_n, 1))
+    sec, peak = statistics.median(secs), statistics.median(peaks)
+    gflops = flops / sec / 1e9
+    return {
+        "seconds": sec,
+        "gflop": flops / 1e9,
+        "gflops": gflops,
+        "peak_gflops": peak,
+        "fraction_of_peak": gflops / peak,
+    }
 
 
 def reproduce_default() -> dict:
@@ -268,8 +281,10 @@ def _table(res: dict) -> str:
         rows.append((label, f"{res['train_images_per_s'][arch]:,.1f} images/s"))
     for v in res["vjp_by_batch"].values():
         detail = f"{v['gflop']:.3f} GFLOP in {1e3 * v['seconds']:.1f} ms"
-        frac = 100 * v["fraction_of_peak"]
-        rows.append((f"decoder fwd+VJP B={v['batch']}", f"{v['gflops']:,.1f} GFLOP/s = {frac:.0f}% of peak ({detail})"))
+        frac, peak = 100 * v["fraction_of_peak"], v["peak_gflops"]
+        rows.append(
+            (f"decoder fwd+VJP B={v['batch']}", f"{v['gflops']:,.1f} GFLOP/s = {frac:.0f}% of {peak:,.0f} ({detail})")
+        )
     if "reproduce_default_s" in res:
         rows.append(("reproduce --profile default", f"{res['reproduce_default_s']['total']:,.0f} s"))
     w = max(len(a) for a, _ in rows)
@@ -320,9 +335,7 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
         res["render_fps"] = render_fps(cfg.renders, cfg.repeats)
         res["collect_fps"] = collect_fps(cfg.collect_frames, max(1, cfg.repeats // 2))
 
-        vjps = [vjp_rate(c_vae, B, cfg.repeats) | {"batch": B} for B in cfg.vjp_batches]
-        for v in vjps:
-            v["fraction_of_peak"] = v["gflops"] / res["matmul_peak_gflops"]
+        vjps = [vjp_rate(c_vae, B, cfg.repeats, cfg.matmul_n) | {"batch": B} for B in cfg.vjp_batches]
         res["vjp"] = vjps[0] | {"what": "compact decoder, forward + backward to the input (Agent.decoder_vjp)"}
         res["vjp_by_batch"] = {str(v["batch"]): v for v in vjps}
         res["vjp_fraction_of_peak"] = vjps[0]["fraction_of_peak"]

@@ -9,10 +9,12 @@ Two architectures share the layout and the loss:
 
 * ``arch="resnet"``: the thesis network exactly (pre-activation bottleneck ResNet with PositionalNorm,
   5.33 M encoder + 4.10 M decoder parameters for L = 6). About 30 ms per agent step on this CPU.
-* ``arch="compact"`` (default): a small convolutional VAE whose decoder costs well under a millisecond
-  per agent step (one forward + one vector-Jacobian product at batch 1, one thread). Its encoder sees
-  CoordConv channels (the x and y pixel-coordinate maps appended to the image), which makes the
-  coordinate latents accurate.
+* ``arch="compact"`` (default): a small convolutional VAE (about 0.76 M parameters) whose decoder costs
+  about 0.6 ms per agent step (one forward + one vector-Jacobian product at batch 1, one thread). Options
+  measured on short runs (see the shipped model card's "experiments"): CoordConv input channels (no
+  measurable effect), a soft-argmax keypoint head (slightly better per epoch, 1.4x slower). What mattered
+  was the coordinate prior variance (0.001 rather than 1) and the number of optimizer steps (batch 128,
+  lr 2e-3, cosine decay).
 
 Encoder variance convention (ruling 7): the encoder returns (mu, logvar), the log-variance; the sampling
 standard deviation is exp(logvar / 2), and the KL uses exp(logvar) as the variance.
@@ -80,6 +82,9 @@ class VAEConfig:
     """compact only: append the x/y coordinate maps (CoordConv, values in [-1, 1]) to the encoder input."""
     keypoint_head: bool = False
     """compact only: add per-object soft-argmax keypoints (16x16 heatmaps) to the coordinate means."""
+    gated_keypoints: bool = False
+    """compact only: full-resolution soft-argmax keypoints with a visibility gate (GatedKeypointEncoder);
+    takes precedence over keypoint_head."""
     prior_var_coord: float = 1.0
     """Prior variance of the 2K coordinate latents, latent units^2 (thesis 1.0; 1 latent unit = 16 px).
     Valid (0, inf)."""
@@ -133,7 +138,7 @@ class VAEConfig:
             bad("seed", "an integer")
         if self.image_size != 32:
             bad("image_size", "32 pixels")
-        for name in ("coord_channels", "keypoint_head"):
+        for name in ("coord_channels", "keypoint_head", "gated_keypoints"):
             if not isinstance(getattr(self, name), bool):
                 bad(name, "True or False")
         for name in ("prior_var_coord", "prior_var_free"):
@@ -262,6 +267,8 @@ def compact_encoder(cfg: VAEConfig) -> nn.Module:
     """(B, 3, 32, 32) -> (B, 2L): [CoordConv] three stride-2 3x3 convs c (16x16), 2c (8x8), 4c (4x4), ReLU,
     then a fully connected head 4c*16 -> enc_hidden -> 2L ([mu | logvar]); with cfg.keypoint_head, plus
     per-object soft-argmax keypoints (KeypointEncoder)."""
+    if cfg.gated_keypoints:
+        return GatedKeypointEncoder(cfg)
     if cfg.keypoint_head:
         return KeypointEncoder(cfg)
     c = cfg.width
@@ -321,6 +328,51 @@ class KeypointEncoder(nn.Module):
         p = torch.softmax(self.heat(h).flatten(2), dim=-1)  # (B, K, s*s)
         kp = torch.stack([p @ self.cu.to(p), p @ self.cv.to(p)], dim=-1).flatten(1)  # (B, 2K) u0 v0 u1 v1
         return self.head(h) + torch.cat([kp, kp.new_zeros(len(x), self.n_pad)], dim=1)
+
+
+class GatedKeypointEncoder(nn.Module):
+    """Compact encoder whose coordinate means are soft-argmax keypoints at full resolution, gated by visibility.
+
+    A 32x32 trunk (CoordConv, two 3x3 convs of c channels) feeds K heatmaps (1x1 conv, learned temperature);
+    the spatial-softmax expectation over the pixel centres is each object's (u, v) in latent units. A ball
+    out of view has no peak to find, so a visibility gate p_k = sigmoid(w * logsumexp(logits_k) + b) (learned
+    w, b) hands its coordinates to the strided-conv head: mu_k = keypoint_k + (1 - p_k) * head_k. The head
+    also gives the free latents and every log-variance. Without the gate the head's corrections for balls
+    out of view leak into the visible ones (measured: 1.0 px mean instead of 0.4 px).
+    """
+
+    def __init__(self, cfg: VAEConfig):
+        super().__init__()
+        c, K, L, s = cfg.width, cfg.n_objects, cfg.latent_dim, cfg.image_size
+        self.K = K
+        self.coord = CoordChannels(s)
+        self.trunk = nn.Sequential(nn.Conv2d(5, c, 3, padding=1), nn.ReLU(), nn.Conv2d(c, c, 3, padding=1), nn.ReLU())
+        self.heat = nn.Conv2d(c, K, 1)
+        self.temp = nn.Parameter(torch.tensor(1.0))
+        self.gate = nn.Parameter(torch.tensor([1.0, -3.0]))  # w, b of the visibility gate
+        self.head = nn.Sequential(
+            nn.Conv2d(c, c, 3, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(c, 2 * c, 3, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Flatten(),
+            nn.Linear(2 * c * (s // 4) ** 2, cfg.enc_hidden),
+            nn.ReLU(),
+            nn.Linear(cfg.enc_hidden, 2 * L),
+        )
+        centres = C.pixels_to_latent(torch.arange(s, dtype=torch.float32) + 0.5)  # pixel i covers [i, i+1)
+        self.register_buffer("cu", centres.repeat(s), persistent=False)  # row-major: u varies fastest
+        self.register_buffer("cv", centres.repeat_interleave(s), persistent=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.trunk(self.coord(x))
+        logits = self.heat(h).flatten(2) * self.temp  # (B, K, H*W)
+        p = torch.softmax(logits, dim=-1)
+        kp = torch.stack([p @ self.cu, p @ self.cv], dim=-1)  # (B, K, 2) latent units
+        vis = torch.sigmoid(self.gate[0] * torch.logsumexp(logits, -1) + self.gate[1])  # (B, K)
+        out = self.head(h)
+        coords = kp + (1 - vis)[..., None] * out[:, : 2 * self.K].reshape(-1, self.K, 2)
+        return torch.cat([coords.flatten(1), out[:, 2 * self.K :]], dim=1)
 
 
 def compact_decoder(cfg: VAEConfig) -> nn.Sequential:

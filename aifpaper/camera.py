@@ -25,11 +25,7 @@ Array = np.ndarray | torch.Tensor
 
 
 def _check_range(name: str, value: float, lo: float, hi: float, lo_open=True, hi_open=True, unit=""):
-    ok = (
-        math.isfinite(value)
-        and (value > lo if lo_open else value >= lo)
-        and (value < hi if hi_open else value <= hi)
-    )
+    ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and (value < hi if hi_open else value <= hi)
     if not ok:
         lb, rb = "(" if lo_open else "[", ")" if hi_open else "]"
         raise ValueError(f"{name} = {value!r} is outside the valid range {lb}{lo}, {hi}{rb}{unit}")
@@ -54,12 +50,8 @@ class CameraConfig:
         for name in ("width", "height"):
             v = getattr(self, name)
             if not isinstance(v, int | np.integer) or v < 8:
-                raise ValueError(
-                    f"CameraConfig.{name} = {v!r} is outside the valid range: an integer >= 8 px"
-                )
-        _check_range(
-            "CameraConfig.fov_rad", float(self.fov_rad), 0.0, math.pi, unit=" rad (0 to 180 degrees)"
-        )
+                raise ValueError(f"CameraConfig.{name} = {v!r} is outside the valid range: an integer >= 8 px")
+        _check_range("CameraConfig.fov_rad", float(self.fov_rad), 0.0, math.pi, unit=" rad (0 to 180 degrees)")
         if len(self.position) != 3 or not all(math.isfinite(float(c)) for c in self.position):
             raise ValueError(f"CameraConfig.position = {self.position!r} must be three finite numbers")
         lo, hi = self.clip_px
@@ -98,9 +90,7 @@ def rotation(pitch_deg: float, yaw_deg: float) -> np.ndarray:
     return rz @ ry
 
 
-def to_optical(
-    points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: CameraConfig = DEFAULT
-) -> np.ndarray:
+def to_optical(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: CameraConfig = DEFAULT) -> np.ndarray:
     """World points (..., 3) -> optical-frame coordinates (X right, Y down, Z forward), world units."""
     b = (np.asarray(points, dtype=np.float64) - np.asarray(cam.position)) @ rotation(pitch_deg, yaw_deg)
     return np.stack([-b[..., 1], -b[..., 2], b[..., 0]], axis=-1)

@@ -53,9 +53,7 @@ def radial(log: pd.DataFrame, k: int, which: str = "true", center: Point = CENTE
     return np.linalg.norm(position(log, k, which) - np.asarray(center, dtype=np.float64), axis=1)
 
 
-def perception_distance(
-    log: pd.DataFrame, k: int, definition: str = "original", center: Point = CENTER
-) -> np.ndarray:
+def perception_distance(log: pd.DataFrame, k: int, definition: str = "original", center: Point = CENTER) -> np.ndarray:
     """(T,) per-step perception error of object k, px: |r - rho| ("original") or ||true - est|| ("vector")."""
     _check_definition(definition)
     if definition == "original":
@@ -77,9 +75,7 @@ def angle(log: pd.DataFrame, k: int, center: Point = CENTER) -> np.ndarray:
     return np.arccos(np.clip(cos, -1.0, 1.0))
 
 
-def time_out_of_view(
-    log: pd.DataFrame, k: int, radius_px: float = 16.0, center: Point = CENTER
-) -> int | None:
+def time_out_of_view(log: pd.DataFrame, k: int, radius_px: float = 16.0, center: Point = CENTER) -> int | None:
     """First row where object k's true radial distance is >= radius_px (left the view), else None."""
     return _first(radial(log, k, "true", center) >= radius_px)
 

@@ -53,13 +53,9 @@ class SwitchingNeeds:
     def __post_init__(self):
         _check_k(self.k)
         if not (isinstance(self.period, int | np.integer) and self.period >= 1):
-            raise ValueError(
-                f"SwitchingNeeds.period = {self.period!r} is outside the valid range: integer >= 1"
-            )
+            raise ValueError(f"SwitchingNeeds.period = {self.period!r} is outside the valid range: integer >= 1")
         if not 0 <= self.first < self.k:
-            raise ValueError(
-                f"SwitchingNeeds.first = {self.first!r} is outside the valid range [0, {self.k - 1}]"
-            )
+            raise ValueError(f"SwitchingNeeds.first = {self.first!r} is outside the valid range [0, {self.k - 1}]")
 
     def attended(self, step: int) -> int:
         """Object of the phase containing 1-based `step` (phases [1, P], [P+1, 2P], ...)."""
@@ -104,11 +100,7 @@ class SinusoidNeeds:
         p = self._p
         n = p[:, 0] * np.sin(0.001 * p[:, 1] * step + p[:, 2]) + p[:, 0]
         noise = np.random.default_rng((self.seed, step)).standard_normal(self.k) * math.sqrt(self.noise_var)
-        d = (
-            np.full(self.k, 100.0)
-            if proj is None
-            else np.linalg.norm(np.asarray(proj) - self.center, axis=-1)
-        )
+        d = np.full(self.k, 100.0) if proj is None else np.linalg.norm(np.asarray(proj) - self.center, axis=-1)
         n = np.clip(n + noise - np.exp(-d / self.reward_scale_px), 0.0, 1.0)
         e = np.exp(n - n.max())
         return (e / e.sum()).astype(np.float32)

@@ -676,7 +676,7 @@ def frames_grid(
             continue
         _imshow(a, images[i])
         if labels is not None and labels[i] is not None:
-            for u, v in (np.asarray(labels[i], dtype=float).reshape(-1, 2)):
+            for u, v in np.asarray(labels[i], dtype=float).reshape(-1, 2):
                 a.plot(u, v, "+", color="black", ms=7, mew=1.2)  # black: a cross in the ball colour would vanish
         a.set_title(titles[i] if titles is not None else f"frame {i}", fontsize="small")
     _label_outer(axes)

@@ -21,7 +21,7 @@ from dataclasses import dataclass, fields
 
 import torch
 import torch.nn.functional as F
-from torch import Tensor, nn
+from torch import Tensor
 
 from .camera import CameraConfig, latent_to_pixels, pixels_to_angles
 from .vae import decoder_vjp
@@ -274,15 +274,6 @@ class Agent:
         self._timer_period = col([a.period for a in self.attention], torch.long)
         self._B_j = torch.cat([torch.ones(n, K + 2, device=dev), self.beta[:, None].expand(n, L)], 1)  # Eq. 3.11
         self.mu = None
-        self._fast_for = self._fast = None
-
-    def decoder_vjp(self, z: Tensor, image: Tensor) -> tuple[Tensor, Tensor]:
-        """P_v = D(z) (B, 3, H, W) and J_D(z)^T (image - P_v) (B, L), as `vae.decoder_vjp`; decoders built of
-        Linear, ReLU, Unflatten and upsample + conv stages (compact) take the hand-written _FastDecoder."""
-        dec = self.vae.decoder
-        if dec is not self._fast_for:
-            self._fast_for, self._fast = dec, _FastDecoder(dec)
-        return self._fast.vjp(z, image) if self._fast.supports else decoder_vjp(dec, z, image)
 
     # --- per-agent schedules, vectorised ------------------------------------------------------------------
     def _modes_for(self, step: int) -> Tensor:
@@ -370,7 +361,7 @@ class Agent:
 
         # 1. predictions (Alg. 1 line 3): identity for needs and prop, the decoder for vision
         p_n, p_p = mu[:, :K], mu[:, K : K + 2]
-        P_v, JTe_v = self.decoder_vjp(z, s_v)  # P_v = D(z), J_D(z)^T (s_v - P_v): one VJP
+        P_v, JTe_v = decoder_vjp(self.vae.decoder, z, s_v)  # P_v = D(z), J_D(z)^T (s_v - P_v): one VJP
 
         # 2. intentions h (Alg. 1 line 4), (B, K, D)
         px = latent_to_pixels(z[:, : 2 * K].reshape(n, K, 2), cam)  # extract_pixels: (u, v) of each object
@@ -464,84 +455,3 @@ class Agent:
                 for r in report
             ]
             raise DivergenceError("\n".join(lines))
-
-
-# --- the decoder and its VJP, fast path (performance only: same function, same values to float rounding) ----
-# Nearest x2 upsampling followed by a 3x3 convolution (the compact decoder's stages) equals one 3x3
-# convolution at the low resolution with 4 C_out channels, one set per output phase (a, b) in {0, 1}^2,
-# followed by a pixel shuffle: output pixel (2i + a, 2j + b) reads upsampled rows 2i + a + dy, dy in {-1, 0, 1},
-# that is low-resolution row i + (a + dy) // 2. Same multiply-adds, no upsampled tensor, and larger GEMMs.
-_PHASE = torch.tensor([[[1.0, 0, 0], [0, 1, 1], [0, 0, 0]], [[0, 0, 0], [1, 1, 0], [0, 0, 1]]])
-"""_PHASE[a, r, d]: 1 where tap d (dy = d - 1) of output phase a reads low-resolution offset r - 1."""
-
-
-def _is_up2_conv3(up: nn.Module, conv: nn.Module) -> bool:
-    return (
-        type(up) is nn.Upsample and up.size is None and up.mode == "nearest"
-        and up.scale_factor in (2, 2.0, (2, 2), (2.0, 2.0))
-        and type(conv) is nn.Conv2d and conv.kernel_size == (3, 3) and conv.stride == (1, 1)
-        and conv.padding == (1, 1) and conv.dilation == (1, 1) and conv.groups == 1
-        and conv.padding_mode == "zeros"
-    )  # fmt: skip
-
-
-class _FastDecoder:
-    """Forward pass and VJP by hand of a Sequential of Linear, ReLU, Unflatten and (Upsample x2 nearest,
-    Conv2d 3x3 pad 1) stages, the compact decoder: each stage runs as one low-resolution conv + pixel shuffle
-    (above), and the VJP needs no autograd graph. `supports` says whether a decoder has this form."""
-
-    _KINDS = {nn.Linear: "linear", nn.ReLU: "relu", nn.Unflatten: "unflatten"}
-
-    def __init__(self, decoder: nn.Module):
-        mods, self.layers, i = list(decoder) if type(decoder) is nn.Sequential else [], [], 0
-        while i < len(mods):
-            if i + 1 < len(mods) and _is_up2_conv3(mods[i], mods[i + 1]):
-                self.layers.append(("stage", mods[i + 1]))
-                i += 2
-            else:
-                self.layers.append((self._KINDS.get(type(mods[i])), mods[i]))
-                i += 1
-        self.supports = bool(mods) and all(kind is not None for kind, _ in self.layers)
-        self._key, self._w = None, {}
-
-    def _stage_weights(self) -> dict:
-        """Per stage conv: (phase weights (4 C_out, C_in, 3, 3), bias (4 C_out), weights of the input VJP)."""
-        convs = [m for kind, m in self.layers if kind == "stage"]
-        key = tuple((id(p), p.data_ptr(), p._version) for c in convs for p in (c.weight, c.bias) if p is not None)
-        if key != self._key:
-            self._key, self._w = key, {}
-            for c in convs:
-                w = c.weight.detach()
-                ph = _PHASE.to(w)
-                w4 = torch.einsum("ard,bse,oide->oabirs", ph, ph, w).reshape(4 * w.shape[0], *w.shape[1:])
-                b4 = None if c.bias is None else c.bias.detach().repeat_interleave(4)
-                self._w[id(c)] = (w4.contiguous(), b4, w4.flip(2, 3).transpose(0, 1).contiguous())
-        return self._w
-
-    @torch.no_grad()
-    def vjp(self, z: Tensor, image: Tensor) -> tuple[Tensor, Tensor]:
-        """(P = decoder(z), J(z)^T (image - P)), as `vae.decoder_vjp`."""
-        w, x, saved = self._stage_weights(), z, []
-        for kind, m in self.layers:
-            saved.append(x.shape)
-            if kind == "linear":
-                x = F.linear(x, m.weight, m.bias)
-            elif kind == "relu":
-                x = torch.relu(x)
-                saved[-1] = x > 0
-            elif kind == "unflatten":
-                x = m(x)
-            else:
-                w4, b4, _ = w[id(m)]
-                x = F.pixel_shuffle(F.conv2d(x, w4, b4, padding=1), 2)
-        g = image - x
-        for (kind, m), s in zip(reversed(self.layers), reversed(saved)):
-            if kind == "linear":
-                g = g @ m.weight
-            elif kind == "relu":
-                g = g * s
-            elif kind == "unflatten":
-                g = g.reshape(s)
-            else:
-                g = F.conv2d(F.pixel_unshuffle(g, 2), w[id(m)][2], padding=1)  # conv transpose of the stage
-        return x, g

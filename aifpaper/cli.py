@@ -85,19 +85,25 @@ def _collect(args) -> int:
 
 
 def _train(args) -> int:
+    import dataclasses
+
     from . import vae as V
+    from .analysis import HELD_OUT
     from .dataset import DatasetConfig, collect
 
-    cfg = V.VAEConfig(arch=args.arch, epochs=args.epochs, batch_size=args.batch_size,
-                      prior_var_coord=args.prior_var_coord)  # fmt: skip
+    cfg = V.VAEConfig(**V.read_card()["config"])  # the shipped recipe, then the options given
+    changes = {k: getattr(args, k) for k in ("arch", "epochs", "batch_size", "prior_var_coord")}
+    cfg = dataclasses.replace(cfg, **{k: v for k, v in changes.items() if v is not None})
     frames = collect(DatasetConfig(n_frames=args.frames, seed=0))
     model, history = V.train(cfg, frames)
-    path = Path(args.out)
-    held_out = collect(DatasetConfig(n_frames=2000, seed=12345))
-    errs = V.coordinate_errors(model, held_out)
-    V.save_vae(model, path, card={"dataset": {"n_frames": args.frames, "seed": 0}, "errors": errs.get("summary")},
-               history=history)  # fmt: skip
-    print(f"saved {path}; held-out coordinate errors {errs.get('summary')}")
+    errs = V.coordinate_errors(model, collect(DatasetConfig(**HELD_OUT)))
+    summary = {k: v for k, v in errs.items() if k != "dist"}
+    card = {"dataset": {"n_frames": args.frames, "seed": 0}, "epochs": cfg.epochs, "wall_time_s": history["wall_s"],
+            "validation": summary}  # fmt: skip
+    V.save_vae(model, Path(args.out), card=card, history=history)
+    sets, radii = V.build_focus_sets(model, frames)
+    V.save_focus(sets, radii, Path(args.out))
+    print(f"saved {args.out} and its focus sets; held-out coordinate error per ball {summary['per_ball']}")
     return 0
 
 
@@ -152,11 +158,11 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--frames", type=int, default=47_000)
     c.add_argument("--seed", type=int, default=0)
     c.set_defaults(fn=_collect)
-    t = sub.add_parser("train", help="train a VAE on the collected frames")
-    t.add_argument("--arch", default="compact", choices=["compact", "resnet"])
-    t.add_argument("--epochs", type=int, default=250)
-    t.add_argument("--batch-size", type=int, default=1024)
-    t.add_argument("--prior-var-coord", type=float, default=1.0)
+    t = sub.add_parser("train", help="train a VAE (the shipped recipe unless options say otherwise)")
+    t.add_argument("--arch", choices=["compact", "resnet"], help="default: the shipped model's recipe")
+    t.add_argument("--epochs", type=int)
+    t.add_argument("--batch-size", type=int)
+    t.add_argument("--prior-var-coord", type=float, help="thesis: 1.0")
     t.add_argument("--frames", type=int, default=47_000)
     t.add_argument("--out", default=str(ROOT / "build" / "vae" / "vae.pt"))
     t.set_defaults(fn=_train)

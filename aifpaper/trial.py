@@ -14,12 +14,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import pandas as pd
 import torch
-from tqdm.auto import tqdm
 
 from . import __version__
 from . import camera as C
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
 from .needs import ConstantNeeds, SinusoidNeeds, SwitchingNeeds
+from .progress import bar
 from .world import SceneConfig, Timing, World
 
 Needs = ConstantNeeds | SwitchingNeeds | SinusoidNeeds
@@ -243,7 +243,7 @@ def run_trials(
     lengths = np.array([s.length for s in specs])
     prev = None
     try:
-        for step in tqdm(range(1, T + 1), desc=f"{B} trial(s)", disable=not progress, mininterval=1.0):
+        for step in bar(range(1, T + 1), progress, desc=f"{B} trial(s)"):
             sensed = [w.sense() for w in worlds]
             images = [im for im, _ in sensed]  # kept alive until the next step, so `is` is a safe test
             if prev is None or any(im is not p for im, p in zip(images, prev)):  # restack after a refresh only

@@ -9,12 +9,13 @@ Two architectures share the layout and the loss:
 
 * ``arch="resnet"``: the thesis network exactly (pre-activation bottleneck ResNet with PositionalNorm,
   5.33 M encoder + 4.10 M decoder parameters for L = 6). About 30 ms per agent step on this CPU.
-* ``arch="compact"`` (default): a small convolutional VAE (about 0.76 M parameters) whose decoder costs
-  about 0.6 ms per agent step (one forward + one vector-Jacobian product at batch 1, one thread). Options
-  measured on short runs (see the shipped model card's "experiments"): CoordConv input channels (no
-  measurable effect), a soft-argmax keypoint head (slightly better per epoch, 1.4x slower). What mattered
-  was the coordinate prior variance (0.001 rather than 1) and the number of optimizer steps (batch 128,
-  lr 2e-3, cosine decay).
+* ``arch="compact"`` (default): a small convolutional VAE whose decoder costs about 0.6 ms per agent step
+  (one forward + one vector-Jacobian product at batch 1, one thread). Encoder options, measured on short
+  runs (the shipped model card's "experiments"): CoordConv input channels (no measurable effect alone), a
+  16x16 soft-argmax keypoint head (slightly better, 1.4x slower) and the full-resolution gated soft-argmax
+  keypoints (``gated_keypoints=True``, the shipped model: 0.34 / 0.37 px mean, 1.10 / 1.16 px p95 on
+  held-out frames). A small coordinate prior variance (0.001 rather than the thesis 1) and enough
+  optimizer steps (batch 128, lr 2e-3, cosine decay) mattered for every encoder.
 
 Encoder variance convention (ruling 7): the encoder returns (mu, logvar), the log-variance; the sampling
 standard deviation is exp(logvar / 2), and the KL uses exp(logvar) as the variance.
@@ -39,9 +40,9 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
-from tqdm.auto import tqdm
 
 from . import camera as C
+from .progress import bar as progress_bar
 
 DATA = Path(__file__).resolve().parent.parent / "data"
 DEFAULT_PATH = DATA / "vae_compact.pt"
@@ -74,15 +75,19 @@ class VAEConfig:
     """Square input/output image side, pixels. Valid: 32 (both networks downsample 32 -> 2 or 4)."""
     width: int = 32
     """compact only: encoder base channels c (convs c, 2c, 4c). Valid: integer >= 4."""
-    dec_width: int = 8
-    """compact only: decoder base channels d (convs 2d, d, 3 after a 4d x 4 x 4 map). Valid: integer >= 2."""
+    dec_width: int = 32
+    """compact only: decoder channels d (the heatmap decoder's per-pixel MLP width; for the upsampling decoder,
+    convs 2d, d, 3 after a 4d x 4 x 4 map). Valid: integer >= 2."""
     enc_hidden: int = 256
     """compact only: hidden units of the encoder's fully connected head. Valid: >= 8."""
     coord_channels: bool = True
     """compact only: append the x/y coordinate maps (CoordConv, values in [-1, 1]) to the encoder input."""
     keypoint_head: bool = False
     """compact only: add per-object soft-argmax keypoints (16x16 heatmaps) to the coordinate means."""
-    gated_keypoints: bool = False
+    heatmap_decoder: bool = True
+    """compact only: render the coordinate latents as Gaussian heatmaps at full resolution and draw the image
+    from them with a per-pixel MLP (HeatmapDecoder), instead of the fully connected + upsampling decoder."""
+    gated_keypoints: bool = True
     """compact only: full-resolution soft-argmax keypoints with a visibility gate (GatedKeypointEncoder);
     takes precedence over keypoint_head."""
     prior_var_coord: float = 1.0
@@ -138,7 +143,7 @@ class VAEConfig:
             bad("seed", "an integer")
         if self.image_size != 32:
             bad("image_size", "32 pixels")
-        for name in ("coord_channels", "keypoint_head", "gated_keypoints"):
+        for name in ("coord_channels", "keypoint_head", "gated_keypoints", "heatmap_decoder"):
             if not isinstance(getattr(self, name), bool):
                 bad(name, "True or False")
         for name in ("prior_var_coord", "prior_var_free"):
@@ -375,12 +380,51 @@ class GatedKeypointEncoder(nn.Module):
         return torch.cat([coords.flatten(1), out[:, 2 * self.K :]], dim=1)
 
 
-def compact_decoder(cfg: VAEConfig) -> nn.Sequential:
+class HeatmapDecoder(nn.Module):
+    """(B, L) -> (B, 3, H, W): a keypoint bottleneck. Each object's coordinate latents (u_k, v_k) become a
+    Gaussian heatmap exp(-|x - (u_k, v_k)|^2 / (2 s^2)) over the pixel centres x (latent units, s learned,
+    initially the balls' apparent radius 2.4 px); the heatmaps, the free latents as constant maps and two
+    coordinate maps go through a per-pixel MLP (1x1 convs of d channels, ReLU) to the raw RGB mean.
+
+    The MLP learns the balls' colour, size (a threshold on the heatmap) and occlusions; where a ball is
+    comes straight from its two latents, so the decoder's Jacobian with respect to them (what moves the
+    agent's belief) is sharp.
+    """
+
+    def __init__(self, cfg: VAEConfig):
+        super().__init__()
+        K, d, n = cfg.n_objects, cfg.dec_width, cfg.image_size
+        self.K = K
+        self.coord = CoordChannels(n)
+        centres = C.pixels_to_latent(torch.arange(n, dtype=torch.float32) + 0.5)  # pixel i covers [i, i+1)
+        self.register_buffer("gu", centres.view(1, 1, 1, n), persistent=False)
+        self.register_buffer("gv", centres.view(1, 1, n, 1), persistent=False)
+        self.log_s = nn.Parameter(torch.tensor(math.log(2.4 / 16)))
+        self.net = nn.Sequential(
+            nn.Conv2d(K + cfg.n_free + 2, d, 1),
+            nn.ReLU(),
+            nn.Conv2d(d, d, 1),
+            nn.ReLU(),
+            nn.Conv2d(d, 3, 1),
+        )
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        B, K, n = len(z), self.K, self.gu.shape[-1]
+        uv = z[:, : 2 * K].reshape(B, K, 2, 1, 1)
+        d2 = (self.gu - uv[:, :, 0]) ** 2 + (self.gv - uv[:, :, 1]) ** 2  # (B, K, n, n)
+        heat = torch.exp(-0.5 * d2 / torch.exp(2 * self.log_s))
+        free = z[:, 2 * K :, None, None].expand(B, z.shape[1] - 2 * K, n, n)
+        return self.net(self.coord(torch.cat([heat, free], dim=1)))
+
+
+def compact_decoder(cfg: VAEConfig) -> nn.Module:
     """(B, L) -> (B, 3, 32, 32): a fully connected head L -> 256 -> 4d x 4 x 4 (d = dec_width), then three
     (nearest x2 upsample, 3x3 conv) stages 2d (8x8), d (16x16), 3 (32x32); ReLU between, raw mean output.
 
     Upsample + conv rather than transposed convs: at batch 1 on one thread it is the cheaper of the two
     (about 0.6 ms vs 0.8 ms for forward + VJP at d = 8)."""
+    if cfg.heatmap_decoder:
+        return HeatmapDecoder(cfg)
     d = cfg.dec_width
     return nn.Sequential(
         nn.Linear(cfg.latent_dim, 256),
@@ -635,7 +679,7 @@ def train(
         "stopped_early": False,
     }
     t0 = time.perf_counter()
-    bar = tqdm(range(1, cfg.epochs + 1), desc=f"train vae ({cfg.arch})", disable=not progress)
+    bar = progress_bar(range(1, cfg.epochs + 1), progress, desc=f"train vae ({cfg.arch})")
     for epoch in bar:
         te = time.perf_counter()
         vae.train()

@@ -89,9 +89,10 @@ def test_kl_is_zero_when_the_encoder_matches_the_prior():
     assert kl == pytest.approx(0.5 * (1 / 16) ** 2 / 0.01 / 3072, rel=1e-12)
 
 
-def test_decoder_vjp_equals_finite_differences():
+@pytest.mark.parametrize("heatmap_decoder", [False, True])
+def test_decoder_vjp_equals_finite_differences(heatmap_decoder):
     torch.manual_seed(0)
-    dec = V.VAE(tiny_cfg()).decoder.double()
+    dec = V.VAE(tiny_cfg(heatmap_decoder=heatmap_decoder)).decoder.double()
     z = torch.randn(2, 6, dtype=torch.float64) * 0.5
     image = torch.rand(2, 3, 32, 32, dtype=torch.float64)
     pred, g = V.decoder_vjp(dec, z, image)
@@ -164,6 +165,27 @@ def test_keypoint_encoder_adds_soft_argmax_keypoints():
         mu, _ = vae.encode(x)
     want = torch.tensor([21.0, 7.0, 11.0, 25.0]) / 16 - 1
     assert torch.allclose(mu[:, :4], want.expand(2, -1), atol=1e-6)
+
+
+def test_gated_keypoint_encoder():
+    vae = V.VAE(tiny_cfg(gated_keypoints=True))
+    enc = vae.encoder
+    x = torch.rand(3, 3, 32, 32)
+    mu, logvar = vae.encode(x)
+    assert mu.shape == logvar.shape == (3, 6)
+    with torch.no_grad():
+        # a closed gate (visibility 1) leaves the pure soft-argmax keypoints: uniform heat -> the image centre
+        enc.heat.weight.zero_()
+        enc.heat.bias.zero_()
+        enc.gate.copy_(torch.tensor([0.0, 50.0]))
+        mu, _ = vae.encode(x)
+        assert torch.allclose(mu[:, :4], torch.zeros(3, 4), atol=1e-6)
+        # an open gate (visibility 0) adds the head's coordinates
+        enc.gate.copy_(torch.tensor([0.0, -50.0]))
+        mu2, _ = vae.encode(x)
+        head = enc.head(enc.trunk(enc.coord(x)))
+        assert torch.allclose(mu2[:, :4], head[:, :4], atol=1e-6)
+        assert torch.allclose(mu2[:, 4:], head[:, 4:6], atol=1e-6)
 
 
 def test_train_needs_validation_frames(small_frames):

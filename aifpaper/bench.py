@@ -232,15 +232,12 @@ def decoder_flops(decoder: nn.Module, z: torch.Tensor) -> int:
 def vjp_rate(vae: V.VAE, batch: int, repeats: int, matmul_n: int) -> dict:
     """The agent's batched decoder forward + VJP at `batch` (seconds, counted GFLOP, GFLOP/s) and its fraction
     of the matmul peak, the two timed in alternation so that a load change on a shared machine hits both."""
-    from .agent import Agent
-
-    agent = Agent(vae, _focus(vae, 8), seeds=[0])
-    s_n, s_p, image = _inputs(batch, vae.config.n_objects)
+    _, _, image = _inputs(batch, vae.config.n_objects)
     z = torch.randn(batch, vae.latent_dim, generator=torch.Generator().manual_seed(0))
     flops = 2 * decoder_flops(vae.decoder, z)
     secs, peaks = [], []
     for _ in range(repeats):
-        secs.append(_median_time(lambda: agent.decoder_vjp(z, image), 1))
+        secs.append(_median_time(lambda: V.decoder_vjp(vae.decoder, z, image), 1))
         peaks.append(matmul_peak_gflops(matmul_n, 1))
     sec, peak = statistics.median(secs), statistics.median(peaks)
     gflops = flops / sec / 1e9
@@ -336,7 +333,7 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
         res["collect_fps"] = collect_fps(cfg.collect_frames, max(1, cfg.repeats // 2))
 
         vjps = [vjp_rate(c_vae, B, cfg.repeats, cfg.matmul_n) | {"batch": B} for B in cfg.vjp_batches]
-        res["vjp"] = vjps[0] | {"what": "compact decoder, forward + backward to the input (Agent.decoder_vjp)"}
+        res["vjp"] = vjps[0] | {"what": "compact decoder, forward + backward to the input (vae.decoder_vjp)"}
         res["vjp_by_batch"] = {str(v["batch"]): v for v in vjps}
         res["vjp_fraction_of_peak"] = vjps[0]["fraction_of_peak"]
 

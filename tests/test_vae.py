@@ -146,7 +146,7 @@ def test_resnet_shapes():
 
 
 def test_keypoint_encoder_adds_soft_argmax_keypoints():
-    vae = V.VAE(tiny_cfg(keypoint_head=True))
+    vae = V.VAE(tiny_cfg(keypoint_head=True, gated_keypoints=False))
     enc = vae.encoder
     nn.init.zeros_(enc.head[-1].weight)  # a silent head: mu = [keypoints, 0, 0], logvar = 0
     nn.init.zeros_(enc.head[-1].bias)

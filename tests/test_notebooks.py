@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("[0-9][0-9]_*.ipynb"))
-MAX_LINES = 14
-"""A code cell longer than this is logic that belongs in the package."""
+MAX_STATEMENTS = 10
+"""A code cell with more statements than this is logic that belongs in the package."""
 
 
 def cells(nb, kind="code"):
@@ -44,8 +44,10 @@ def test_parameters_cell_first(path):
 def test_cells_are_glue(path):
     for c in cells(json.loads(path.read_text())):
         code = src(c)
-        assert len(code.splitlines()) <= MAX_LINES, f"{path.name}: a {len(code.splitlines())}-line cell:\n{code}"
-        for node in ast.walk(ast.parse(code)):
+        tree = ast.parse(code)
+        n = sum(isinstance(node, ast.stmt) for node in ast.walk(tree))
+        assert n <= MAX_STATEMENTS, f"{path.name}: a cell of {n} statements:\n{code}"
+        for node in ast.walk(tree):
             assert not isinstance(node, ast.FunctionDef | ast.ClassDef | ast.Lambda), (
                 f"{path.name}: a definition in a notebook cell (move it into the package):\n{code}"
             )

@@ -109,16 +109,17 @@ def phases(log: pd.DataFrame) -> list[tuple[int, int, int]]:
     return [(s, e, int(att[s])) for s, e in zip(cuts[:-1], cuts[1:])]
 
 
-def shift_checks(logs: Sequence[pd.DataFrame]) -> pd.DataFrame:
+def shift_checks(logs: Sequence[pd.DataFrame], min_steps: int = 10) -> pd.DataFrame:
     """The §5.2 checks per seed and attention phase: does the camera turn toward the newly attended ball?
 
     turned: the attended ball's true radial distance at the end of the phase is below its value at the
     start (or it is reached within the phase); reached_after: steps into the phase until it is within
-    REACH_PX (None if never).
+    REACH_PX (None if never). Phases shorter than `min_steps` are left out: the timer flips on the last step of
+    a 300- or 600-step trial (step 300 is a multiple of the 100-step period), and one step says nothing.
     """
     rows = []
     for log in logs:
-        for i, (start, end, j) in enumerate(phases(log)):
+        for i, (start, end, j) in enumerate(p for p in phases(log) if p[1] - p[0] >= min_steps):
             r = metrics.radial(log, j, "true")
             reached = steps_to_reach(log, j, start, end)
             rows.append({"seed": log.attrs["seed"], "phase": i, "attended": j, "start_step": start + 1,

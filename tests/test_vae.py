@@ -337,3 +337,13 @@ def test_shipped_checkpoint_meets_the_bar(tmp_path):
     for suffix in (".pt", ".card.json"):
         shutil.copy(V.DEFAULT_PATH.with_suffix(suffix), tmp_path / f"copy{suffix}")
     V.load_vae(tmp_path / "copy.pt")
+
+
+def test_decoder_vjp_in_chunks_equals_one_piece():
+    torch.manual_seed(3)
+    dec = V.VAE(V.VAEConfig()).decoder
+    z, image = 0.3 * torch.randn(7, 6), torch.rand(7, 3, 32, 32)
+    p1, g1 = V.decoder_vjp(dec, z, image, chunk=1000)
+    p2, g2 = V.decoder_vjp(dec, z, image, chunk=3)
+    torch.testing.assert_close(p2, p1)
+    torch.testing.assert_close(g2, g1, rtol=1e-5, atol=1e-6)

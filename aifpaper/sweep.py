@@ -14,6 +14,7 @@ import io
 import itertools
 import json
 import os
+import sys
 import tempfile
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Executor, as_completed
@@ -169,16 +170,22 @@ def run_sweep(
                 journal.note("diverged", trial=jobs[i][2].name, cell=jobs[i][0], seed=jobs[i][1], error=row["error"])
 
     bar = progress_bar(None, progress and bool(todo), total=len(todo), desc=f"sweep {base.name}")
-    if executor is None:
-        for batch in batches:
-            done(batch, run_batch([jobs[i][2] for i in batch], vae, focus))
-            bar.update(len(batch))
-    else:
-        futures = {executor.submit(run_batch, [jobs[i][2] for i in b], vae, focus): b for b in batches}
-        for fut in as_completed(futures):
-            done(futures[fut], fut.result())
-            bar.update(len(futures[fut]))
-    bar.close()
+    try:
+        if executor is None:
+            for batch in batches:
+                done(batch, run_batch([jobs[i][2] for i in batch], vae, focus))
+                bar.update(len(batch))
+        else:
+            futures = {executor.submit(run_batch, [jobs[i][2] for i in b], vae, focus): b for b in batches}
+            for fut in as_completed(futures):
+                done(futures[fut], fut.result())
+                bar.update(len(futures[fut]))
+    except KeyboardInterrupt:
+        where = f"cached in {folder}; rerun the same sweep to compute only the rest" if cache else "not cached"
+        print(f"run_sweep interrupted: {len(results)} of {len(set(keys))} trials done, {where}", file=sys.stderr)
+        raise
+    finally:
+        bar.close()
     rows = []
     for (cell, seed, spec), k in zip(jobs, keys):
         rows.append({**{n: _label(v) for n, v in cell.items()}, "seed": seed, "trial": spec.name, **results[k]})

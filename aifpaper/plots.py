@@ -254,38 +254,15 @@ def permanence(
     fig, ax = plt.subplots(figsize=(9, 4))
     steps = _steps(log)
     c = color(other)
+    curves = [(log, steps, c, "original", "-", f"{name(other)} $|r - \\rho|$"),
+              (log, steps, c, "vector", "--", f"{name(other)} $\\|$true $-$ believed$\\|$")]  # fmt: skip
     if reference is not None:
         rs = _steps(reference)
-        ax.plot(
-            rs,
-            metrics.perception_distance(reference, other, "original"),
-            color=REFERENCE_COLOR,
-            lw=0.8,
-            label="original |r - ρ|",
-        )
-        ax.plot(
-            rs,
-            metrics.perception_distance(reference, other, "vector"),
-            color=REFERENCE_COLOR,
-            lw=0.8,
-            ls="--",
-            label="original ||true - est||",
-        )
-    ax.plot(
-        steps,
-        metrics.perception_distance(log, other, "original"),
-        color=c,
-        lw=1.5,
-        label=f"{name(other)} $|r - \\rho|$",
-    )
-    ax.plot(
-        steps,
-        metrics.perception_distance(log, other, "vector"),
-        color=c,
-        lw=1.2,
-        ls="--",
-        label=f"{name(other)} $\\|$true $-$ believed$\\|$",
-    )
+        curves = [(reference, rs, REFERENCE_COLOR, "original", "-", "original |r - ρ|"),
+                  (reference, rs, REFERENCE_COLOR, "vector", "--", "original ||true - est||"), *curves]  # fmt: skip
+    for data, x, col, definition, ls, label in curves:
+        lw = 0.8 if data is reference else 1.5 if ls == "-" else 1.2
+        ax.plot(x, metrics.perception_distance(data, other, definition), color=col, lw=lw, ls=ls, label=label)
     t_out = metrics.time_out_of_view(log, other, OUT_OF_VIEW_PX)
     if t_out is not None:
         ax.axvline(steps[t_out], color=c, lw=1, ls=":", label=f"{name(other)} out of view (step {steps[t_out]})")

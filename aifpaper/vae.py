@@ -279,10 +279,13 @@ def compact_encoder(cfg: VAEConfig) -> nn.Module:
     c = cfg.width
     coord = [CoordChannels(cfg.image_size)] if cfg.coord_channels else []
     c0 = 3 + 2 * cfg.coord_channels
-    return nn.Sequential(
-        *coord,
-        nn.Conv2d(c0, c, 3, stride=2, padding=1),
-        nn.ReLU(),
+    return nn.Sequential(*coord, nn.Conv2d(c0, c, 3, stride=2, padding=1), nn.ReLU(), *_head_16(cfg))
+
+
+def _head_16(cfg: VAEConfig) -> list[nn.Module]:
+    """From c channels at 16x16: convs 2c (8x8) and 4c (4x4), stride 2, then 4c*16 -> enc_hidden -> 2L."""
+    c = cfg.width
+    return [
         nn.Conv2d(c, 2 * c, 3, stride=2, padding=1),
         nn.ReLU(),
         nn.Conv2d(2 * c, 4 * c, 3, stride=2, padding=1),
@@ -291,7 +294,7 @@ def compact_encoder(cfg: VAEConfig) -> nn.Module:
         nn.Linear(4 * c * 16, cfg.enc_hidden),
         nn.ReLU(),
         nn.Linear(cfg.enc_hidden, 2 * cfg.latent_dim),
-    )
+    ]
 
 
 class KeypointEncoder(nn.Module):
@@ -312,16 +315,7 @@ class KeypointEncoder(nn.Module):
             nn.Conv2d(c0, c, 3, stride=2, padding=1), nn.ReLU(), nn.Conv2d(c, c, 3, padding=1), nn.ReLU()
         )
         self.heat = nn.Conv2d(c, K, 1)
-        self.head = nn.Sequential(
-            nn.Conv2d(c, 2 * c, 3, stride=2, padding=1),
-            nn.ReLU(),
-            nn.Conv2d(2 * c, 4 * c, 3, stride=2, padding=1),
-            nn.ReLU(),
-            nn.Flatten(),
-            nn.Linear(4 * c * 16, cfg.enc_hidden),
-            nn.ReLU(),
-            nn.Linear(cfg.enc_hidden, 2 * L),
-        )
+        self.head = nn.Sequential(*_head_16(cfg))
         s = cfg.image_size // 2
         centres = C.pixels_to_latent(torch.arange(s, dtype=torch.float32) * 2.0 + 1.0)  # cell centres
         self.register_buffer("cu", centres.repeat(s), persistent=False)  # (s*s,) row-major: u varies fastest

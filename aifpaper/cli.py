@@ -91,7 +91,9 @@ def _train(args) -> int:
     from .analysis import HELD_OUT
     from .dataset import DatasetConfig, collect
 
-    cfg = V.VAEConfig(**V.read_card()["config"])  # the shipped recipe, then the options given
+    # the thesis recipe (VAEConfig's defaults: lr 1e-3 constant, 1000 warm-up steps, batch 1024, 250 epochs,
+    # prior variance 1) or the shipped one, then the options given
+    cfg = V.VAEConfig(arch="resnet") if args.thesis else V.VAEConfig(**V.read_card()["config"])
     changes = {k: getattr(args, k) for k in ("arch", "epochs", "batch_size", "prior_var_coord")}
     cfg = dataclasses.replace(cfg, **{k: v for k, v in changes.items() if v is not None})
     frames = collect(DatasetConfig(n_frames=args.frames, seed=0))
@@ -163,6 +165,7 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--epochs", type=int)
     t.add_argument("--batch-size", type=int)
     t.add_argument("--prior-var-coord", type=float, help="thesis: 1.0")
+    t.add_argument("--thesis", action="store_true", help="the thesis network and training (about a day on a CPU)")
     t.add_argument("--frames", type=int, default=47_000)
     t.add_argument("--out", default=str(ROOT / "build" / "vae" / "vae.pt"))
     t.set_defaults(fn=_train)

@@ -88,6 +88,16 @@ def _finish(fig: Figure, save) -> Figure:
     return fig
 
 
+def _single(fig: Figure, ax, xlabel: str, ylabel: str, title: str, save) -> Figure:
+    """Label a one-axes figure, add its legend, lay it out and save it if asked."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
 def n_objects(log: pd.DataFrame) -> int:
     """Number of objects K in a log (counted from its est_u_<k> columns)."""
     k = 0
@@ -684,12 +694,7 @@ def step_response(t, pitch, yaw, command, title: str | None = None, save=None) -
             lw=1,
             label=f"{lab} command",
         )
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("angle (deg)")
-    ax.set_title(title or "camera controller step response")
-    ax.legend(fontsize="small")
-    fig.tight_layout()
-    return _finish(fig, save)
+    return _single(fig, ax, "time (s)", "angle (deg)", title or "camera controller step response", save)
 
 
 def trajectories(
@@ -707,12 +712,7 @@ def trajectories(
     if bounce is not None:
         for i, b in enumerate(bounce):
             ax.axhline(b, color="0.4", ls="--", lw=0.8, label="bounce" if i == 0 else None)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("y (m)")
-    ax.set_title(title or "ball trajectories")
-    ax.legend(fontsize="small")
-    fig.tight_layout()
-    return _finish(fig, save)
+    return _single(fig, ax, "time (s)", "y (m)", title or "ball trajectories", save)
 
 
 def coverage(

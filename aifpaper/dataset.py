@@ -12,14 +12,13 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from . import __version__
+from . import __version__, atomic
 from . import camera as C
 from .progress import bar
 from .world import Ball, SceneConfig, World
@@ -170,17 +169,9 @@ def collect(
 
 def save_frames(frames: FrameSet, path: Path, cfg: DatasetConfig | None = None):
     """Write a FrameSet atomically (temporary file, then rename) as a compressed .npz."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     meta = json.dumps({"config": asdict(cfg) if cfg else None, "version": __version__})
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
-    os.close(fd)
-    try:
-        np.savez_compressed(tmp, meta=np.array(meta), **{k: getattr(frames, k) for k in FrameSet.__dataclass_fields__})
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    arrays = {k: getattr(frames, k) for k in FrameSet.__dataclass_fields__}
+    atomic.write(path, lambda tmp: np.savez_compressed(tmp, meta=np.array(meta), **arrays))
 
 
 def load_frames(path: Path, cfg: DatasetConfig | None = None) -> FrameSet:

@@ -2,16 +2,16 @@
 
 Every function takes data (logs, arrays, tidy DataFrames), draws with matplotlib and returns the Figure; those
 that accept ``save=path`` also write a PNG there (parent folders created, written atomically: a temporary file
-in the same folder, then ``os.replace``). Logs are the package's DataFrames (one row per step, columns
+in the same folder, then a rename: aifpaper.atomic). Logs are the package's DataFrames (one row per step, columns
 ``step, t, est_u_<k>, est_v_<k>, true_u_<k>, true_v_<k>, attended, ...``; see ``aifpaper.trial`` and
 ``aifpaper.reference``). Pixel coordinates follow ruling 8: origin at the image's top-left corner, u right,
 v down, pixel i covering [i, i + 1). Objects are coloured by ``OBJECT_COLORS`` (0 red, 1 blue).
 
-This module reads logs and arrays only; it imports none of the model (only aifpaper.metrics).
+This module reads logs and arrays only; it imports none of the model (aifpaper.metrics, and aifpaper.atomic for
+safe writes).
 """
 
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -23,7 +23,7 @@ from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 from PIL import Image
 
-from aifpaper import metrics
+from aifpaper import atomic, metrics
 
 
 def _backend_is_set() -> bool:
@@ -67,19 +67,8 @@ def name(k: int) -> str:
 
 
 def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = DPI) -> Path:
-    """Write fig as a PNG to path atomically (temp file in the same folder, then os.replace); return path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".png", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    """Write fig as a PNG to path atomically (temp file in the same folder, then a rename); return path."""
+    return atomic.write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight"))
 
 
 def _finish(fig: Figure, save) -> Figure:
@@ -365,26 +354,9 @@ def pov_animation(frames: Mapping[int, Mapping], path: str | os.PathLike, fps: f
         plt.close(fig)
     size = images[0].size
     images = [im if im.size == size else im.resize(size) for im in images]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".gif", dir=path.parent)
-    os.close(fd)
-    try:
-        images[0].save(
-            tmp,
-            format="GIF",
-            save_all=True,
-            append_images=images[1:],
-            duration=max(int(round(1000.0 / fps)), 10),
-            loop=0,
-            optimize=False,
-        )
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    duration = max(int(round(1000.0 / fps)), 10)
+    save = dict(format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0, optimize=False)
+    return atomic.write(path, lambda tmp: images[0].save(tmp, **save))
 
 
 def compare(

@@ -13,9 +13,7 @@ import hashlib
 import io
 import itertools
 import json
-import os
 import sys
-import tempfile
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Executor, as_completed
 from pathlib import Path
@@ -23,7 +21,7 @@ from pathlib import Path
 import pandas as pd
 import torch
 
-from . import __version__, journal, metrics
+from . import __version__, atomic, journal, metrics
 from .agent import AgentParams, ModeSchedule
 from .profiles import ROOT
 from .progress import bar as progress_bar
@@ -104,14 +102,6 @@ def run_batch(specs: Sequence[TrialSpec], vae, focus) -> list[dict]:
     return [summarize_log(log, s) for log, s in zip(logs, specs)]
 
 
-def _write_atomic(path: Path, text: str):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def run_sweep(
     base: TrialSpec,
     grid: Mapping[str, Sequence] | Sequence[Mapping],
@@ -165,7 +155,7 @@ def run_sweep(
         for i, row in zip(batch, rows):
             results[keys[i]] = row
             if cache:
-                _write_atomic(folder / f"{keys[i]}.json", json.dumps(row))
+                atomic.write_text(folder / f"{keys[i]}.json", json.dumps(row))
             if row["status"] != "ok":
                 journal.note("diverged", trial=jobs[i][2].name, cell=jobs[i][0], seed=jobs[i][1], error=row["error"])
 

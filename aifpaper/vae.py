@@ -31,7 +31,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -41,6 +40,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from . import atomic
 from . import camera as C
 from .progress import bar as progress_bar
 
@@ -602,29 +602,13 @@ def lr_factor(cfg: VAEConfig, total_steps: int) -> Callable[[int], float]:
     return f
 
 
-def _atomic_write(path: Path, write: Callable[[str], None]):
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files; give the usual permissions
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
 def _write_json(path: Path, obj):
     def w(tmp: str):
         with open(tmp, "w") as f:
             json.dump(obj, f, indent=1)
             f.write("\n")
 
-    _atomic_write(path, w)
+    atomic.write(path, w)
 
 
 def train(
@@ -752,7 +736,7 @@ def _save_pt(vae: VAE, path: Path):
         "config": asdict(vae.config),
         "state_dict": {k: v.detach().clone() for k, v in vae.state_dict().items()},
     }
-    _atomic_write(path, lambda tmp: torch.save(blob, tmp))
+    atomic.write(path, lambda tmp: torch.save(blob, tmp))
 
 
 def _paths(path: str | Path) -> dict[str, Path]:
@@ -812,7 +796,7 @@ def save_vae(vae: VAE, path: str | Path, card: dict, history: dict | None = None
         if history.get("recon"):
             arrays = {f"epoch_{e}": a for e, a in history["recon"].items()}
             arrays["truth"] = history["recon_truth"]
-            _atomic_write(p["recon"], lambda tmp: np.savez_compressed(open(tmp, "wb"), **arrays))
+            atomic.write(p["recon"], lambda tmp: np.savez_compressed(open(tmp, "wb"), **arrays))
     return full
 
 
@@ -904,7 +888,7 @@ def save_focus(sets: Sequence[torch.Tensor], radii: Sequence[float], vae_path: s
     """Write focus_<k>.csv (header-less N x L floats) beside the checkpoint; the card gets r, counts."""
     p = _paths(vae_path or DEFAULT_PATH)
     for path, s in zip(_focus_paths(p["pt"], len(sets)), sets):
-        _atomic_write(path, lambda tmp, s=s: np.savetxt(tmp, s.numpy(), fmt="%.7g", delimiter=","))
+        atomic.write(path, lambda tmp, s=s: np.savetxt(tmp, s.numpy(), fmt="%.7g", delimiter=","))
     card = read_card(p["pt"])
     card["focus"] = {
         "files": [f"focus_{k}.csv" for k in range(len(sets))],

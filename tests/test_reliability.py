@@ -106,3 +106,24 @@ def test_stderr_outputs_found(tmp_path):
                     {"cell_type": "markdown", "source": "x"}]}  # fmt: skip
     (tmp_path / "a.ipynb").write_text(json.dumps(nb))
     assert stderr_outputs(tmp_path / "a.ipynb") == ["w"]
+
+
+def test_atomic_write_keeps_suffix_and_permissions_and_cleans_up(tmp_path):
+    import os
+
+    from aifpaper import atomic
+
+    seen = []
+    atomic.write(tmp_path / "a.npz", lambda tmp: (seen.append(tmp), open(tmp, "w").write("x")))
+    assert seen[0].endswith(".npz") and (tmp_path / "a.npz").read_text() == "x"
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (tmp_path / "a.npz").stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's 0600
+
+    def dies(tmp):
+        open(tmp, "w").write("half")
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        atomic.write(tmp_path / "a.npz", dies)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npz"] and (tmp_path / "a.npz").read_text() == "x"

@@ -24,24 +24,12 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from .camera import CameraConfig, latent_to_pixels, pixels_to_angles
+from .checks import integer, number
 from .vae import decoder_vjp
 
 
 class DivergenceError(FloatingPointError):
     """A NaN or inf appeared in an agent's belief, action or visual prediction (ruling 12)."""
-
-
-def _check(owner: str, name: str, value, lo: float, hi: float = math.inf, lo_open=False, hi_open=False) -> None:
-    v = float(value)
-    ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
-    if not ok:
-        lb, rb = "(" if lo_open else "[", ")" if hi_open or hi == math.inf else "]"
-        raise ValueError(f"{owner}.{name} = {value!r} is outside the valid range {lb}{lo}, {hi}{rb}")
-
-
-def _check_int(owner: str, name: str, value, lo: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-        raise ValueError(f"{owner}.{name} = {value!r} is outside the valid range: an integer >= {lo}")
 
 
 @dataclass(frozen=True)
@@ -73,15 +61,15 @@ class AgentParams:
 
     def __post_init__(self):
         o = "AgentParams"
-        _check(o, "alpha", self.alpha, 0.0, 1.0)
-        _check(o, "beta", self.beta, 0.0, lo_open=True)
-        _check(o, "pi_vis", self.pi_vis, 0.0)
-        _check(o, "pi_prop", self.pi_prop, 0.0)
-        _check(o, "pi_need", self.pi_need, 0.0)
-        _check(o, "k", self.k, 0.0, lo_open=True)
-        _check(o, "dt", self.dt, 0.0, lo_open=True)
-        _check(o, "a_max", self.a_max, 0.0, lo_open=True)
-        _check(o, "noise_var", self.noise_var, 0.0)
+        number(o, "alpha", self.alpha, 0.0, 1.0)
+        number(o, "beta", self.beta, 0.0, lo_open=True)
+        number(o, "pi_vis", self.pi_vis, 0.0)
+        number(o, "pi_prop", self.pi_prop, 0.0)
+        number(o, "pi_need", self.pi_need, 0.0)
+        number(o, "k", self.k, 0.0, lo_open=True)
+        number(o, "dt", self.dt, 0.0, lo_open=True)
+        number(o, "a_max", self.a_max, 0.0, lo_open=True)
+        number(o, "noise_var", self.noise_var, 0.0)
         if self.n_orders != 2 or isinstance(self.n_orders, bool):
             raise ValueError(f"AgentParams.n_orders = {self.n_orders!r} is not supported: only 2 (mu, mu')")
 
@@ -119,8 +107,8 @@ class ModeSchedule:
             raise ValueError(f"ModeSchedule.kind = {self.kind!r} is not one of {sorted(_MODE_KINDS)}")
         if self.mode not in ("closest", "mean"):
             raise ValueError(f"ModeSchedule.mode = {self.mode!r} is not one of ['closest', 'mean']")
-        _check_int("ModeSchedule", "n", self.n, 1)
-        _check_int("ModeSchedule", "block", self.block, 1)
+        integer("ModeSchedule", "n", self.n, 1)
+        integer("ModeSchedule", "block", self.block, 1)
 
     @classmethod
     def fixed(cls, mode: str) -> ModeSchedule:
@@ -168,8 +156,8 @@ class Attention:
     def __post_init__(self):
         if self.kind not in ("needs", "timer"):
             raise ValueError(f"Attention.kind = {self.kind!r} is not one of ['needs', 'timer']")
-        _check_int("Attention", "first", self.first, 0)
-        _check_int("Attention", "period", self.period, 1)
+        integer("Attention", "first", self.first, 0)
+        integer("Attention", "period", self.period, 1)
 
     @classmethod
     def needs(cls) -> Attention:

@@ -21,14 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from .checks import integer, number
+
 Array = np.ndarray | torch.Tensor
-
-
-def _check_range(name: str, value: float, lo: float, hi: float, lo_open=True, hi_open=True, unit=""):
-    ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and (value < hi if hi_open else value <= hi)
-    if not ok:
-        lb, rb = "(" if lo_open else "[", ")" if hi_open else "]"
-        raise ValueError(f"{name} = {value!r} is outside the valid range {lb}{lo}, {hi}{rb}{unit}")
 
 
 @dataclass(frozen=True)
@@ -47,11 +42,9 @@ class CameraConfig:
     """Projections are clipped to [lo, hi] pixels on both axes (ruling 2)."""
 
     def __post_init__(self):
-        for name in ("width", "height"):
-            v = getattr(self, name)
-            if not isinstance(v, int | np.integer) or v < 8:
-                raise ValueError(f"CameraConfig.{name} = {v!r} is outside the valid range: an integer >= 8 px")
-        _check_range("CameraConfig.fov_rad", float(self.fov_rad), 0.0, math.pi, unit=" rad (0 to 180 degrees)")
+        integer("CameraConfig", "width", self.width, 8)
+        integer("CameraConfig", "height", self.height, 8)
+        number("CameraConfig", "fov_rad", self.fov_rad, 0.0, math.pi, True, True, unit=" rad (0 to 180 degrees)")
         if len(self.position) != 3 or not all(math.isfinite(float(c)) for c in self.position):
             raise ValueError(f"CameraConfig.position = {self.position!r} must be three finite numbers")
         lo, hi = self.clip_px

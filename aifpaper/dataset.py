@@ -20,6 +20,7 @@ import torch
 
 from . import __version__, atomic
 from . import camera as C
+from .checks import integer, number
 from .progress import bar
 from .world import Ball, SceneConfig, World
 
@@ -50,18 +51,13 @@ class DatasetConfig:
     """Camera yaw range, degrees."""
 
     def __post_init__(self):
-        if not (isinstance(self.n_frames, int | np.integer) and self.n_frames >= 1):
-            raise ValueError(f"DatasetConfig.n_frames = {self.n_frames!r} is outside the valid range: integer >= 1")
+        integer("DatasetConfig", "n_frames", self.n_frames, 1)
         if len(self.balls) < 1 or len(set(self.balls)) != len(self.balls):
             raise ValueError(f"DatasetConfig.balls = {self.balls!r} must be one or more distinct names")
         for name in ("p_in_view", "p_overlap"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and 0.0 <= v <= 1.0):
-                raise ValueError(f"DatasetConfig.{name} = {v!r} is outside the valid range [0, 1]")
-        if not (math.isfinite(self.depth_x) and self.depth_x > 0.6):
-            raise ValueError(f"DatasetConfig.depth_x = {self.depth_x!r} is outside the valid range (0.6, inf)")
-        if not (math.isfinite(self.overlap_px) and self.overlap_px > 0):
-            raise ValueError(f"DatasetConfig.overlap_px = {self.overlap_px!r} is outside the valid range (0, inf)")
+            number("DatasetConfig", name, getattr(self, name), 0.0, 1.0)
+        number("DatasetConfig", "depth_x", self.depth_x, 0.6, lo_open=True, unit=" world units")
+        number("DatasetConfig", "overlap_px", self.overlap_px, 0.0, lo_open=True, unit=" px")
         for name in ("pitch_range_deg", "yaw_range_deg"):
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi) and -60 <= lo < hi <= 60):

@@ -42,6 +42,7 @@ from torch import nn
 
 from . import atomic
 from . import camera as C
+from .checks import integer, number
 from .progress import bar as progress_bar
 
 DATA = Path(__file__).resolve().parent.parent / "data"
@@ -120,9 +121,6 @@ class VAEConfig:
         def bad(name: str, valid: str):
             raise ValueError(f"VAEConfig.{name} = {getattr(self, name)!r} is outside the valid range: {valid}")
 
-        def is_int(v) -> bool:
-            return isinstance(v, int | np.integer) and not isinstance(v, bool)
-
         if self.arch not in ARCHS:
             bad("arch", f"one of {ARCHS}")
         if self.lr_schedule not in SCHEDULES:
@@ -137,25 +135,18 @@ class VAEConfig:
             ("batch_size", 1),
             ("epochs", 1),
         ):
-            if not is_int(getattr(self, name)) or getattr(self, name) < lo:
-                bad(name, f"an integer >= {lo}")
-        if not is_int(self.seed):
-            bad("seed", "an integer")
+            integer("VAEConfig", name, getattr(self, name), lo)
+        integer("VAEConfig", "seed", self.seed)
         if self.image_size != 32:
             bad("image_size", "32 pixels")
         for name in ("coord_channels", "keypoint_head", "gated_keypoints", "heatmap_decoder"):
             if not isinstance(getattr(self, name), bool):
                 bad(name, "True or False")
         for name in ("prior_var_coord", "prior_var_free"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                bad(name, "(0, inf) latent units^2")
+            number("VAEConfig", name, getattr(self, name), 0.0, lo_open=True, unit=" latent units^2")
         for name in ("kl_weight", "weight_decay"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                bad(name, "[0, inf)")
-        if not (isinstance(self.lr, int | float) and math.isfinite(self.lr) and 0 < self.lr <= 1):
-            bad("lr", "(0, 1]")
+            number("VAEConfig", name, getattr(self, name), 0.0)
+        number("VAEConfig", "lr", self.lr, 0.0, 1.0, lo_open=True)
         if not (isinstance(self.lr_min, int | float) and 0 <= self.lr_min <= self.lr):
             bad("lr_min", f"[0, lr = {self.lr}]")
         if not (isinstance(self.val_fraction, int | float) and 0 <= self.val_fraction < 1):

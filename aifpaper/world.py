@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import camera as C
+from .checks import integer, number
 
 _COLORS = {
     "red": (1.0, 0.0, 0.0),
@@ -196,11 +197,8 @@ class Timing:
 
     def __post_init__(self):
         for name in ("sim_dt_per_step", "controller_dt", "controller_speed", "snap_deg", "limit_deg"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"Timing.{name} = {v!r} is outside the valid range (0, inf)")
-        if not (isinstance(self.sensor_period_steps, int | np.integer) and self.sensor_period_steps >= 1):
-            raise ValueError(f"Timing.sensor_period_steps = {self.sensor_period_steps!r}: an integer >= 1")
+            number("Timing", name, getattr(self, name), 0.0, lo_open=True)
+        integer("Timing", "sensor_period_steps", self.sensor_period_steps, 1)
 
 
 @dataclass

@@ -44,10 +44,7 @@ def metrics_frame(logs: Sequence[pd.DataFrame]) -> pd.DataFrame:
     """One row per log (seed): every metric under both definitions."""
     rows = []
     for log in logs:
-        spec = presets[log.attrs["name"]] if log.attrs["name"] in presets else None
-        target, other = log.attrs["target"], log.attrs["other"]
-        spec = dataclasses.replace(spec, target=target, other=other) if spec else None
-        rows.append({"trial": log.attrs["name"], "seed": log.attrs["seed"], **summarize_log(log, spec)})
+        rows.append({"trial": log.attrs["name"], "seed": log.attrs["seed"], **summarize_log(log)})
     return pd.DataFrame(rows)
 
 
@@ -126,16 +123,6 @@ def shift_checks(logs: Sequence[pd.DataFrame], min_steps: int = 10) -> pd.DataFr
                          "r_start_px": float(r[start]), "r_end_px": float(r[end - 1]), "reached_after": reached,
                          "turned": bool(r[end - 1] < r[start] or reached is not None)})  # fmt: skip
     return pd.DataFrame(rows)
-
-
-def table(df: pd.DataFrame, by: str, keys: Sequence[str]) -> pd.DataFrame:
-    """mean and sd over seeds of `keys` per value of `by`."""
-    num = df[[by, *keys]].copy()
-    for k in keys:
-        num[k] = pd.to_numeric(num[k], errors="coerce")
-    g = num.groupby(by, sort=False)
-    out = g.mean().add_suffix("_mean").join(g.std(ddof=1).add_suffix("_sd"))
-    return out[[f"{k}_{s}" for k in keys for s in ("mean", "sd")]].reset_index()
 
 
 # -- chapter 5.3-5.4 and Appendix B: the author's field names, Table 5.1, sweeps ---------------------------

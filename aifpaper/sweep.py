@@ -86,20 +86,20 @@ def _key(spec: TrialSpec, mhash: str) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
-def summarize_log(log: pd.DataFrame, spec: TrialSpec) -> dict:
-    """Both metric definitions of one trial log, flattened."""
+def summarize_log(log: pd.DataFrame) -> dict:
+    """Both metric definitions of one trial log, flattened (target and other object from log.attrs)."""
     row = {"status": log.attrs.get("status", "ok"), "error": log.attrs.get("error"), "steps": len(log)}
     if row["status"] != "ok" or len(log) == 0:
         return row | {m: None for m in METRICS} | {f"{m}_vector": None for m in METRICS}
-    orig = metrics.summarize(log, target=spec.target, other=spec.other, definition="original")
-    vec = metrics.summarize(log, target=spec.target, other=spec.other, definition="vector")
+    orig = metrics.summarize(log, target=log.attrs["target"], other=log.attrs["other"], definition="original")
+    vec = metrics.summarize(log, target=log.attrs["target"], other=log.attrs["other"], definition="vector")
     return row | orig | {f"{k}_vector": v for k, v in vec.items()}
 
 
 def run_batch(specs: Sequence[TrialSpec], vae, focus) -> list[dict]:
     """Run one batch of trials (in this process) and return one summary row per spec."""
     logs = run_trials(specs, vae, focus, progress=False, on_divergence="mark")
-    return [summarize_log(log, s) for log, s in zip(logs, specs)]
+    return [summarize_log(log) for log in logs]
 
 
 def run_sweep(

@@ -163,7 +163,6 @@ class _Recorder:
     """Per-trial arrays filled step by step, turned into a DataFrame at the end."""
 
     spec: TrialSpec
-    cols: dict = field(default_factory=dict)
     rows: int = 0
     status: str = "ok"
     error: str | None = None

@@ -37,7 +37,7 @@ def test_one_cell_equals_run_trials(tiny_vae, tiny_focus, tmp_path):
                          progress=False)  # fmt: skip
     spec = dataclasses.replace(BASE, params=dataclasses.replace(BASE.params, alpha=0.3), seed=4)
     (log,) = run_trials([spec], tiny_vae, tiny_focus, progress=False)
-    expected = sweep.summarize_log(log, spec)
+    expected = sweep.summarize_log(log)
     assert len(df) == 1
     for k, v in expected.items():
         assert df.loc[0, k] == v or (v is None and pd.isna(df.loc[0, k]))

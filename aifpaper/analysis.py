@@ -406,7 +406,7 @@ def vae_for_profile(profile: Profile, progress: bool = False):
 
     card = V.read_card()
     if profile.train == "shipped":
-        hist_path = V._paths(V.DEFAULT_PATH)["history"]
+        hist_path = V.paths()["history"]
         return V.load_vae(), json.loads(hist_path.read_text()), card
     cfg = V.VAEConfig(**card["config"])
     if profile.train == "tiny":

@@ -730,8 +730,9 @@ def _save_pt(vae: VAE, path: Path):
     atomic.write(path, lambda tmp: torch.save(blob, tmp))
 
 
-def _paths(path: str | Path) -> dict[str, Path]:
-    path = Path(path)
+def paths(path: str | Path | None = None) -> dict[str, Path]:
+    """The files of a checkpoint (default: the shipped one): "pt", "card", "history", "recon" paths."""
+    path = Path(path or DEFAULT_PATH)
     stem = path.with_suffix("")
     return {
         "pt": path,
@@ -761,7 +762,7 @@ def save_vae(vae: VAE, path: str | Path, card: dict, history: dict | None = None
     variance convention, file name, size and SHA-256 of the .pt. Fields of `card` (e.g. dataset, epochs,
     wall_time_s, validation, experiments) are kept and override nothing generated.
     """
-    p = _paths(path)
+    p = paths(path)
     _save_pt(vae, p["pt"])
     cfg = vae.config
     K = cfg.n_objects
@@ -793,7 +794,7 @@ def save_vae(vae: VAE, path: str | Path, card: dict, history: dict | None = None
 
 def read_card(path: str | Path | None = None) -> dict:
     """The model card of a checkpoint (default: the shipped data/vae_compact.pt)."""
-    p = _paths(path or DEFAULT_PATH)
+    p = paths(path or DEFAULT_PATH)
     if not p["card"].exists():
         raise FileNotFoundError(f"model card {p['card']} is missing (it belongs to {p['pt']}); {REGENERATE}")
     try:
@@ -809,7 +810,7 @@ def load_vae(path: str | Path | None = None, expect_arch: str | None = None, exp
     exist (FileNotFoundError); the .pt's SHA-256 equals the card's; the file loads (weights_only) and holds a
     config and a state dict; its arch and latent size match the card and expect_arch / expect_latent.
     """
-    p = _paths(path or DEFAULT_PATH)
+    p = paths(path or DEFAULT_PATH)
     if not p["pt"].exists():
         raise FileNotFoundError(f"VAE checkpoint {p['pt']} is missing; {REGENERATE}")
     card = read_card(p["pt"])
@@ -877,7 +878,7 @@ def _focus_paths(vae_path: str | Path | None, K: int) -> list[Path]:
 
 def save_focus(sets: Sequence[torch.Tensor], radii: Sequence[float], vae_path: str | Path | None = None):
     """Write focus_<k>.csv (header-less N x L floats) beside the checkpoint; the card gets r, counts."""
-    p = _paths(vae_path or DEFAULT_PATH)
+    p = paths(vae_path or DEFAULT_PATH)
     for path, s in zip(_focus_paths(p["pt"], len(sets)), sets):
         atomic.write(path, lambda tmp, s=s: np.savetxt(tmp, s.numpy(), fmt="%.7g", delimiter=","))
     card = read_card(p["pt"])
@@ -893,7 +894,7 @@ def save_focus(sets: Sequence[torch.Tensor], radii: Sequence[float], vae_path: s
 
 def load_focus(vae_path: str | Path | None = None) -> list[torch.Tensor]:
     """The focus sets beside a checkpoint (default: the shipped one): K float32 tensors (N_k, L)."""
-    p = _paths(vae_path or DEFAULT_PATH)
+    p = paths(vae_path or DEFAULT_PATH)
     card = read_card(p["pt"])
     K, L = card["config"]["n_objects"], card["latent_dim"]
     out = []

@@ -3,8 +3,9 @@
 A log is named "folder/stem" after its CSV, e.g. "ex6-mean_vs_closest/vis_mean" or
 "ex8-precisions/alpha/alpha0.5". load(name) returns it like a log of aifpaper.trial, author_summary(name)
 the author's own 12 metric fields, and table_5_1(), mode_ratios(), precision_sweeps() the reference numbers
-of reference_metrics.json as tidy DataFrames (one row per run and metric). Reads files only; imports no model
-code.
+of reference_metrics.json as tidy DataFrames (one row per run and metric). original_focus() returns the
+author's two focus sets and original_figure(path) the path of one of the author's PNGs (both described in
+data/reference/README.md). Reads files only; imports no model code.
 """
 
 import difflib
@@ -32,6 +33,8 @@ FIELDS = (
     "opm",
 )  # the author's .txt fields, in order (keys of reference_metrics.json)
 _INT_FIELDS = {"red_reach_time", "blue_reach_time"}
+FOCUS_DIR = "original-focus"  # the author's focus sets, data/reference/original-focus/focus<k>.csv
+FIGURES_DIR = "original-figures"  # the author's PNGs, same folder names as the logs
 
 
 class UnknownLogError(KeyError, ValueError):
@@ -48,7 +51,8 @@ def root() -> Path:
 
 @cache
 def _names() -> tuple[str, ...]:
-    return tuple(sorted(p.relative_to(root()).with_suffix("").as_posix() for p in root().rglob("*.csv")))
+    paths = (p.relative_to(root()) for p in root().rglob("*.csv"))
+    return tuple(sorted(p.with_suffix("").as_posix() for p in paths if p.parts[0] not in (FOCUS_DIR, FIGURES_DIR)))
 
 
 def names() -> list[str]:
@@ -123,6 +127,39 @@ def author_summary(name: str) -> list:
     if len(tokens) != len(FIELDS):
         raise ValueError(f"{summary_path(name)}: expected {len(FIELDS)} fields, found {len(tokens)}")
     return [_parse(tok, field) for tok, field in zip(tokens, FIELDS)]
+
+
+# -----------------------------------------------------------------------------
+# the author's focus sets and figures
+
+
+def original_focus() -> list[np.ndarray]:
+    """The author's focus sets [focus0, focus1]: (N, 6) float32 arrays in latent units (z = px / 16 - 1).
+
+    Row = one encoded frame with object k (0 red, 1 blue) near the image centre; columns red u, v, blue u, v,
+    free latent 1, free latent 2 (the original VAE's latent order). 564 and 529 rows.
+    """
+    return [np.loadtxt(root() / FOCUS_DIR / f"focus{k}.csv", delimiter=",", dtype=np.float32) for k in range(2)]
+
+
+@cache
+def _figures() -> tuple[str, ...]:
+    base = root() / FIGURES_DIR
+    return tuple(sorted(p.relative_to(base).as_posix() for p in base.rglob("*") if p.is_file()))
+
+
+def original_figure(path: str) -> Path:
+    """Absolute path of one of the author's figures, given relative to data/reference/original-figures.
+
+    E.g. "ex4-focus_on_moving/graphs/red.png"; a "|" in the folder name is read as "_". Raises
+    FileNotFoundError (with close matches) if there is no such figure.
+    """
+    key = str(path).replace("|", "_").lstrip("/")
+    if key not in _figures():
+        close = difflib.get_close_matches(key, _figures(), n=5, cutoff=0.5)
+        hint = f"; close matches: {', '.join(close)}" if close else ""
+        raise FileNotFoundError(f"no original figure {path!r} under {root() / FIGURES_DIR}{hint}")
+    return root() / FIGURES_DIR / key
 
 
 # -----------------------------------------------------------------------------

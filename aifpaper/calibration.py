@@ -1,0 +1,326 @@
+"""Statistics of the original's logs that the project calibrates its model to (mechanistic statistics only).
+
+They describe how the original agent moved, not how well it did (that is aifpaper.metrics):
+
+* relaxation_rate: the fraction of the visual error the belief takes up per agent step;
+* period2: the size of a row-to-row alternation of the belief around the truth;
+* camera_motion, stall_fraction, session_stall_fractions: the camera rotation per sensor refresh, inferred
+  from the true projections of the balls of a static scene, and how often a refresh shows no rotation during
+  the saccade to the target (a stale proprioceptive reading; the original refreshes its sensors every 2nd row);
+* focus_stats: the author's focus (centred-latent) sets.
+
+original_statistics() gathers all of them for the original data (data/reference/README.md). Logs are DataFrames
+in the package's log format (aifpaper.reference.load); positions are in px of the 32 x 32 image, rows are agent
+steps, object k = 0 is red and 1 blue. Reads logs only; imports no model code.
+"""
+
+import numpy as np
+import pandas as pd
+
+from . import camera, metrics, reference
+from .camera import DEFAULT, CameraConfig
+
+REACH_PX = 1.5  # reach radius around the image centre, px (metrics.summarize's reach_radius_px)
+MOVING_DEG = 0.4  # a refresh rotating less than this during a saccade is a stall, deg
+SWEEPS = ("alpha", "beta", "k", "pi")  # the ex8-precisions sweep folders
+BASELINES = (
+    "ex8-precisions/alpha/alpha0.5",
+    "ex8-precisions/beta/beta0.1",
+    "ex8-precisions/k/k0.06",
+    "ex8-precisions/pi/pi0.006",
+)  # four independent runs of the baseline configuration
+FIRST_ROW = {"ex6-mean_vs_closest/change_50": 93}  # rows before are an aborted run (data/reference/README.md)
+MOVING_LOG = "ex4-focus_on_moving/red"
+
+# -----------------------------------------------------------------------------
+# helpers
+
+
+def _inside(log: pd.DataFrame, k: int, cam: CameraConfig = DEFAULT) -> np.ndarray:
+    """(T,) True where object k's true projection lies inside the image [0, W) x [0, H)."""
+    uv = metrics.position(log, k, "true")
+    return (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+
+
+def _objects(log: pd.DataFrame) -> list[int]:
+    """Object indices k with true_u_<k> columns in the log."""
+    return sorted(int(c.rsplit("_", 1)[1]) for c in log.columns if c.startswith("true_u_"))
+
+
+def reach_row(log: pd.DataFrame, k: int = 0, radius_px: float = REACH_PX) -> int | None:
+    """First row at which object k's true projection is within radius_px of the image centre (16, 16), or None."""
+    hits = np.flatnonzero(metrics.radial(log, k, "true") <= radius_px)
+    return int(hits[0]) if hits.size else None
+
+
+def load(name: str) -> pd.DataFrame:
+    """An original log (reference.load) without its defective rows: change_50 starts at CSV row 93.
+
+    Rows are renumbered from 0; attrs["first_row"] is the CSV row of row 0.
+    """
+    start = FIRST_ROW.get(name, 0)
+    log = reference.load(name).iloc[start:].reset_index(drop=True)
+    log.attrs["first_row"] = start
+    return log
+
+
+def target(name: str) -> int:
+    """The object the agent attended first in an original log: blue (1) in the ex1 blue-* logs, else red (0)."""
+    return 1 if name.startswith("ex1-focus_on_static/ex1_blue") else 0
+
+
+# -----------------------------------------------------------------------------
+# belief dynamics
+
+
+def relaxation_rate(log: pd.DataFrame, k: int = 0, cam: CameraConfig = DEFAULT) -> float:
+    """Per-step visual relaxation rate of the belief about object k (1 / step).
+
+    OLS slope (with intercept) of the belief change est[t+1] - est[t] on the error true[t] - est[t], u and v
+    pooled (px / px), over the rows t at which object k's true projection is inside the image [0, 32) x [0, 32)
+    at t and at t + 1. A log in which est += r (true - est) at every row gives exactly r. NaN if fewer than 3
+    samples or no spread in the error.
+    """
+    true, est = metrics.position(log, k, "true"), metrics.position(log, k, "est")
+    inside = _inside(log, k, cam)
+    ok = inside[:-1] & inside[1:]
+    x, y = (true - est)[:-1][ok].ravel(), np.diff(est, axis=0)[ok].ravel()
+    if x.size < 3 or np.ptp(x) == 0:
+        return float("nan")
+    x, y = x - x.mean(), y - y.mean()
+    return float(np.sum(x * y) / np.sum(x * x))
+
+
+def period2(log: pd.DataFrame, k: int = 0, cam: CameraConfig = DEFAULT) -> dict:
+    """Row-to-row (period 2) alternation of the belief error of object k.
+
+    d_t = est_t - true_t (u and v, px), on the rows at which k's true projection is inside the image.
+    amplitude (px): mean over the rows t with t - 1, t, t + 1 all inside, and over u and v, of
+    |d_t - (d_{t-1} + d_{t+1}) / 2| / 2; a pure alternation A (-1)^t gives A, a straight line 0.
+    lag1: lag-1 autocorrelation of d (sum over consecutive inside rows of (d_t - m)(d_{t+1} - m) divided by the
+    sum over inside rows of (d_t - m)^2, m their mean), of u and of v, averaged; -1 for a pure alternation, near
+    1 for a slowly varying error. NaN where undefined.
+    """
+    d = metrics.position(log, k, "est") - metrics.position(log, k, "true")
+    ok = _inside(log, k, cam)
+    mid = ok[:-2] & ok[1:-1] & ok[2:]
+    second = d[1:-1] - (d[:-2] + d[2:]) / 2
+    amplitude = float(np.mean(np.abs(second[mid])) / 2) if mid.any() else float("nan")
+    pairs = ok[:-1] & ok[1:]
+    lags = []
+    for c in range(2):
+        x = d[:, c] - d[ok, c].mean() if ok.any() else d[:, c]
+        den = np.sum(x[ok] ** 2)
+        lags.append(np.sum((x[:-1] * x[1:])[pairs]) / den if den > 0 and pairs.any() else np.nan)
+    return {"amplitude": amplitude, "lag1": float(np.mean(lags))}
+
+
+# -----------------------------------------------------------------------------
+# camera motion in static scenes
+
+
+def refresh_rows(log: pd.DataFrame) -> np.ndarray:
+    """Rows t >= 1 at which any true projection differs from row t - 1 (sensor refreshes; every 2nd row in the
+    original). A refresh at which nothing moved at all is invisible here."""
+    cols = [f"true_{c}_{k}" for k in _objects(log) for c in "uv"]
+    true = log[cols].to_numpy(dtype=np.float64)
+    return np.flatnonzero(np.any(np.diff(true, axis=0) != 0, axis=1)) + 1
+
+
+def camera_motion(log: pd.DataFrame, cam: CameraConfig = DEFAULT) -> pd.DataFrame:
+    """Camera rotation per sensor refresh of a static scene, inferred from the balls' true projections.
+
+    For every refresh row t (refresh_rows) and every ball visible (inside the image) and unclipped at t and at
+    t - 1 (which holds the previous refresh), the ball's angle from the optical axis (camera.pixels_to_angles:
+    the pitch and yaw, deg, that would centre it) changes by minus the camera's rotation; d_pitch and d_yaw are
+    minus that change, averaged over the balls (deg, positive = camera tilts down / turns left), rotation_deg
+    their magnitude hypot(d_pitch, d_yaw). Exact when the camera rotates about one axis with the balls on the
+    matching plane through the camera (pitch 0 and balls at camera height for yaw); otherwise second order in
+    the angles. Columns: row, d_pitch, d_yaw, rotation_deg, n_balls (NaN angles where n_balls is 0).
+    """
+    rows = refresh_rows(log)
+    lo, hi = cam.clip_px
+    d, ok = [], []
+    for k in _objects(log):
+        uv = metrics.position(log, k, "true")
+        pitch, yaw = camera.pixels_to_angles(uv[:, 0], uv[:, 1], cam)
+        good = _inside(log, k, cam) & np.all((uv > lo) & (uv < hi), axis=1)
+        d.append(-np.stack([pitch[rows] - pitch[rows - 1], yaw[rows] - yaw[rows - 1]], axis=1))
+        ok.append(good[rows] & good[rows - 1])
+    d, ok = np.stack(d, axis=1), np.stack(ok, axis=1)  # (R, K, 2), (R, K)
+    n = ok.sum(axis=1)
+    with np.errstate(invalid="ignore"):
+        mean = np.where(ok[..., None], d, 0.0).sum(axis=1) / n[:, None]
+    return pd.DataFrame(
+        {"row": rows, "d_pitch": mean[:, 0], "d_yaw": mean[:, 1], "rotation_deg": np.hypot(*mean.T), "n_balls": n}
+    )
+
+
+def stall_fraction(log: pd.DataFrame, k: int = 0, moving_deg: float = MOVING_DEG, cam: CameraConfig = DEFAULT) -> dict:
+    """Fraction of the sensor refreshes of the saccade to object k at which the camera did not rotate.
+
+    The saccade runs from the first refresh whose rotation (camera_motion) is >= moving_deg (deg) to the reach
+    row, the first row at which k's true projection is within 1.5 px of the image centre (radial distance), both
+    included; refreshes with no ball to measure are skipped. A refresh rotating < moving_deg is a stall (in the
+    original a saccade refresh rotates about 0.8 deg, the clipped command; a stall is a stale proprioceptive
+    reading). Returns n_refreshes, n_stalls, fraction, start (row), reach (row or None); fraction is NaN and the
+    counts 0 if the camera never rotates by moving_deg or k is never reached after that.
+    """
+    motion = camera_motion(log, cam)
+    motion = motion[motion["n_balls"] > 0]
+    reach = reach_row(log, k)
+    moving = motion["rotation_deg"].to_numpy() >= moving_deg
+    start = int(motion["row"].to_numpy()[moving][0]) if moving.any() else None
+    out = {"n_refreshes": 0, "n_stalls": 0, "fraction": float("nan"), "start": start, "reach": reach}
+    if start is None or reach is None or reach < start:
+        return out
+    window = motion[(motion["row"] >= start) & (motion["row"] <= reach)]
+    n, stalls = len(window), int((window["rotation_deg"] < moving_deg).sum())
+    return out | {"n_refreshes": n, "n_stalls": stalls, "fraction": stalls / n}
+
+
+def sessions() -> dict[str, list[str]]:
+    """The recording sessions of static-scene original logs: session name -> log names.
+
+    ex8-<var>: the 11 logs of one precision sweep; ex1: the four focus logs; ex6: the invis_* and change_* logs
+    (all in the invisible layout); ex2 and ex3: the attention-shift logs.
+    """
+    names = reference.names()
+    out = {f"ex8-{v}": [n for n in names if n.startswith(f"ex8-precisions/{v}/")] for v in SWEEPS}
+    out["ex1"] = [n for n in names if n.startswith("ex1-")]
+    ex6 = ("ex6-mean_vs_closest/invis_", "ex6-mean_vs_closest/change_")
+    out["ex6"] = [n for n in names if n.startswith(ex6)]
+    out["ex2"] = [n for n in names if n.startswith("ex2-")]
+    out["ex3"] = [n for n in names if n.startswith("ex3-")]
+    return out
+
+
+def log_stall_fractions(moving_deg: float = MOVING_DEG) -> pd.DataFrame:
+    """stall_fraction of every log of sessions(), target = target(name), change_50 from CSV row 93 on.
+
+    Columns: session, name, k, start, reach (rows, NaN if never), n_refreshes, n_stalls, fraction.
+    """
+    rows = []
+    for session, names in sessions().items():
+        for name in names:
+            k = target(name)
+            s = stall_fraction(load(name), k, moving_deg)
+            rows.append({"session": session, "name": name, "k": k} | s)
+    df = pd.DataFrame(rows)
+    df[["start", "reach"]] = df[["start", "reach"]].astype(np.float64)
+    return df
+
+
+def session_stall_fractions(moving_deg: float = MOVING_DEG) -> pd.DataFrame:
+    """Stall fraction per recording session (sessions()), all its logs pooled.
+
+    Columns: session, n_logs, n_refreshes (saccade refreshes, summed), n_stalls (summed), fraction (n_stalls /
+    n_refreshes), reach_time_mean (mean reach row of the logs that reach), n_unreached (logs excluded because
+    the target is never reached), and per log in log order: names, reach_times (rows, None if never), fractions.
+    """
+    return _pool(log_stall_fractions(moving_deg))
+
+
+def _pool(per_log: pd.DataFrame) -> pd.DataFrame:
+    """session_stall_fractions from a log_stall_fractions table."""
+    rows = []
+    for session, g in per_log.groupby("session", sort=False):
+        n, stalls = int(g["n_refreshes"].sum()), int(g["n_stalls"].sum())
+        reach = g["reach"].to_numpy()
+        rows.append(
+            {
+                "session": session,
+                "n_logs": len(g),
+                "n_refreshes": n,
+                "n_stalls": stalls,
+                "fraction": stalls / n if n else float("nan"),
+                "reach_time_mean": float(np.nanmean(reach)) if np.isfinite(reach).any() else float("nan"),
+                "n_unreached": int(np.isnan(g["fraction"]).sum()),
+                "names": [name.rsplit("/", 1)[1] for name in g["name"]],
+                "reach_times": [None if np.isnan(r) else int(r) for r in reach],
+                "fractions": [float(f) for f in g["fraction"]],
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+# -----------------------------------------------------------------------------
+# focus sets
+
+
+def focus_stats(sets: list[np.ndarray], cam: CameraConfig = DEFAULT) -> pd.DataFrame:
+    """Summary of focus sets; sets[k] is an (N, 6) array in latent units with object k centred.
+
+    Latent order red u, v, blue u, v, free 1, free 2; positions in px = 16 (z + 1). One row per set: k, rows,
+    target_u_mean, target_v_mean (px), target radius from the image centre (16, 16) at the 10/50/90/99 %
+    percentiles r10, r50, r90, r99 (px, linear interpolation), the other object's other_u_min, other_u_max,
+    other_v_min, other_v_max (px), and free1_mean, free1_sd, free2_mean, free2_sd (latent units, sd with ddof 0).
+    """
+    rows = []
+    for k, z in enumerate(sets):
+        z = np.asarray(z, dtype=np.float64)
+        px = camera.latent_to_pixels(z[:, :4], cam)
+        me, other = px[:, 2 * k : 2 * k + 2], px[:, 2 * (1 - k) : 2 * (1 - k) + 2]
+        r = np.linalg.norm(me - np.asarray(cam.c), axis=1)
+        r10, r50, r90, r99 = np.percentile(r, [10, 50, 90, 99])
+        rows.append(
+            {
+                "k": k,
+                "rows": len(z),
+                "target_u_mean": me[:, 0].mean(),
+                "target_v_mean": me[:, 1].mean(),
+                "r10": r10,
+                "r50": r50,
+                "r90": r90,
+                "r99": r99,
+                "other_u_min": other[:, 0].min(),
+                "other_u_max": other[:, 0].max(),
+                "other_v_min": other[:, 1].min(),
+                "other_v_max": other[:, 1].max(),
+                "free1_mean": z[:, 4].mean(),
+                "free1_sd": z[:, 4].std(),
+                "free2_mean": z[:, 5].mean(),
+                "free2_sd": z[:, 5].std(),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+# -----------------------------------------------------------------------------
+# everything for the original data
+
+
+def _plain(x):
+    """JSON-friendly copy: numpy scalars -> python, NaN -> None, containers recursively."""
+    if isinstance(x, dict):
+        return {str(key): _plain(v) for key, v in x.items()}
+    if isinstance(x, list | tuple | np.ndarray):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.integer | np.bool_):
+        return x.item()
+    if isinstance(x, float | np.floating):
+        return None if np.isnan(x) else float(x)
+    return x
+
+
+def original_statistics() -> dict:
+    """All calibration statistics of the original data, as a JSON-friendly dict (NaN -> None).
+
+    relaxation_rate: log name -> relaxation_rate for target(name) (1 / step); baseline: the rates of the four
+    ex8 baseline runs (BASELINES) with their mean and sd (ddof 1); period2: period2 of ex4-focus_on_moving/red
+    (red); stall_sessions and stall_logs: session_stall_fractions and log_stall_fractions as lists of records;
+    focus: focus_stats of reference.original_focus(). change_50 is used from CSV row 93 on throughout.
+    """
+    rates = {name: relaxation_rate(load(name), target(name)) for name in reference.names()}
+    base = np.array([rates[n] for n in BASELINES])
+    per_log = log_stall_fractions()
+    return _plain(
+        {
+            "relaxation_rate": rates,
+            "baseline": {"rates": {n: rates[n] for n in BASELINES}, "mean": base.mean(), "sd": base.std(ddof=1)},
+            "period2": {MOVING_LOG: period2(load(MOVING_LOG), 0)},
+            "stall_sessions": _pool(per_log).to_dict("records"),
+            "stall_logs": per_log.to_dict("records"),
+            "focus": focus_stats(reference.original_focus()).to_dict("records"),
+        }
+    )

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-SIM_DT_PER_STEP = 0.0867  # simulated seconds per agent step observed in the logs (thesis-model.md 2.6)
+SIM_DT_PER_STEP = 0.0867  # simulated seconds per agent step observed in the logs (data/reference/README.md)
 N_OBJECTS = 2
 FIELDS = (
     "red_reach_err",

@@ -84,7 +84,7 @@ class _Cfg:
 def _vaes() -> dict[str, V.VAE]:
     """One VAE per architecture: the shipped compact model if it exists, else untrained (same cost)."""
     torch.manual_seed(0)
-    out = {arch: V.VAE(V.VAEConfig(arch=arch)).eval() for arch in ARCHS}
+    out = {arch: V.VAE(V.VAEConfig(**V.ARCHS[arch])).eval() for arch in ARCHS}
     if V.DEFAULT_PATH.exists():
         try:
             out["compact"] = V.load_vae()
@@ -186,7 +186,7 @@ def collect_fps(n: int, repeats: int) -> float:
 def train_rate(arch: str, batch: int, steps: int, warmup: int, repeats: int) -> float:
     """Training images per second: AdamW steps of the thesis loss on random frames (all torch threads)."""
     torch.manual_seed(0)
-    cfg = V.VAEConfig(arch=arch)
+    cfg = V.VAEConfig(**V.ARCHS[arch])
     vae = V.VAE(cfg).train()
     opt = torch.optim.AdamW(vae.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     g = torch.Generator().manual_seed(0)

@@ -91,10 +91,11 @@ def _train(args) -> int:
     from .analysis import HELD_OUT
     from .dataset import DatasetConfig, collect
 
-    # the thesis recipe (VAEConfig's defaults: lr 1e-3 constant, 1000 warm-up steps, batch 1024, 250 epochs,
-    # prior variance 1) or the shipped one, then the options given
-    cfg = V.VAEConfig(arch="resnet") if args.thesis else V.VAEConfig(**V.read_card()["config"])
-    changes = {k: getattr(args, k) for k in ("arch", "epochs", "batch_size", "prior_var_coord")}
+    # the thesis recipe (lr 1e-3 constant, 1000 warm-up steps, batch 1024, 250 epochs, prior variance 1) or
+    # the shipped one, then the options given
+    cfg = V.recipes.thesis_network() if args.thesis else V.recipes.ideal()
+    changes = {k: getattr(args, k) for k in ("epochs", "batch_size", "prior_var_coord")}
+    changes |= V.ARCHS[args.arch] if args.arch else {}
     cfg = dataclasses.replace(cfg, **{k: v for k, v in changes.items() if v is not None})
     frames = collect(DatasetConfig(n_frames=args.frames, seed=0))
     model, history = V.train(cfg, frames)

@@ -1,11 +1,13 @@
 """Tests of aifpaper.vae: the loss against its closed form, the VJP against finite differences, training,
-the thesis network's size, checkpoint validation, focus sets and the shipped model's accuracy bar."""
+the thesis network's size, the registry of networks and the config checks, configs of the earlier layout,
+checkpoint validation, focus sets and the shipped model's accuracy bar."""
 
 from __future__ import annotations
 
 import json
 import math
 import shutil
+from dataclasses import asdict
 
 import numpy as np
 import pytest
@@ -89,10 +91,10 @@ def test_kl_is_zero_when_the_encoder_matches_the_prior():
     assert kl == pytest.approx(0.5 * (1 / 16) ** 2 / 0.01 / 3072, rel=1e-12)
 
 
-@pytest.mark.parametrize("heatmap_decoder", [False, True])
-def test_decoder_vjp_equals_finite_differences(heatmap_decoder):
+@pytest.mark.parametrize("decoder", ["upsample", "heatmap"])
+def test_decoder_vjp_equals_finite_differences(decoder):
     torch.manual_seed(0)
-    dec = V.VAE(tiny_cfg(heatmap_decoder=heatmap_decoder)).decoder.double()
+    dec = V.VAE(tiny_cfg(decoder=decoder)).decoder.double()
     z = torch.randn(2, 6, dtype=torch.float64) * 0.5
     image = torch.rand(2, 3, 32, 32, dtype=torch.float64)
     pred, g = V.decoder_vjp(dec, z, image)
@@ -116,7 +118,7 @@ def small_frames():
 def test_one_epoch_lowers_the_loss(small_frames):
     cfg = tiny_cfg(epochs=1, batch_size=32, warmup_steps=0, prior_var_coord=0.01)
     x = torch.from_numpy(small_frames.images).double() / 255
-    y = torch.from_numpy(V._prior(small_frames.proj, cfg)).double()
+    y = torch.from_numpy(V.prior_means(small_frames.proj, cfg)).double()
     eps = torch.randn(len(x), 6, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
     torch.manual_seed(cfg.seed)
     before = V.VAE(cfg).double()  # the initialisation train() starts from
@@ -132,21 +134,21 @@ def test_one_epoch_lowers_the_loss(small_frames):
 
 
 def test_resnet_parameter_counts():
-    n = V.VAE(V.VAEConfig(arch="resnet", n_objects=2, n_free=2)).n_params()
+    n = V.VAE(V.recipes.thesis_network()).n_params()
     assert f"{n['encoder'] / 1e6:.3g}" == "5.33"
     assert f"{n['decoder'] / 1e6:.3g}" == "4.1"  # 4.10 M
     assert round(n["decoder"] / 1e4) == 410
 
 
 def test_resnet_shapes():
-    vae = V.VAE(V.VAEConfig(arch="resnet"))
+    vae = V.VAE(V.VAEConfig(encoder="resnet", decoder="resnet"))
     mu, logvar = vae.encode(torch.rand(2, 3, 32, 32))
     assert mu.shape == logvar.shape == (2, 6)
     assert vae.decode(mu).shape == (2, 3, 32, 32)
 
 
 def test_keypoint_encoder_adds_soft_argmax_keypoints():
-    vae = V.VAE(tiny_cfg(keypoint_head=True, gated_keypoints=False))
+    vae = V.VAE(tiny_cfg(encoder="keypoint"))
     enc = vae.encoder
     nn.init.zeros_(enc.head[-1].weight)  # a silent head: mu = [keypoints, 0, 0], logvar = 0
     nn.init.zeros_(enc.head[-1].bias)
@@ -168,7 +170,7 @@ def test_keypoint_encoder_adds_soft_argmax_keypoints():
 
 
 def test_gated_keypoint_encoder():
-    vae = V.VAE(tiny_cfg(gated_keypoints=True))
+    vae = V.VAE(tiny_cfg(encoder="gated_keypoint"))
     enc = vae.encoder
     x = torch.rand(3, 3, 32, 32)
     mu, logvar = vae.encode(x)
@@ -196,7 +198,9 @@ def test_train_needs_validation_frames(small_frames):
 @pytest.mark.parametrize(
     "field, value",
     [
-        ("arch", "mlp"),
+        ("encoder", "mlp"),
+        ("decoder", "conv"),
+        ("encoder", None),
         ("n_objects", 0),
         ("n_free", -1),
         ("image_size", 64),
@@ -222,6 +226,100 @@ def test_config_lr_min_above_lr():
         V.VAEConfig(lr_min=0.1)
 
 
+@pytest.mark.parametrize("field, table", [("encoder", V.ENCODERS), ("decoder", V.DECODERS)])
+def test_unknown_network_name(field, table):
+    with pytest.raises(ValueError, match=rf"VAEConfig\.{field} = 'mlp' .*registered {field}s") as err:
+        V.VAEConfig(**{field: "mlp"})
+    assert all(repr(name) in str(err.value) for name in table)
+
+
+@pytest.mark.parametrize(
+    "encoder, decoder, option, value",
+    [
+        ("resnet", "resnet", "width", 8),
+        ("resnet", "resnet", "enc_hidden", 64),
+        ("resnet", "resnet", "dec_width", 8),
+        ("resnet", "resnet", "coord_channels", True),
+        ("gated_keypoint", "heatmap", "coord_channels", True),  # the gated encoder always has them
+        ("gated_keypoint", "resnet", "dec_width", 8),
+        ("resnet", "heatmap", "width", 8),
+    ],
+)
+def test_option_that_does_not_apply_is_rejected(encoder, decoder, option, value):
+    pattern = rf"VAEConfig\.{option} = {value!r} does not apply to encoder '{encoder}' with decoder '{decoder}'"
+    with pytest.raises(ValueError, match=pattern):
+        V.VAEConfig(encoder=encoder, decoder=decoder, **{option: value})
+
+
+def test_options_that_apply_are_accepted():
+    assert V.VAEConfig(encoder="conv", decoder="upsample", width=8, enc_hidden=64, dec_width=4, coord_channels=True)
+    assert V.VAEConfig(encoder="keypoint", coord_channels=True).coord_channels
+    assert V.VAEConfig(encoder="resnet", decoder="heatmap", dec_width=8).arch == "compact"  # a mixed pair
+    for arch, pair in V.ARCHS.items():
+        assert V.VAEConfig(**pair).arch == arch
+
+
+def test_registry_round_trip():
+    """A new decoder is one registered builder; configs and VAEs use it by name."""
+
+    @V.register_decoder("toy_test")
+    def toy(cfg: V.VAEConfig) -> nn.Module:
+        return nn.Sequential(nn.Linear(cfg.latent_dim, 3 * 32 * 32), nn.Unflatten(1, (3, 32, 32)))
+
+    try:
+        assert V.DECODERS["toy_test"].build is toy and V.DECODERS["toy_test"].options == frozenset()
+        vae = V.VAE(V.VAEConfig(width=4, enc_hidden=16, decoder="toy_test"))
+        assert vae.n_params()["decoder"] == 7 * 3072
+        assert vae(torch.rand(2, 3, 32, 32))[0].shape == (2, 3, 32, 32)
+        with pytest.raises(ValueError, match=r"dec_width = 2 does not apply .*decoder 'toy_test'"):
+            V.VAEConfig(decoder="toy_test", dec_width=2)
+        with pytest.raises(ValueError, match="already registered"):
+            V.register_decoder("toy_test")
+    finally:
+        del V.DECODERS["toy_test"]
+    with pytest.raises(ValueError, match=r"VAEConfig\.decoder = 'toy_test'"):
+        V.VAEConfig(decoder="toy_test")
+    with pytest.raises(ValueError, match=r"options \['depth'\] are not in"):
+        V.register_encoder("toy_test", options=("width", "depth"))
+    assert "toy_test" not in V.ENCODERS
+
+
+def test_recipes():
+    assert V.recipes.ideal() == V.VAEConfig(**V.read_card()["config"])
+    # the thesis recipe is the thesis network with VAEConfig's (the thesis's) training defaults
+    assert V.recipes.thesis_network() == V.VAEConfig(**V.ARCHS["resnet"])
+    assert V.recipes.thesis_network().arch == "resnet" and V.recipes.ideal().arch == "compact"
+
+
+def test_upgrade_config_of_the_shipped_card():
+    raw = json.loads(V.paths()["card"].read_text())["config"]
+    assert raw["arch"] == "compact" and raw["gated_keypoints"] and raw["heatmap_decoder"]  # the earlier layout
+    new = V.VAEConfig(**V.upgrade_config(raw))
+    assert new == V.recipes.ideal()
+    assert V.upgrade_config(asdict(new)) == asdict(new)  # the current layout comes back unchanged
+
+
+def test_upgrade_config_of_every_earlier_layout():
+    up = V.upgrade_config
+    old = {"n_free": 3, "width": 8, "dec_width": 4, "enc_hidden": 16, "coord_channels": True}
+    assert up({"arch": "resnet", **old}) == {"encoder": "resnet", "decoder": "resnet", "n_free": 3}
+    plain = {"arch": "compact", "gated_keypoints": False, "heatmap_decoder": False, **old}
+    assert up(plain) == {"encoder": "conv", "decoder": "upsample", **old}
+    assert up(plain | {"keypoint_head": True, "coord_channels": False})["encoder"] == "keypoint"
+    assert not up(plain | {"keypoint_head": True, "coord_channels": False})["coord_channels"]
+    gated = up({"arch": "compact", **old})  # the earlier defaults: gated keypoints, heatmap decoder
+    assert gated == {"encoder": "gated_keypoint", "decoder": "heatmap", "n_free": 3, "width": 8, "dec_width": 4,
+                     "enc_hidden": 16}  # fmt: skip
+    assert up({"heatmap_decoder": False})["decoder"] == "upsample"  # a flag alone marks the earlier layout
+    assert up({"epochs": 3}) == {"epochs": 3}
+    for cfg in (up({"arch": "resnet", **old}), plain, gated):
+        V.VAEConfig(**up(cfg))
+    with pytest.raises(ValueError, match="mixes"):
+        up({"arch": "compact", "encoder": "conv"})
+    with pytest.raises(ValueError, match="arch = 'mlp'"):
+        up({"arch": "mlp"})
+
+
 def test_lr_schedule():
     cfg = V.VAEConfig(lr=1e-3, lr_min=1e-5, warmup_steps=10, lr_schedule="cosine")
     f = V.lr_factor(cfg, total_steps=110)
@@ -242,7 +340,7 @@ def saved(tmp_path):
 
 def test_save_and_load_roundtrip(saved):
     vae, path, card = saved
-    assert card["sha256"] == V._sha256(path) and card["note"] == "test" and card["arch"] == "compact"
+    assert card["sha256"] == V.files._sha256(path) and card["note"] == "test" and card["arch"] == "compact"
     assert json.loads(path.with_suffix("").with_suffix(".history.json").read_text())["epochs"] == [{"epoch": 1}]
     blob = torch.load(path, weights_only=True)
     assert set(blob) == {"config", "state_dict"}
@@ -282,7 +380,7 @@ def test_truncated_checkpoint(saved):
     # and when the card is made to agree with the damaged file, loading itself fails, naming the file
     card_path = path.with_suffix(".card.json")
     card = json.loads(card_path.read_text())
-    card["sha256"] = V._sha256(path)
+    card["sha256"] = V.files._sha256(path)
     card_path.write_text(json.dumps(card))
     with pytest.raises(ValueError, match=r"tiny\.pt is unreadable.*save_vae"):
         V.load_vae(path)
@@ -325,6 +423,8 @@ def test_focus_sets(saved, small_frames):
 @pytest.mark.skipif(not V.DEFAULT_PATH.exists(), reason=f"the shipped {V.DEFAULT_PATH} is not there yet")
 def test_shipped_checkpoint_meets_the_bar(tmp_path):
     vae = V.load_vae(expect_arch="compact", expect_latent=6)
+    assert vae.config == V.recipes.ideal()
+    assert torch.load(V.DEFAULT_PATH, weights_only=True)["config"]["arch"] == "compact"  # the earlier layout
     frames = collect(DatasetConfig(n_frames=1000, seed=2468), cache=False, progress=False)
     err = V.coordinate_errors(vae, frames)
     for k, p in enumerate(err["per_ball"]):

@@ -1,0 +1,66 @@
+"""The semi-supervised VAE of thesis §4.2: the agent's visual generative model is its decoder.
+
+Latent layout (L = 2K + n_free): the coordinates (u, v) of object 0, then of object 1, ..., in normalised
+latent units z = px / 16 - 1 (camera.pixels_to_latent), then the free latents. The encoder returns
+(mu, logvar), the log-variance; the decoder returns the raw mean of a unit-variance Gaussian.
+
+Modules, one concept each:
+
+* config:  VAEConfig, the registry of named encoders and decoders (ENCODERS, DECODERS, register_*), and
+  upgrade_config for configs written in the earlier layout (arch + booleans);
+* thesis:  the thesis ResNet encoder and decoder (registered as "resnet");
+* compact: the small networks ("conv", "keypoint", "gated_keypoint" encoders; "upsample", "heatmap"
+  decoders);
+* model:   the VAE module, the decoder's vector-Jacobian product, encoder means of a frame set;
+* train:   the loss, the learning-rate schedule, train(), coordinate errors, reconstructions;
+* files:   checkpoints, model cards (with the .pt's SHA-256) and focus sets;
+* recipes: named complete configs (the shipped model's, the thesis's).
+"""
+
+from . import recipes
+from .compact import (
+    CoordChannels,
+    GatedKeypointEncoder,
+    HeatmapDecoder,
+    KeypointEncoder,
+    conv_encoder,
+    upsample_decoder,
+)
+from .config import (
+    ARCHS,
+    DECODERS,
+    ENCODERS,
+    OPTIONS,
+    SCHEDULES,
+    Network,
+    VAEConfig,
+    register_decoder,
+    register_encoder,
+    upgrade_config,
+)
+from .files import (
+    DATA,
+    DEFAULT_PATH,
+    REGENERATE,
+    build_focus_sets,
+    load_focus,
+    load_vae,
+    paths,
+    read_card,
+    save_checkpoint,
+    save_focus,
+    save_vae,
+)
+from .model import VAE, decoder_vjp, encode_means, frame_images
+from .thesis import PositionalNorm, ResBlock, resnet_decoder, resnet_encoder
+from .train import LOG_2PI, coordinate_errors, loss, lr_factor, prior_means, reconstruct, train
+
+__all__ = [
+    "ARCHS", "CoordChannels", "DATA", "DECODERS", "DEFAULT_PATH", "ENCODERS", "GatedKeypointEncoder",
+    "HeatmapDecoder", "KeypointEncoder", "LOG_2PI", "Network", "OPTIONS", "PositionalNorm", "REGENERATE",
+    "ResBlock", "SCHEDULES", "VAE", "VAEConfig", "build_focus_sets", "conv_encoder", "coordinate_errors",
+    "decoder_vjp", "encode_means", "frame_images", "load_focus", "load_vae", "loss", "lr_factor", "paths",
+    "prior_means", "read_card", "reconstruct", "recipes", "register_decoder", "register_encoder",
+    "resnet_decoder", "resnet_encoder", "save_checkpoint", "save_focus", "save_vae", "train",
+    "upgrade_config", "upsample_decoder",
+]  # fmt: skip

@@ -13,7 +13,7 @@ from . import metrics, reference
 from .agent import ModeSchedule
 from .profiles import ROOT, Profile
 from .sweep import METRICS, summarize_log
-from .trial import TrialSpec, presets, run_trials
+from .trial import INVISIBLE, VISIBLE, TrialSpec, presets, run_trials
 
 REACH_PX = 1.5
 """A target counts as reached within this distance of the image centre, px (the author's threshold)."""
@@ -136,9 +136,33 @@ TABLE_5_1 = ("reach_error", "reach_time", "reach_stability", "perception_error",
              "perception_stability", "perception_stability_other", "opm")  # fmt: skip
 """The rows of thesis Table 5.1, in order."""
 
+TABLE_5_1_LABELS = {"reach_error": "Reach error", "reach_time": "Reach time", "reach_stability": "Reach stability",
+                    "perception_error": "Perception error (red)", "perception_error_other": "Perception error (blue)",
+                    "perception_stability": "Perception stability (red)",
+                    "perception_stability_other": "Perception stability (blue)", "opm": "OPM"}  # fmt: skip
+"""Our metric -> its row label in thesis Table 5.1 (red is the target, blue the other ball)."""
+
+TABLE_5_1_RUNS = (("mean", "visible"), ("mean", "invisible"), ("closest", "visible"), ("closest", "invisible"))
+"""The (mode, scenario) columns of thesis Table 5.1, in the thesis's order."""
+
+TABLE_5_1_SCENES = {"visible": VISIBLE, "invisible": INVISIBLE}
+"""Scenario of Table 5.1 -> its scene (both balls in view / blue leaves the view); runs are told apart by it."""
+
+UNITS = {"reach_error": "px", "reach_time": "steps", "reach_stability": "px", "perception_error": "px",
+         "perception_error_other": "px", "perception_stability": "px", "perception_stability_other": "px",
+         "opm": "1/px", "angle_std_other": "rad"}  # fmt: skip
+"""Unit of each summarize() metric (and of its `_vector` twin)."""
+
 SWEEP_METRICS = ("reach_error", "reach_time", "reach_stability", "perception_error", "perception_error_other",
                  "perception_stability", "perception_stability_other", "opm")  # fmt: skip
-"""The metrics of Appendix B, Fig. B.1-B.7."""
+"""The metrics of Appendix B, Fig. B.1 (one panel each)."""
+
+APPENDIX_B2 = {"B_2": "reach_error", "B_3": "reach_stability", "B_4": "reach_time", "B_5": "perception_error",
+               "B_6": "perception_error_other", "B_7": "opm"}  # fmt: skip
+"""Thesis figure (Fig. B.2-B.7) -> the metric it shows for all four swept parameters (Appendix B.2 captions)."""
+
+SWEEP_PARAMS = ("alpha", "beta", "pi_vis", "k")
+"""The swept parameters in the order of the panels (a)-(d) of Fig. B.2-B.7."""
 
 GRIDS = {
     "alpha": [round(0.1 * i, 1) for i in range(11)],
@@ -146,34 +170,85 @@ GRIDS = {
     "k": [0.02, 0.04, 0.06, 0.08, 0.1, 0.12, 0.14, 0.16, 0.2, 0.3, 0.5],
     "pi_vis": [1e-4, 5e-4, 1e-3, 2.5e-3, 5e-3, 6e-3, 7.5e-3, 1e-2, 2e-2, 5e-2, 1e-1],
 }
-"""The Appendix B.2 sweep grids (thesis-model.md section 3)."""
+"""The Appendix B.2 sweep grids (the values of the original logs' file names)."""
 
 RATIOS = {0.1: 10, 0.1429: 7, 0.2: 5, 0.25: 4, 0.5: 2}
 """Appendix B.1: mean-mode ratio m -> 'mean every N-th step' (ModeSchedule.ratio(N))."""
+
+KEY_RTOL = 1e-3
+"""Relative tolerance of float keys (m = 0.1429 against 1/7, pi_vis = 1e-4): grid values differ by far more."""
 
 
 def _ours(metric: str) -> str:
     return AUTHOR.get(metric, metric)
 
 
+def at(values, key: float) -> np.ndarray:
+    """Boolean mask of the entries of `values` equal to the float `key` within KEY_RTOL (NaN never matches)."""
+    v = pd.to_numeric(pd.Series(values), errors="coerce").to_numpy(dtype=float)
+    return np.isclose(v, key, rtol=KEY_RTOL, atol=0.0)
+
+
+def table_5_1_run(spec: Mapping) -> tuple[str, str]:
+    """(mode, scenario) of a Table 5.1 trial, read from its spec (log.attrs["spec"] or TrialSpec.to_dict()).
+
+    mode: the fixed intention mode ("mean" / "closest"); scenario: the TABLE_5_1_SCENES entry whose ball
+    positions the spec's scene has. Raises ValueError for any other trial.
+    """
+    modes = spec["modes"]
+    if modes["kind"] != "fixed":
+        raise ValueError(f"Table 5.1 compares exclusive modes, but the trial's modes are {modes!r}")
+    pos = np.array([b["position"] for b in spec["scene"]["balls"]], dtype=float)
+    for scenario, scene in TABLE_5_1_SCENES.items():
+        ref = np.array([b.position for b in scene.balls], dtype=float)
+        if pos.shape == ref.shape and np.allclose(pos, ref):
+            return modes["mode"], scenario
+    raise ValueError(f"ball positions {pos.tolist()} are none of the Table 5.1 scenes {list(TABLE_5_1_SCENES)}")
+
+
 def table_5_1(runs: Mapping[str, Sequence[pd.DataFrame]]) -> pd.DataFrame:
-    """Thesis Table 5.1 reproduced: per exclusive-mode run and metric, ours (mean, sd over seeds) under the
-    author's and the vector definitions, beside the thesis value and the original log's vector value."""
+    """Thesis Table 5.1 reproduced: per exclusive-mode run and metric, ours over seeds (mean, sd with
+    ddof = 1, n = seeds with the metric defined) under the author's and the vector definitions, beside the
+    thesis value and the original log's values. Each run's mode and scenario come from its logs' spec."""
     ref = reference.table_5_1()
     rows = []
-    for name, logs in runs.items():
+    for logs in runs.values():
+        mode, vis = table_5_1_run(logs[0].attrs["spec"])
         df = metrics_frame(logs)
-        vis, mode = name.split("_")[1:3]
         r = ref[(ref["mode"] == mode) & (ref["scenario"] == vis)]
         for key in TABLE_5_1:
             author = [a for a, o in AUTHOR.items() if o == key][0]
             rr = r[r.metric == author]
             o, v = pd.to_numeric(df[key], errors="coerce"), pd.to_numeric(df[f"{key}_vector"], errors="coerce")
-            rows.append({"run": f"{mode}, {vis}", "metric": key, "ours_mean": o.mean(), "ours_sd": o.std(ddof=1),
-                         "defined": f"{o.notna().sum()}/{len(o)}", "thesis": rr.thesis.iloc[0] if len(rr) else None,
-                         "original_log": rr.value.iloc[0] if len(rr) else None, "ours_vector_mean": v.mean(),
-                         "ours_vector_sd": v.std(ddof=1),
-                         "original_vector": rr.vector_L2.iloc[0] if len(rr) else None})  # fmt: skip
+            so, sv = SeedStats.of(o), SeedStats.of(v)
+            rows.append({"run": f"{mode}, {vis}", "mode": mode, "scenario": vis, "metric": key, "unit": UNITS[key],
+                         "ours_mean": so.mean, "ours_sd": so.sd, "n": so.n, "defined": f"{so.n}/{len(o)}",
+                         "thesis": rr.thesis.iloc[0] if len(rr) else np.nan,
+                         "original_log": rr.value.iloc[0] if len(rr) else np.nan, "ours_vector_mean": sv.mean,
+                         "ours_vector_sd": sv.sd, "n_vector": sv.n,
+                         "original_vector": rr.vector_L2.iloc[0] if len(rr) else np.nan})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def _mean_sd_thesis(mean: float, sd: float, thesis: float) -> str:
+    """One cell of the thesis layout: "ours mean ± sd (thesis value)"; n/a where a number is missing."""
+    ours = "n/a" if not np.isfinite(mean) else f"{mean:.3g}" if not np.isfinite(sd) else f"{mean:.3g} ± {sd:.2g}"
+    return f"{ours} ({thesis:g})" if np.isfinite(thesis) else f"{ours} (n/a)"
+
+
+def table_5_1_thesis_layout(t51: pd.DataFrame) -> pd.DataFrame:
+    """Table 5.1 (the output of table_5_1) laid out as printed in the thesis: one row per metric (thesis order
+    and labels), one column per run (mean visible, mean invisible, closest visible, closest invisible), each
+    cell "ours mean ± sd (thesis value)" under the author's metric definitions; runs we did not run are n/a."""
+    rows = []
+    for key in TABLE_5_1:
+        row = {"metric": f"{TABLE_5_1_LABELS[key]} ({UNITS[key]})"}
+        for mode, vis in TABLE_5_1_RUNS:
+            r = t51[(t51["run"] == f"{mode}, {vis}") & (t51["metric"] == key)]
+            thesis = float(r["thesis"].iloc[0]) if len(r) and pd.notna(r["thesis"].iloc[0]) else np.nan
+            mean, sd = (float(r["ours_mean"].iloc[0]), float(r["ours_sd"].iloc[0])) if len(r) else (np.nan, np.nan)
+            row[f"{mode}, {vis}"] = _mean_sd_thesis(mean, sd, thesis)
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
@@ -203,104 +278,244 @@ def sweep_reference(var: str) -> pd.DataFrame:
     return wide.rename_axis(var).reset_index()
 
 
+def sweep_references() -> dict[str, pd.DataFrame]:
+    """sweep_reference of every swept parameter, in SWEEP_PARAMS order."""
+    return {var: sweep_reference(var) for var in SWEEP_PARAMS}
+
+
 def baseline_band() -> dict[str, tuple[float, float]]:
     """The original's baseline repeatability (four identical runs): metric -> (mean, sd)."""
     stats = reference.reference_metrics()["baseline_replicates"]["stats"]
     return {AUTHOR[k]: (v["mean"], v["sd"]) for k, v in stats.items() if k in AUTHOR}
 
 
-# -- the thesis's claims, each checked by an explicit rule on our numbers ----------------------------------
-def _claim(claim: str, rule: str, ours: str, holds: bool | None, partly: bool = False) -> dict:
-    verdict = "reproduced" if holds else "partly" if partly else "not reproduced"
-    return {"claim": claim, "rule": rule, "ours": ours, "verdict": verdict if holds is not None else "undecided"}
+# -- the thesis's claims, each decided by one rule on our seeds --------------------------------------------
+# A claim says that a metric is larger under one condition than under another ("closest drifts": reach error
+# closest > mean). verdict() decides it from our seeds; every claim row also gives our effect (the difference
+# of the means, in the metric's unit) beside the thesis's (from the original single runs) and their ratio.
+VERDICTS = ("reproduced", "direction only", "not reproduced", "undecided")
+"""The possible verdicts, see verdict()."""
+
+MIN_SEEDS = 2
+"""Seeds a condition needs for a verdict: with fewer the seed spread (sd, ddof = 1) is undefined."""
+
+SPREAD_RULE = "|mean_a - mean_b| > sqrt(sd_a^2 + sd_b^2)"
+"""When a difference counts as beyond the seed spread (sd over seeds, ddof = 1): see beyond_spread()."""
+
+FAIL_PX = 5.0
+"""A run fails when its final reach error exceeds this, px, or it diverged (ours and the original single runs)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SeedStats:
+    """One condition's metric over seeds: mean, sd (ddof = 1; NaN below two seeds), n (seeds defining it)."""
+
+    mean: float
+    sd: float
+    n: int
+
+    @classmethod
+    def of(cls, values) -> SeedStats:
+        """From the per-seed values (None / NaN = undefined for that seed, left out; booleans count as 0 / 1)."""
+        v = pd.to_numeric(pd.Series(list(values), dtype=object), errors="coerce").astype(float).dropna()
+        n = len(v)
+        return cls(float(v.mean()) if n else np.nan, float(v.std(ddof=1)) if n > 1 else np.nan, n)
+
+
+def beyond_spread(a: SeedStats, b: SeedStats) -> bool:
+    """SPREAD_RULE: the means differ by more than the combined seed spread, sqrt(sd_a^2 + sd_b^2)."""
+    return bool(abs(a.mean - b.mean) > np.hypot(a.sd, b.sd))
+
+
+def verdict(larger: SeedStats, smaller: SeedStats) -> str:
+    """Verdict on the claim "the metric is larger under `larger` than under `smaller`".
+
+    "undecided": a condition has fewer than MIN_SEEDS seeds with the metric defined; "not reproduced": the
+    means are not in the claim's order (equal means included); "reproduced": in order and beyond_spread;
+    "direction only": in order but within the seed spread.
+    """
+    stats = [larger.mean, larger.sd, smaller.mean, smaller.sd]
+    if min(larger.n, smaller.n) < MIN_SEEDS or not np.isfinite(stats).all():
+        return "undecided"
+    if not larger.mean > smaller.mean:
+        return "not reproduced"
+    return "reproduced" if beyond_spread(larger, smaller) else "direction only"
+
+
+def combined(verdicts: Sequence[str]) -> str:
+    """One verdict for a claim made of several comparisons: "not reproduced" if any is; else "undecided" if any
+    is (or there are none); else "direction only" if any is; else "reproduced"."""
+    for v in ("not reproduced", "undecided", "direction only"):
+        if v in verdicts or (v == "undecided" and not verdicts):
+            return v
+    return "reproduced"
+
+
+def comparison(claim: str, metric: str, unit: str, larger: tuple[str, SeedStats], smaller: tuple[str, SeedStats],
+               thesis_effect: float | None) -> dict:  # fmt: skip
+    """One claim row: "metric under larger[0] > under smaller[0]", our seeds' stats, effects and the verdict.
+
+    ours_effect = mean(larger) - mean(smaller) and thesis_effect (the same difference in the original single
+    runs) are in `unit`, positive in the claim's direction; effect_ratio = ours / thesis (NaN if the thesis's
+    is 0 or missing); ours_spread = sqrt(sd_larger^2 + sd_smaller^2).
+    """
+    (la, a), (lb, b) = larger, smaller
+    t = np.nan if thesis_effect is None else float(thesis_effect)
+    effect = a.mean - b.mean
+    return {"claim": claim, "metric": metric, "unit": unit, "larger": la, "smaller": lb,
+            "larger_mean": a.mean, "larger_sd": a.sd, "larger_n": a.n, "smaller_mean": b.mean, "smaller_sd": b.sd,
+            "smaller_n": b.n, "ours_effect": effect, "ours_spread": float(np.hypot(a.sd, b.sd)), "thesis_effect": t,
+            "effect_ratio": effect / t if np.isfinite(t) and t != 0 else np.nan,
+            "verdict": verdict(a, b)}  # fmt: skip
+
+
+def _summary_row(claim: str, rows: Sequence[dict]) -> dict:
+    """A claim row that only combines the verdicts of `rows` (no effect of its own)."""
+    return {"claim": claim, "metric": "all of the above", "verdict": combined([r["verdict"] for r in rows])}
+
+
+MODE_CLAIMS = (
+    ("closest mode drifts off the target", "reach_error", "closest", "mean", ("visible", "invisible"), False),
+    ("mean mode keeps a more stable reach", "reach_stability", "closest", "mean", ("visible", "invisible"), False),
+    ("mean mode forgets the unseen ball, closest keeps it", "perception_error_other", "mean", "closest",
+     ("invisible",), False),
+    ("mean mode forgets the unseen ball, closest keeps it (vector definition)", "perception_error_other", "mean",
+     "closest", ("invisible",), True),
+    ("closest mode has the higher object permanence", "opm", "closest", "mean", ("invisible",), False),
+)  # fmt: skip
+"""§5.3's claims on Table 5.1: (claim, metric, mode with the larger value, mode with the smaller, scenarios,
+vector definition)."""
+
+
+def _t51_stats(t51: pd.DataFrame, run: str, metric: str, vector: bool) -> tuple[SeedStats, float]:
+    """Our SeedStats of one Table 5.1 cell and the thesis's value (the printed one, else the original log's;
+    for the vector definition the original log's)."""
+    r = t51[(t51["run"] == run) & (t51["metric"] == metric)]
+    if r.empty:
+        return SeedStats(np.nan, np.nan, 0), np.nan
+    r = r.iloc[0]
+    p, n = ("ours_vector_", "n_vector") if vector else ("ours_", "n")
+    thesis = r["original_vector"] if vector else r["thesis"] if pd.notna(r["thesis"]) else r["original_log"]
+    return SeedStats(float(r[p + "mean"]), float(r[p + "sd"]), int(r[n])), float(thesis)
 
 
 def claims_modes(t51: pd.DataFrame) -> pd.DataFrame:
-    """§5.3: mean mode reaches stably but forgets the unseen ball; closest keeps it but drifts."""
-
-    def m(run, key, col="ours_mean"):
-        return float(t51[(t51.run == run) & (t51.metric == key)][col].iloc[0])
-
+    """§5.3 on Table 5.1 (the output of table_5_1: per run mean, sd and n over seeds): mean mode reaches stably
+    but forgets the unseen ball; closest keeps it but drifts. One comparison row per claim and scenario."""
     rows = []
-    for vis in ("visible", "invisible"):
-        a, b = m(f"mean, {vis}", "reach_stability"), m(f"closest, {vis}", "reach_stability")
-        rows.append(_claim(f"mean mode keeps a more stable reach ({vis})", "reach_stability mean < closest",
-                           f"{a:.3g} vs {b:.3g} px", a < b))  # fmt: skip
-        a, b = m(f"mean, {vis}", "reach_error"), m(f"closest, {vis}", "reach_error")
-        rows.append(_claim(f"closest mode drifts off the target ({vis})", "reach_error closest > mean",
-                           f"{b:.3g} vs {a:.3g} px", b > a))  # fmt: skip
-    a, b = m("mean, invisible", "perception_error_other"), m("closest, invisible", "perception_error_other")
-    av = m("mean, invisible", "perception_error_other", "ours_vector_mean")
-    bv = m("closest, invisible", "perception_error_other", "ours_vector_mean")
-    rows.append(_claim("mean mode forgets the unseen ball, closest keeps it (invisible)",
-                       "perception_error_other mean > closest, author's and vector definitions",
-                       f"radial {a:.3g} vs {b:.3g} px; vector {av:.3g} vs {bv:.3g} px", a > b and av > bv,
-                       partly=(a > b) != (av > bv)))  # fmt: skip
-    a, b = m("mean, invisible", "opm"), m("closest, invisible", "opm")
-    rows.append(_claim("closest mode has the higher object permanence (invisible)", "opm closest > mean",
-                       f"{b:.3g} vs {a:.3g} 1/px", b > a))  # fmt: skip
+    for claim, metric, hi, lo, scenarios, vector in MODE_CLAIMS:
+        for vis in scenarios:
+            a, ta = _t51_stats(t51, f"{hi}, {vis}", metric, vector)
+            b, tb = _t51_stats(t51, f"{lo}, {vis}", metric, vector)
+            rows.append(comparison(f"{claim} ({vis})", metric + ("_vector" if vector else ""), UNITS[metric],
+                                   (f"{hi}, {vis}", a), (f"{lo}, {vis}", b), ta - tb))  # fmt: skip
     return pd.DataFrame(rows)
+
+
+BEST_RATIO = 0.2
+"""Appendix B.1's choice of the mean-mode ratio m (the mean intention every fifth step)."""
+
+RATIO_CLAIMS = (("opm", "higher"), ("perception_error", "lower"))
+"""What makes m = BEST_RATIO the best compromise: (metric, better when)."""
+
+
+def _at_stats(df: pd.DataFrame, col: str, key: float, metric: str) -> SeedStats:
+    d = df[at(df[col], key)] if col in df else df.iloc[:0]
+    return SeedStats.of(d[metric] if metric in d else [])
+
+
+def _ref_at(ref: pd.DataFrame, col: str, key: float, metric: str) -> float:
+    r = ref[at(ref[col], key)]
+    return float(r[metric].iloc[0]) if len(r) and metric in r else np.nan
 
 
 def claims_ratios(df: pd.DataFrame) -> pd.DataFrame:
-    """Appendix B.1: is m = 0.2 the best compromise (highest OPM and lowest perception error of the target)?"""
-    g = df.groupby("m")[["opm", "perception_error", "reach_error"]].mean()
-    best_opm, best_pe = g["opm"].idxmax(), g["perception_error"].idxmin()
-    both = best_opm == 0.2 and best_pe == 0.2
-    ours = f"highest OPM at m = {best_opm}, lowest target perception error at m = {best_pe}"
-    return pd.DataFrame([_claim("20 % mean is the best compromise", "m = 0.2 has the highest OPM and the lowest "
-                                "perception_error (means over seeds)", ours, both,
-                                partly=0.2 in (best_opm, best_pe))])  # fmt: skip
-
-
-def _spread(s: pd.Series) -> float:
-    s = s.dropna()
-    return float((s.max() - s.min()) / abs(s.median())) if len(s) > 1 and s.median() else float("nan")
-
-
-def claims_precisions(df: pd.DataFrame, fail_px: float = 5.0) -> pd.DataFrame:
-    """Appendix B.2 / §5.4: alpha near 1 fails, pi_vis extremes fail, beta and k matter more for permanence.
-
-    A run "fails" when its final reach error exceeds `fail_px` or it diverged. Spreads are (max - min) / median
-    of the per-value means over the grid, leaving out values where most seeds fail.
-    """
-
-    def part(var):
-        d = df[df[var].notna()].copy()
-        d["fail"] = (d["status"] != "ok") | (pd.to_numeric(d["reach_error"], errors="coerce") > fail_px)
-        return d
-
-    def fail_rate(var, value):
-        d = part(var)
-        return float(d[d[var] == value]["fail"].mean())
-
+    """Appendix B.1: is m = 0.2 the best compromise? One row per metric of RATIO_CLAIMS and other ratio m of
+    RATIOS (m = 0.2 against it, over seeds; df: one row per (m, seed)), then one row combining them."""
+    ref = mode_ratio_reference()
+    best = f"m = {BEST_RATIO:g}"
     rows = []
-    if "alpha" in df:
-        hi, mid = fail_rate("alpha", 1.0), fail_rate("alpha", 0.5)
-        rows.append(_claim("alpha near 1 makes reach fail", "failure rate at alpha = 1 > at 0.5 and >= 0.5",
-                           f"{hi:.0%} vs {mid:.0%} of seeds fail", hi > mid and hi >= 0.5))  # fmt: skip
-    if "pi_vis" in df:
-        hi = max(fail_rate("pi_vis", v) for v in (5e-2, 1e-1))
-        lo, base = fail_rate("pi_vis", 1e-4), fail_rate("pi_vis", 6e-3)
-        rows.append(_claim("a high pi_vis is unstable", "failure rate at pi_vis 0.05 or 0.1 > at 6e-3",
-                           f"{hi:.0%} vs {base:.0%}", hi > base))  # fmt: skip
-        rows.append(_claim("a low pi_vis fails to adapt", "failure rate at pi_vis = 1e-4 > at 6e-3",
-                           f"{lo:.0%} vs {base:.0%}", lo > base))  # fmt: skip
+    for metric, better in RATIO_CLAIMS:
+        for m in RATIOS:
+            if np.isclose(m, BEST_RATIO, rtol=KEY_RTOL):
+                continue
+            s_best, s_m = _at_stats(df, "m", BEST_RATIO, metric), _at_stats(df, "m", m, metric)
+            t = _ref_at(ref, "m", BEST_RATIO, metric) - _ref_at(ref, "m", m, metric)
+            pair = ((best, s_best), (f"m = {m:g}", s_m))
+            hi, lo = pair if better == "higher" else pair[::-1]
+            rows.append(comparison(f"{best} has a {better} {metric.replace('_', ' ')} than m = {m:g}", metric,
+                                   UNITS[metric], hi, lo, t if better == "higher" else -t))  # fmt: skip
+    return pd.DataFrame([*rows, _summary_row("20 % mean is the best compromise", rows)])
+
+
+def failed(df: pd.DataFrame) -> pd.Series:
+    """Per run: diverged (status not "ok") or final reach error above FAIL_PX (or undefined)."""
+    status = df["status"] if "status" in df else pd.Series("ok", index=df.index)
+    return (status != "ok") | ~(pd.to_numeric(df["reach_error"], errors="coerce") <= FAIL_PX)
+
+
+def _fail_stats(df: pd.DataFrame, var: str, keys: Sequence[float]) -> tuple[SeedStats, float]:
+    """Our failure rate at the values `keys` of `var` (SeedStats of the 0/1 failure indicator over seeds) and
+    the original single runs' failure rate at them."""
+    ours = df[np.any([at(df[var], k) for k in keys], axis=0)] if var in df else df.iloc[:0]
+    ref = sweep_reference(var)
+    orig = ref[np.any([at(ref[var], k) for k in keys], axis=0)]
+    return SeedStats.of(failed(ours)), float(failed(orig).mean()) if len(orig) else np.nan
+
+
+FAILURE_CLAIMS = (
+    ("alpha near 1 makes reach fail", "alpha", (1.0,), (0.5,)),
+    ("a high pi_vis is unstable", "pi_vis", (5e-2, 1e-1), (6e-3,)),
+    ("a low pi_vis fails to adapt", "pi_vis", (1e-4,), (6e-3,)),
+)
+"""§5.4's failure claims: (claim, parameter, values where runs fail, baseline values where they do not)."""
+
+
+def rel_spread(values) -> float:
+    """Relative spread (max - min) / |median| of values (NaN left out), 1; NaN for fewer than two or median 0."""
+    s = pd.to_numeric(pd.Series(list(values), dtype=object), errors="coerce").astype(float).dropna()
+    return float((s.max() - s.min()) / abs(s.median())) if len(s) > 1 and s.median() else np.nan
+
+
+def _grid_spreads(d: pd.DataFrame) -> tuple[float, float]:
+    """(accuracy, permanence) relative spreads over one sweep: reach error; max of OPM and other-ball error."""
+    perm = np.fmax(rel_spread(d["opm"]), rel_spread(d["perception_error_other"]))
+    return rel_spread(d["reach_error"]), float(perm)
+
+
+def claims_precisions(df: pd.DataFrame) -> pd.DataFrame:
+    """Appendix B.2 / §5.4 (df: one row per (swept value, seed), the swept parameter's column set, the
+    others NaN): alpha near 1 and pi_vis extremes make reach fail; beta and k matter more for permanence.
+
+    Failure claims compare the failure rate (0/1 per seed, see failed()) at the failing values against the
+    baseline value; the thesis's effect is the same difference for its single runs (1 or 0 each).
+    Permanence claims compare, per seed, the relative spread over the grid (rel_spread) of permanence (the
+    larger of OPM's and the other ball's perception error's) against that of the reach error, leaving out
+    grid values where half the seeds or more fail (the original: values where its run failed).
+    """
+    rows = []
+    for claim, var, bad, base in FAILURE_CLAIMS:
+        (a, ta), (b, tb) = _fail_stats(df, var, bad), _fail_stats(df, var, base)
+        values = " or ".join(f"{v:g}" for v in bad)
+        rows.append(comparison(claim, "failure rate", "fraction of seeds", (f"{var} = {values}", a),
+                               (f"{var} = {base[0]:g}", b), ta - tb))  # fmt: skip
     for var in ("beta", "k"):
-        if var not in df:
-            continue
-        d = part(var)
-        ok = d.groupby(var)["fail"].mean() < 0.5
-        g = d[d[var].isin(ok[ok].index)].groupby(var)[["reach_error", "opm", "perception_error_other"]].mean()
-        acc, perm = _spread(g["reach_error"]), max(_spread(g["opm"]), _spread(g["perception_error_other"]))
-        rows.append(_claim(f"{var} matters little for accuracy, more for object permanence",
-                           "relative spread over the grid: permanence (OPM or other-ball error) > reach error",
-                           f"reach error {acc:.2f}, permanence {perm:.2f}", perm > acc))  # fmt: skip
+        d, spreads = (df[df[var].notna()] if var in df else df.iloc[:0]), []
+        if len(d):
+            ok = d.assign(fail=failed(d)).groupby(var)["fail"].mean() < 0.5
+            d = d[d[var].isin(ok[ok].index)]
+            spreads = [_grid_spreads(g) for _, g in d.groupby("seed")]
+        ref = sweep_reference(var)
+        t_acc, t_perm = _grid_spreads(ref[~failed(ref)])
+        rows.append(comparison(f"{var} matters little for accuracy, more for object permanence",
+                               "relative spread over the grid", "1",
+                               ("permanence (OPM or other-ball error)", SeedStats.of(s[1] for s in spreads)),
+                               ("reach error", SeedStats.of(s[0] for s in spreads)), t_perm - t_acc))  # fmt: skip
     return pd.DataFrame(rows)
 
 
-def outliers(df: pd.DataFrame, fail_px: float = 5.0) -> pd.DataFrame:
-    """The original's single-run outliers (thesis-model.md 7.3) against our seeds at the same values."""
+def outliers(df: pd.DataFrame, fail_px: float = FAIL_PX) -> pd.DataFrame:
+    """The sweep values where the original's single run failed or reached late, against our seeds there."""
     cases = [("alpha", 0.8), ("pi_vis", 2.5e-3), ("beta", 2.0), ("beta", 0.07), ("pi_vis", 2e-2), ("k", 0.02)]
     rows = []
     for var, v in cases:

@@ -4,11 +4,11 @@ Every function takes data (logs, arrays, tidy DataFrames), draws with matplotlib
 that accept ``save=path`` also write a PNG there (parent folders created, written atomically: a temporary file
 in the same folder, then a rename: aifpaper.atomic). Logs are the package's DataFrames (one row per step, columns
 ``step, t, est_u_<k>, est_v_<k>, true_u_<k>, true_v_<k>, attended, ...``; see ``aifpaper.trial`` and
-``aifpaper.reference``). Pixel coordinates follow ruling 8: origin at the image's top-left corner, u right,
+``aifpaper.reference``). Pixel coordinates: origin at the image's top-left corner, u right,
 v down, pixel i covering [i, i + 1). Objects are coloured by ``OBJECT_COLORS`` (0 red, 1 blue).
 
-This module reads logs and arrays only; it imports none of the model (aifpaper.metrics, and aifpaper.atomic for
-safe writes).
+This module reads logs and arrays only; it imports none of the model (aifpaper.metrics, aifpaper.atomic for
+safe writes, and aifpaper.reference for the author's figures).
 """
 
 import os
@@ -412,6 +412,48 @@ def _category_key(v):
         return (1, 0.0, str(v))
 
 
+def _categories(df: pd.DataFrame, x: str, reference: pd.DataFrame | None) -> dict:
+    """Value -> categorical position for the x values of df and reference (sorted numerically)."""
+    values = set(df[x].dropna().tolist()) if x in df else set()
+    if reference is not None and x in reference:
+        values |= set(reference[x].dropna().tolist())
+    return {v: i for i, v in enumerate(sorted(values, key=_category_key))}
+
+
+def _bars_panel(
+    ax,
+    df: pd.DataFrame,
+    x: str,
+    m: str,
+    reference: pd.DataFrame | None,
+    baseline_band: Mapping[str, tuple[float, float]] | None,
+    xlabel: str,
+    ylabel: str,
+    title: str,
+) -> None:
+    """One Appendix B panel: metric m against parameter x, ours mean +- sd over seeds, the original's
+    single runs as black crosses and the baseline band (gray), at categorical x positions."""
+    pos = _categories(df, x, reference)
+    if baseline_band is not None and baseline_band.get(m) is not None:
+        mu, sd = baseline_band[m]
+        ax.axhspan(mu - sd, mu + sd, color="0.6", alpha=0.25, lw=0, label="baseline mean ± sd")
+        ax.axhline(mu, color="0.4", lw=0.8)
+    d = df[df[x].notna()] if x in df else df.iloc[:0]
+    if len(d) and m in d:
+        stats = d.groupby(x)[m].agg(["mean", "std"])
+        ax.errorbar([pos[v] for v in stats.index], stats["mean"].to_numpy(), yerr=stats["std"].fillna(0.0).to_numpy(),
+                    fmt="o-", color="C0", capsize=3, ms=4, label="ours, mean ± sd over seeds")  # fmt: skip
+    if reference is not None and m in reference.columns:
+        ref = reference[[x, m]].dropna()
+        ax.plot([pos[v] for v in ref[x]], ref[m].to_numpy(dtype=float), "x", color="k", ms=7, mew=1.5,
+                label="original (single run)")  # fmt: skip
+    ax.set_xticks(range(len(pos)))
+    ax.set_xticklabels([f"{v:g}" if isinstance(v, float) else str(v) for v in pos], rotation=45, fontsize="small")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+
+
 def metric_bars(
     df: pd.DataFrame,
     x: str,
@@ -424,7 +466,7 @@ def metric_bars(
     ncols: int = 3,
     save=None,
 ) -> Figure:
-    """Appendix B style: each metric as a function of a swept parameter, one subplot per metric.
+    """Appendix B style: each metric as a function of a swept parameter, one subplot per metric (Fig. B.1).
 
     df is tidy: one row per (cell, seed), column ``x`` the parameter value and one column per metric. Each
     subplot shows mean +- sd over seeds at categorical x positions (labelled with the values, as the grids are
@@ -433,56 +475,56 @@ def metric_bars(
     ``units`` (metric -> unit string) labels the y axes; the defaults follow the metric names.
     """
     metrics_ = list(metrics)
-    values = set(df[x].dropna().tolist())
-    if reference is not None:
-        values |= set(reference[x].dropna().tolist())
-    cats = sorted(values, key=_category_key)
-    pos = {v: i for i, v in enumerate(cats)}
     nc = max(1, min(ncols, len(metrics_)))
     nr = int(np.ceil(len(metrics_) / nc))
     fig, axes = plt.subplots(nr, nc, figsize=(4.2 * nc, 3.2 * nr), squeeze=False)
-    stats = df.groupby(x)[metrics_].agg(["mean", "std", "count"]) if len(df) else None
     for i, m in enumerate(metrics_):
-        ax = axes.flat[i]
-        if baseline_band is not None and m in baseline_band and baseline_band[m] is not None:
-            mu, sd = baseline_band[m]
-            ax.axhspan(mu - sd, mu + sd, color="0.6", alpha=0.25, lw=0, label="baseline mean ± sd")
-            ax.axhline(mu, color="0.4", lw=0.8)
-        if stats is not None:
-            xs = [pos[v] for v in stats.index]
-            sd = stats[(m, "std")].fillna(0.0).to_numpy()
-            ax.errorbar(
-                xs,
-                stats[(m, "mean")].to_numpy(),
-                yerr=sd,
-                fmt="o-",
-                color="C0",
-                capsize=3,
-                ms=4,
-                label="ours, mean ± sd over seeds",
-            )
-        if reference is not None and m in reference.columns:
-            ref = reference[[x, m]].dropna()
-            ax.plot(
-                [pos[v] for v in ref[x]],
-                ref[m].to_numpy(dtype=float),
-                "x",
-                color="k",
-                ms=7,
-                mew=1.5,
-                label="original (single run)",
-            )
-        ax.set_xticks(range(len(cats)))
-        ax.set_xticklabels([f"{v:g}" if isinstance(v, float) else str(v) for v in cats], rotation=45, fontsize="small")
-        ax.set_xlabel(xlabel or x)
-        ax.set_ylabel(units.get(m, m) if units else _metric_label(m))
-        ax.set_title(m.replace("_", " "))
+        ylabel = units.get(m, m) if units else _metric_label(m)
+        _bars_panel(axes.flat[i], df, x, m, reference, baseline_band, xlabel or x, ylabel, m.replace("_", " "))
         if i == 0:
-            ax.legend(fontsize="x-small")
+            axes.flat[i].legend(fontsize="x-small")
     for j in range(len(metrics_), nr * nc):
         axes.flat[j].set_visible(False)
     if title:
         fig.suptitle(title)
+    fig.tight_layout()
+    return _finish(fig, save)
+
+
+PARAM_LABELS = {"alpha": "α", "beta": "β", "pi_vis": "$\\pi_{vis}$", "k": "k"}
+"""Axis labels of the Appendix B.2 parameters."""
+
+
+def sweep_metric(
+    df: pd.DataFrame,
+    metric: str,
+    references: Mapping[str, pd.DataFrame] | None = None,
+    baseline_band: Mapping[str, tuple[float, float]] | None = None,
+    params: Sequence[str] = ("alpha", "beta", "pi_vis", "k"),
+    title: str | None = None,
+    save=None,
+) -> Figure:
+    """Fig. B.2-B.7: one metric against each swept parameter, panels (a)-(d) = ``params`` in a 2 x 2 grid.
+
+    df is tidy: one row per (swept value, seed), the swept parameter's column set and the others NaN (as
+    aifpaper.run_sweep returns the one-at-a-time sweeps). Each panel shows ours (mean +- sd over seeds), the
+    original single runs from ``references[param]`` (a DataFrame with the parameter and metric columns) as
+    black crosses and the original's baseline band (``baseline_band``: metric -> (mean, sd)).
+    """
+    n = len(params)
+    nc = min(2, n)
+    nr = int(np.ceil(n / nc))
+    fig, axes = plt.subplots(nr, nc, figsize=(5.2 * nc, 3.4 * nr), squeeze=False)
+    for i, var in enumerate(params):
+        ref = references.get(var) if references is not None else None
+        label = PARAM_LABELS.get(var, var)
+        _bars_panel(axes.flat[i], df, var, metric, ref, baseline_band, label, _metric_label(metric),
+                    f"({'abcdefgh'[i]}) {label}")  # fmt: skip
+        if i == 0:
+            axes.flat[i].legend(fontsize="x-small")
+    for j in range(n, nr * nc):
+        axes.flat[j].set_visible(False)
+    fig.suptitle(title or f"{metric.replace('_', ' ')} for different values of {', '.join(params)}")
     fig.tight_layout()
     return _finish(fig, save)
 
@@ -526,6 +568,77 @@ def markdown_table(df: pd.DataFrame, floatfmt: str = ".3g", index: bool = False)
     for row in d.itertuples(index=False, name=None):
         lines.append("| " + " | ".join(_cell(v, floatfmt) for v in row) + " |")
     return "\n".join(lines) + "\n"
+
+
+# -----------------------------------------------------------------------------
+# the author's own figures (data/reference/original-figures/)
+
+_EX1, _EX6 = "ex1-focus_on_static/", "ex6-mean_vs_closest/graphs/"
+_EX3 = "ex3-attn_change_static_obj_permanence/graphs/"
+_B1 = ("Object permanence metric", "Reach time (red ball)", "Reach error (red ball)", "Reach stability (red ball)",
+       "Perception error (red ball)", "Perception stability (red ball)", "Perception error (blue ball)",
+       "Perception stability (blue ball)")  # fmt: skip
+_B2 = {"B_2": "Reach error (red ball)", "B_3": "Reach stability (red ball)", "B_4": "Reach time (red ball)",
+       "B_5": "Perception error (red ball)", "B_6": "Perception error (blue ball)",
+       "B_7": "Object permanence metric"}  # fmt: skip
+_SWEEP_FOLDERS = ("alpha", "beta", "pi", "k")  # panels (a)-(d) of Fig. B.2-B.7
+
+ORIGINAL_FIGURES: dict[str, tuple[str, ...]] = {
+    "fig4_7": (_EX1 + "blue_out_of_sight/sensory_1.png", _EX1 + "blue_out_of_sight/prediction_1.png"),
+    "fig5_1": (_EX1 + "graphs/ex1_red-in.png",),
+    "fig5_2": (_EX1 + "graphs/ex1_blue-in.png",),
+    "fig5_3": (_EX1 + "graphs/ex1_red-out.png",),
+    "fig5_4": (_EX1 + "blue_out_of_sight/sensory_50.png", _EX1 + "blue_out_of_sight/prediction_50.png"),
+    "fig5_5": (_EX1 + "graphs/ex1_red-out_perm.png",),
+    "fig5_6": ("ex4-focus_on_moving/graphs/red.png",),
+    "fig5_7": ("ex2-attn_change_static/graphs/red_first.png",),
+    "fig5_8": (_EX3 + "only_closest.png",),
+    "fig5_9": (_EX3 + "only_closest_perm.png",),
+    "fig5_10": ("ex5-attn_change_moving/graphs/attn300.png",),
+    "fig5_11": (_EX6 + "vis_closest.png",),
+    "fig5_12": (_EX6 + "invis_closest.png",),
+    "fig5_13": (_EX6 + "vis_mean.png",),
+    "fig5_14": (_EX6 + "invis_mean.png",),
+    "figB_1": tuple(f"{_EX6}{m}.png" for m in _B1),
+    **{f"fig{no}": tuple(f"ex8-precisions/{p}/graphs/{m}-{p}.png" for p in _SWEEP_FOLDERS) for no, m in _B2.items()},
+    "focus_static_invisible_blue": (_EX1 + "graphs/ex1_blue-out.png",),
+    "shift_static_invisible_toggle": (_EX3 + "exchanging_mean_closest.png",),
+}
+"""Our figure (file-name prefix "fig5_1" ..., or the trial name for trials the thesis shows no figure of) ->
+the author's PNG(s) it reproduces, relative to data/reference/original-figures/ (panels in the thesis's order).
+The thesis prints no PNG of the log folders for Fig. 5.15."""
+
+
+def original_figure(relpath: str) -> Path:
+    """Path of one of the author's PNGs, relative to data/reference/original-figures/ (FileNotFoundError,
+    with close matches, if it is not there): aifpaper.reference.original_figure."""
+    from aifpaper import reference
+
+    return reference.original_figure(relpath)
+
+
+def show_original(relpaths: str | Sequence[str], caption: str | None = None) -> Figure:
+    """The author's own figure(s) (a path or paths relative to data/reference/original-figures/, e.g. a value
+    of ORIGINAL_FIGURES) as images without axes, titled "original (author's figure)" and the caption; several
+    PNGs are panels of one figure (two side by side, more in rows of up to four), each titled by its file name."""
+    paths = [relpaths] if isinstance(relpaths, str) else list(relpaths)
+    if not paths:
+        raise ValueError("show_original needs at least one figure")
+    n = len(paths)
+    nc = min(n, 2 if n <= 4 else 4)
+    nr = int(np.ceil(n / nc))
+    size = (6.4, 4.8) if n == 1 else (3.6 * nc, 2.9 * nr)
+    fig, axes = plt.subplots(nr, nc, figsize=size, squeeze=False)
+    for i, ax in enumerate(axes.flat):
+        ax.axis("off")
+        if i < n:
+            ax.imshow(np.asarray(Image.open(original_figure(paths[i])).convert("RGB")))
+            if n > 1:
+                ax.set_title(Path(paths[i]).stem, fontsize="small")
+    head = "original (author's figure)"
+    fig.suptitle(f"{head}: {caption}" if caption else head)
+    fig.tight_layout()
+    return fig
 
 
 # -----------------------------------------------------------------------------

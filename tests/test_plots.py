@@ -175,6 +175,54 @@ def test_metric_bars(tmp_path):
     assert_png(tmp_path / "bars.png")
 
 
+def test_sweep_metric(tmp_path):
+    rows = []
+    for var, values in {"alpha": [0.0, 0.5, 1.0], "beta": [0.01, 0.1], "pi_vis": [1e-4, 6e-3], "k": [0.06]}.items():
+        for v in values:
+            for s in range(3):
+                row = dict.fromkeys(("alpha", "beta", "pi_vis", "k"), np.nan) | {var: v, "seed": s}
+                rows.append(row | {"reach_error": v + 0.1 * s, "opm": 1.0 + s})
+    df = pd.DataFrame(rows)
+    refs = {"alpha": pd.DataFrame({"alpha": [0.0, 0.5, 1.0], "reach_error": [1.0, 1.2, 25.8]})}
+    fig = plots.sweep_metric(df, "reach_error", refs, baseline_band={"reach_error": (1.2, 0.1)}, title="Fig. B.2",
+                             save=tmp_path / "b2.png")  # fmt: skip
+    assert_labelled(fig, n_axes=4)
+    assert [a.get_title() for a in fig.axes] == ["(a) α", "(b) β", "(c) $\\pi_{vis}$", "(d) k"]
+    assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == ["0", "0.5", "1"]
+    assert [t.get_text() for t in fig.axes[2].get_xticklabels()] == ["0.0001", "0.006"]
+    assert fig.axes[0].get_ylabel() == "reach error (px)"
+    assert len(fig.axes[0].lines) >= 2  # ours and the original's crosses
+    assert fig._suptitle.get_text() == "Fig. B.2"
+    assert_png(tmp_path / "b2.png")
+
+
+def test_original_figures_exist():
+    for key, paths in plots.ORIGINAL_FIGURES.items():
+        assert paths, key
+        for p in paths:
+            assert plots.original_figure(p).is_file(), (key, p)
+    assert len(plots.ORIGINAL_FIGURES["figB_1"]) == 8
+    for no in range(2, 8):
+        assert len(plots.ORIGINAL_FIGURES[f"figB_{no}"]) == 4
+    assert plots.ORIGINAL_FIGURES["fig5_9"] == ("ex3-attn_change_static_obj_permanence/graphs/only_closest_perm.png",)
+    with pytest.raises(FileNotFoundError):
+        plots.original_figure("ex1-focus_on_static/graphs/none.png")
+
+
+def test_show_original(tmp_path):
+    fig = plots.show_original(plots.ORIGINAL_FIGURES["fig5_1"], "Fig. 5.1")
+    assert len(fig.axes) == 1 and not fig.axes[0].axison
+    assert fig._suptitle.get_text() == "original (author's figure): Fig. 5.1"
+    assert fig.axes[0].images[0].get_array().shape[-1] == 3
+    two = plots.show_original(plots.ORIGINAL_FIGURES["fig5_4"])
+    assert [a.get_title() for a in two.axes] == ["sensory_50", "prediction_50"]
+    assert two._suptitle.get_text() == "original (author's figure)"
+    eight = plots.show_original(plots.ORIGINAL_FIGURES["figB_1"])
+    assert len(eight.axes) == 8 and all(len(a.images) == 1 for a in eight.axes)
+    plots.save_figure(eight, tmp_path / "b1.png")
+    assert_png(tmp_path / "b1.png")
+
+
 def test_markdown_table():
     df = pd.DataFrame({"name": ["a", "b|c", "d"], "value": [1.23456, np.nan, 1e-5], "n": [1, 2, 3]})
     md = plots.markdown_table(df)

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from . import __version__
+from . import __version__, conditions
 from . import camera as C
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
 from .needs import ConstantNeeds, SinusoidNeeds, SwitchingNeeds
@@ -55,8 +55,16 @@ class TrialSpec:
     """The other object of the metrics (object permanence), None for one-ball scenes."""
     reference: str | None = None
     """Name of the original log this trial reproduces (aifpaper.reference.names())."""
+    condition: str = "thesis"
+    """What the agent perceives (aifpaper.conditions): "thesis" (calibrated VAE, original-statistics focus
+    sets, stale proprioception) or "ideal" (sharp VAE, its own focus sets, synchronous sensors), or a
+    single-factor condition of notebook 08."""
 
     def __post_init__(self):
+        if self.condition not in conditions.conditions:
+            raise ValueError(
+                f"TrialSpec.condition = {self.condition!r} is not one of {', '.join(conditions.conditions)}"
+            )
         if not (isinstance(self.length, int | np.integer) and self.length >= 1):
             raise ValueError(f"TrialSpec.length = {self.length!r} is outside the valid range: integer >= 1 steps")
         if not isinstance(self.seed, int | np.integer) or isinstance(self.seed, bool):
@@ -177,6 +185,7 @@ def _columns(K: int) -> list[str]:
     for k in range(K):
         cols += [f"true_u_{k}", f"true_v_{k}"]
     cols += [f"visible_{k}" for k in range(K)]
+    cols += ["prop_stale"]
     cols += [
         "pitch",
         "yaw",
@@ -194,15 +203,17 @@ def _columns(K: int) -> list[str]:
 
 def run_trials(
     specs: Sequence[TrialSpec],
-    vae,
+    vae=None,
     focus: Sequence[torch.Tensor] | None = None,
     pov_steps: Sequence[int] = (),
     progress: bool = True,
     on_divergence: str = "raise",
 ) -> list[pd.DataFrame]:
-    """Run the trials in lockstep with one batched agent; one log per spec, in order.
+    """Run the trials in lockstep with one batched agent per condition; one log per spec, in order.
 
-    vae: the trained VAE (aifpaper.vae.load_vae()); focus: the focus sets (default: those shipped with it).
+    vae: None (each spec's condition brings its model and focus sets, aifpaper.conditions) or a VAE that
+    replaces them for every spec; focus: the focus sets to use with it (default: the shipped model's own).
+    Each spec's condition always sets its sensing (stale proprioception).
     pov_steps: 1-based steps at which to keep point-of-view frames (sensed image, prediction, believed and
     intended pixel positions) in ``log.attrs["pov"]``. on_divergence: "raise" (DivergenceError naming the
     step, the quantity and the parameters) or "mark" (that trial's log stops there, attrs status
@@ -213,21 +224,38 @@ def run_trials(
         raise ValueError("run_trials: no specs given")
     if on_divergence not in ("raise", "mark"):
         raise ValueError(f"on_divergence = {on_divergence!r}; valid: 'raise', 'mark'")
-    K = len(specs[0].scene.balls)
-    cam = specs[0].cam
     for s in specs:
         if not isinstance(s, TrialSpec):
             raise TypeError(f"run_trials expects TrialSpec objects, got {type(s).__name__}")
-        if len(s.scene.balls) != K or s.cam != cam:
-            raise ValueError("run_trials: all specs of one batch need the same number of balls and camera")
-    if int(vae.config.n_objects) != K:
-        raise ValueError(f"the VAE models {vae.config.n_objects} objects but the scenes have K = {K} balls")
+    if vae is None:
+        groups: dict[str, list[int]] = {}
+        for i, s in enumerate(specs):
+            groups.setdefault(s.condition, []).append(i)
+        logs: list = [None] * len(specs)
+        for name, idx in groups.items():
+            cvae, cfocus = conditions.load(name)
+            out = _run([specs[i] for i in idx], cvae, cfocus, pov_steps, progress, on_divergence)
+            for i, log in zip(idx, out):
+                logs[i] = log
+        return logs
     if focus is None:
         from .vae import load_focus
 
         focus = load_focus()
-    torch.set_num_threads(1)
+    return _run(specs, vae, focus, pov_steps, progress, on_divergence)
 
+
+def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataFrame]:
+    """run_trials for one model and one set of focus sets."""
+    K = len(specs[0].scene.balls)
+    cam = specs[0].cam
+    for s in specs:
+        if len(s.scene.balls) != K or s.cam != cam:
+            raise ValueError("run_trials: all specs of one batch need the same number of balls and camera")
+    if int(vae.config.n_objects) != K:
+        raise ValueError(f"the VAE models {vae.config.n_objects} objects but the scenes have K = {K} balls")
+    torch.set_num_threads(1)
+    specs = [conditions.resolve(s) for s in specs]
     worlds = [World(s.scene, s.cam, s.timing, seed=s.seed) for s in specs]
     agent = Agent(vae, focus, [s.params for s in specs], [s.modes for s in specs],
                   [s.attention for s in specs], [s.seed for s in specs], cam=cam)  # fmt: skip
@@ -250,6 +278,7 @@ def run_trials(
                 s_p = torch.from_numpy(np.stack([p for _, p in sensed]))
                 truth = np.stack([w.sensed_projections() for w in worlds])
                 visible = np.stack([w.visible_sensed() for w in worlds])
+                stale = np.array([[w.prop_stale] for w in worlds], dtype=float)
                 prev = images
             s_n = torch.from_numpy(np.stack([s.needs(step, truth[b]) for b, s in enumerate(specs)]))
             if step == 1:
@@ -262,7 +291,7 @@ def run_trials(
             att, mm = agent.attended.numpy(), agent.mode_mean.numpy()
             row = np.concatenate(
                 [np.full((B, 1), step), (step * dt)[:, None], s_n.numpy(), est.reshape(B, -1),
-                 truth.reshape(B, -1), visible, s_p.numpy(), mu_p, a, cmd, att[:, None]],
+                 truth.reshape(B, -1), visible, stale, s_p.numpy(), mu_p, a, cmd, att[:, None]],
                 axis=1,
             )  # fmt: skip
             live = np.flatnonzero(alive & (step <= lengths))
@@ -284,11 +313,13 @@ def run_trials(
             df[c] = df[c].astype(int)
         for k in range(K):
             df[f"visible_{k}"] = df[f"visible_{k}"].astype(bool)
+        df["prop_stale"] = df["prop_stale"].astype(bool)
         df["mode"] = mode[b, : r.rows]
         df.attrs.update(
             spec=r.spec.to_dict(), params=dataclasses.asdict(r.spec.params), seed=r.spec.seed,
             version=__version__, name=r.spec.name, status=r.status, error=r.error, pov=r.pov,
             target=r.spec.target, other=r.spec.other, reference=r.spec.reference,
+            condition=r.spec.condition, stale_prop_p=r.spec.timing.stale_prop_p,
         )  # fmt: skip
         logs.append(df)
     return logs

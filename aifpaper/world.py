@@ -194,11 +194,18 @@ class Timing:
     """Within this angular distance (degrees) the controller snaps exactly onto the command."""
     limit_deg: float = 90.0
     """Pitch and yaw are clamped to +-limit_deg degrees."""
+    stale_prop_p: float | None = None
+    """Probability that a sensor refresh leaves the proprioceptive reading at its previous value (the
+    original's unsynchronised ROS topics: a stale orientation makes the next commands restart from where the
+    camera was, so it moves less). None: as the trial's condition says (aifpaper.conditions); 0: synchronous.
+    Valid [0, 1)."""
 
     def __post_init__(self):
         for name in ("sim_dt_per_step", "controller_dt", "controller_speed", "snap_deg", "limit_deg"):
             number("Timing", name, getattr(self, name), 0.0, lo_open=True)
         integer("Timing", "sensor_period_steps", self.sensor_period_steps, 1)
+        if self.stale_prop_p is not None:
+            number("Timing", "stale_prop_p", self.stale_prop_p, 0.0, 1.0, hi_open=True)
 
 
 @dataclass
@@ -280,6 +287,8 @@ class World:
         if seed is not None:
             self.seed = seed
         self.rng = np.random.default_rng(self.seed)
+        self._stall_rng = np.random.default_rng([self.seed, 0x57A1E])  # its own stream: motion draws unchanged
+        self.prop_stale = False
         pitch, yaw = _finite("orientation", orientation)
         self.ctrl = _Controller(self.timing, pitch=pitch, yaw=yaw, target=(pitch, yaw))
         self.pos = np.array([b.position for b in self.scene.balls], dtype=np.float64)
@@ -396,7 +405,10 @@ class World:
 
     def _refresh_sensors(self):
         self._image = self.render()
-        self._prop = self.proprioception()
+        p = self.timing.stale_prop_p or 0.0
+        self.prop_stale = self.steps > 0 and p > 0 and bool(self._stall_rng.random() < p)
+        if not self.prop_stale:
+            self._prop = self.proprioception()
         uv, in_front = C.project_unclipped(self.pos, *self.orientation(), self.cam)  # once for both (as
         self._uv = C.clip(uv, self.cam)  # projections() and visible(), from one projection)
         inside = (uv[..., 0] >= 0) & (uv[..., 0] < self.cam.width) & (uv[..., 1] >= 0) & (uv[..., 1] < self.cam.height)

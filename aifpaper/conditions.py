@@ -1,0 +1,153 @@
+"""Conditions: what the agent perceives, as a named bundle of generative model, focus sets and sensing.
+
+The agent code is the same in every condition; a condition says which shipped VAE predicts the image, which
+focus sets the visual intentions are drawn from, and whether the sensors are synchronous.
+
+- ``ideal``: the sharp shipped VAE (data/vae_compact.pt), its own focus sets, synchronous sensing.
+- ``thesis``: the calibrated VAE (its decoder as weak as the original's, measured by the per-step visual
+  relaxation rate of the original logs), focus sets with the original's statistics, and stale proprioception
+  at the rate measured in the original's recording sessions (docs/calibration.md).
+
+Three single-factor conditions (``ideal+vae``, ``ideal+focus``, ``ideal+async``) turn on one ingredient of
+``thesis`` each, for the factor analysis of notebook 08. Only mechanistic statistics of the original logs
+(relaxation rates, focus-set statistics, stall fractions) choose any of these settings, never a claim's
+outcome.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from . import reference
+from .profiles import ROOT
+
+VAES = {"ideal": ROOT / "data" / "vae_compact.pt", "calibrated": ROOT / "data" / "calibrated" / "vae_calibrated.pt"}
+"""The two shipped models, by name: each file with its card, history and focus sets beside it."""
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One way of perceiving the thesis world."""
+
+    name: str
+    """Key in `conditions` (TrialSpec.condition)."""
+    description: str
+    """One line for listings."""
+    vae: str = "ideal"
+    """Shipped model: "ideal" (sharp heatmap decoder) or "calibrated" (decoder retrained under coordinate
+    noise so that its per-step visual relaxation rate matches the original's)."""
+    focus: str = "own"
+    """Focus sets: "own" (encoder means of centred frames, shipped beside the model) or "original" (the
+    original focus sets' coordinate columns, free latents by the rule of `original_focus`)."""
+    stale_prop: bool = False
+    """Asynchronous sensing: a refresh keeps the previous proprioceptive reading with probability p, p drawn
+    per trial (by its seed) from the stall fractions of the original's precision-sweep sessions."""
+
+    def __post_init__(self):
+        if self.vae not in VAES:
+            raise ValueError(f"Condition.vae = {self.vae!r} is not one of {sorted(VAES)}")
+        if self.focus not in ("own", "original"):
+            raise ValueError(f"Condition.focus = {self.focus!r} is not one of ['original', 'own']")
+
+
+conditions: Mapping[str, Condition] = {
+    c.name: c
+    for c in (
+        Condition("thesis", "calibrated VAE, original-statistics focus sets, stale proprioception (the default)",
+                  vae="calibrated", focus="original", stale_prop=True),
+        Condition("ideal", "sharp shipped VAE, its own focus sets, synchronous sensors"),
+        Condition("ideal+vae", "ideal, but with the calibrated VAE (and its own focus sets)", vae="calibrated"),
+        Condition("ideal+focus", "ideal, but with original-statistics focus sets", focus="original"),
+        Condition("ideal+async", "ideal, but with stale proprioception", stale_prop=True),
+    )
+}  # fmt: skip
+"""Every condition by name, with a one-line description each (`describe()` prints them)."""
+
+
+def get(name: str) -> Condition:
+    """The condition `name`; a KeyError listing the valid names otherwise."""
+    if name not in conditions:
+        raise KeyError(f"unknown condition {name!r}; valid conditions: {', '.join(conditions)}")
+    return conditions[name]
+
+
+def describe() -> str:
+    """One line per condition: name and description."""
+    return "\n".join(f"{c.name:12s} {c.description}" for c in conditions.values())
+
+
+# -- models and focus sets ------------------------------------------------------------------------------------
+@functools.cache
+def _model(name: str):
+    from .vae import load_focus, load_vae
+
+    return load_vae(VAES[name]), load_focus(VAES[name])
+
+
+def original_focus(own: list[torch.Tensor], n_coord: int) -> list[torch.Tensor]:
+    """Focus sets with the original's statistics for a model of the thesis's latent layout.
+
+    The coordinate columns (ball positions in latent units, which mean the same in every model of this
+    layout) are the original focus sets' own; our free latents are not the original's (only the lost
+    original decoder could read those), so each row gets the mean free latents of the model's own focus
+    set of the same object: the encoder's free latents when that object is centred.
+    """
+    out = []
+    for k, orig in enumerate(reference.original_focus()):
+        o = torch.from_numpy(np.asarray(orig, dtype=np.float32))
+        free = own[k][:, n_coord:].mean(0, keepdim=True).expand(len(o), -1)
+        out.append(torch.cat([o[:, :n_coord], free], dim=1).contiguous())
+    return out
+
+
+@functools.cache
+def load(name: str):
+    """(vae, focus sets) of the condition `name`, loaded once per process (hash-checked against the cards)."""
+    c = get(name)
+    vae, own = _model(c.vae)
+    if c.focus == "own":
+        return vae, own
+    return vae, original_focus(own, vae.config.n_coord)
+
+
+# -- asynchronous sensing -------------------------------------------------------------------------------------
+@functools.cache
+def stall_fractions() -> tuple[float, ...]:
+    """Refresh-stall fractions of the original's four precision-sweep sessions (one per sweep folder, its
+    logs pooled; aifpaper.calibration.session_stall_fractions on data/reference).
+
+    Only these sessions calibrate the sensing: their trials all start with the same long saccade. In the
+    other sessions the saccade is short (balls in view), refreshes without motion cannot be told from the log
+    (gaps of 4-7 rows), or two runs share a file, so their fractions measure something else.
+    """
+    from .calibration import session_stall_fractions
+
+    df = session_stall_fractions()
+    return tuple(float(f) for s, f in zip(df["session"], df["fraction"]) if s.startswith("ex8-"))
+
+
+def stale_p(spec) -> float:
+    """The stale-proprioception probability of one trial (TrialSpec), per refresh.
+
+    An explicit spec.timing.stale_prop_p wins. Otherwise 0 for synchronous conditions; for asynchronous ones
+    p is drawn (uniformly, by the spec's seed) from `stall_fractions()`, so that seeds sample the session to
+    session variability of the original.
+    """
+    if spec.timing.stale_prop_p is not None:
+        return float(spec.timing.stale_prop_p)
+    if not get(spec.condition).stale_prop:
+        return 0.0
+    cands = stall_fractions()
+    rng = np.random.default_rng([int(spec.seed) % 2**63, 0xA51C])
+    return float(cands[int(rng.integers(len(cands)))])
+
+
+def resolve(spec):
+    """The spec with its condition's sensing made concrete (timing.stale_prop_p a number)."""
+    return dataclasses.replace(spec, timing=dataclasses.replace(spec.timing, stale_prop_p=stale_p(spec)))

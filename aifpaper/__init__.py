@@ -7,9 +7,10 @@ logs = ap.run_trials([ap.presets["focus_static_invisible_red"]], vae=ap.load_vae
 
 __version__ = "0.1.0"
 
-from . import camera, metrics, needs, reference  # noqa: E402
+from . import calibration, camera, metrics, needs, reference, stability  # noqa: E402
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule  # noqa: E402
 from .camera import CameraConfig  # noqa: E402
+from .condition import conditions  # noqa: E402
 from .dataset import DatasetConfig, collect  # noqa: E402
 from .sweep import run_sweep  # noqa: E402
 from .trial import TrialSpec, presets, run_trials, with_seeds  # noqa: E402
@@ -18,7 +19,7 @@ from .world import Ball, SceneConfig, Timing, World  # noqa: E402
 
 __all__ = [
     "Agent", "AgentParams", "Attention", "Ball", "CameraConfig", "DatasetConfig", "DivergenceError",
-    "ModeSchedule", "SceneConfig", "Timing", "TrialSpec", "VAE", "VAEConfig", "World", "camera", "collect",
-    "load_focus", "load_vae", "metrics", "needs", "presets", "reference", "run_sweep", "run_trials",
-    "with_seeds",
+    "ModeSchedule", "SceneConfig", "Timing", "TrialSpec", "VAE", "VAEConfig", "World", "calibration", "camera",
+    "collect", "conditions", "load_focus", "load_vae", "metrics", "needs", "presets", "reference", "run_sweep",
+    "run_trials", "stability", "with_seeds",
 ]  # fmt: skip

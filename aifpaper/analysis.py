@@ -30,14 +30,35 @@ def specs_for(name: str, profile: Profile, n_seeds: int | None = None, **changes
     return [dataclasses.replace(spec, seed=s, length=length, **changes) for s in range(n)]
 
 
-def run_presets(names: Sequence[str], profile: Profile, vae, focus, n_seeds=None, pov_steps=(), **changes):
-    """Run several presets x seeds in one batch; returns {name: [log per seed]}."""
-    specs = [s for n in names for s in specs_for(n, profile, n_seeds, **changes)]
-    logs = run_trials(specs, vae, focus, pov_steps=pov_steps, progress=False)
+def run_presets(
+    names: Sequence[str], profile: Profile, n_seeds=None, pov_steps=(), condition: str = "thesis", **changes
+):
+    """Run several presets x seeds in one batch under one condition; returns {name: [log per seed]}."""
+    specs = [s for n in names for s in specs_for(n, profile, n_seeds, condition=condition, **changes)]
+    logs = run_trials(specs, pov_steps=pov_steps, progress=False)
     out: dict[str, list[pd.DataFrame]] = {n: [] for n in names}
     for s, log in zip(specs, logs):
         out[s.name].append(log)
     return out
+
+
+CONDITIONS = ("thesis", "ideal")
+"""The named conditions of notebooks 03-07 (aifpaper.conditions): figures from the first, tables from both."""
+
+
+def run_conditions(names: Sequence[str], profile: Profile, conditions: Sequence[str] = CONDITIONS, **kw) -> dict:
+    """run_presets under each condition: {condition: {name: [log per seed]}}."""
+    return {c: run_presets(names, profile, condition=c, **kw) for c in conditions}
+
+
+def by_condition(tables: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+    """Per-condition tables stacked, with a leading "condition" column."""
+    return pd.concat(tables, names=["condition"]).reset_index(0).reset_index(drop=True)
+
+
+def condition_cells(cells: Sequence[Mapping], conditions: Sequence[str] = CONDITIONS) -> list[dict]:
+    """Sweep cells repeated under each condition (run_sweep varies "condition" like any other field)."""
+    return [{"condition": c, **cell} for c in conditions for cell in cells]
 
 
 def metrics_frame(logs: Sequence[pd.DataFrame]) -> pd.DataFrame:

@@ -88,6 +88,15 @@ def _train(args) -> int:
     import dataclasses
 
     from . import vae as V
+
+    if args.calibrated:
+        from .condition import build_calibrated
+
+        card = build_calibrated(progress=True)
+        cal = card["calibration"]
+        print(f"saved the calibrated model: sigma {cal['sigma_px']} px, per-step relaxation rate "
+              f"{cal['model_rate']:.4f} (original baseline {cal['target_rate']:.4f})")  # fmt: skip
+        return 0
     from .analysis import HELD_OUT
     from .dataset import DatasetConfig, collect
 
@@ -121,10 +130,13 @@ def _trial(args) -> int:
     spec = presets[args.preset]
     cell = dict(_assignment(a) for a in args.set or [])
     spec = apply(spec, cell, args.seed if args.seed is not None else spec.seed)
+    spec = dataclasses.replace(spec, condition=args.condition)
     if args.length:
         spec = dataclasses.replace(spec, length=args.length)
-    vae = load_vae(args.vae)
-    (log,) = run_trials([spec], vae, load_focus(args.vae))
+    if args.vae:
+        (log,) = run_trials([spec], load_vae(args.vae), load_focus(args.vae))
+    else:
+        (log,) = run_trials([spec])
     if args.out:
         log.to_csv(args.out, index=False)
     m = metrics.summarize(log, target=spec.target, other=spec.other)
@@ -167,6 +179,7 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--batch-size", type=int)
     t.add_argument("--prior-var-coord", type=float, help="thesis: 1.0")
     t.add_argument("--thesis", action="store_true", help="the thesis network and training (about a day on a CPU)")
+    t.add_argument("--calibrated", action="store_true", help="the thesis-calibrated model into data/calibrated/")
     t.add_argument("--frames", type=int, default=47_000)
     t.add_argument("--out", default=str(ROOT / "build" / "vae" / "vae.pt"))
     t.set_defaults(fn=_train)
@@ -176,7 +189,10 @@ def parser() -> argparse.ArgumentParser:
     tr.add_argument("--length", type=int)
     tr.add_argument("--out", help="write the log as CSV")
     tr.add_argument("--set", action="append", metavar="NAME=VALUE", help="change a parameter, e.g. alpha=0.3")
-    tr.add_argument("--vae", help="checkpoint to use (default: the shipped data/vae_compact.pt)")
+    tr.add_argument(
+        "--condition", default="thesis", help="thesis (default), ideal, ideal+vae, ideal+focus, ideal+async"
+    )
+    tr.add_argument("--vae", help="checkpoint to use instead of the condition's model (its focus sets too)")
     tr.set_defaults(fn=_trial)
     b = sub.add_parser("bench", help="benchmarks (ratios measured in one run)")
     b.add_argument("--quick", action="store_true", help="a run under a minute")

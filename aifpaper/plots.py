@@ -976,3 +976,35 @@ def traversal(images, values, latent_names: Sequence[str] | None = None, title: 
     fig.suptitle(title or "latent traversal (value in latent units)")
     fig.tight_layout()
     return _finish(fig, save)
+
+
+def stability(
+    lams: Mapping[str, float], points: pd.DataFrame, base: tuple[float, float, float] = (0.4, 0.5, 6e-3),
+    title: str | None = None, save=None,
+) -> Figure:  # fmt: skip
+    """Per-step visual gain dt (1 - alpha) pi_vis lambda_max(J^T J) against alpha and against pi_vis (log), one
+    line per model (lams: model name -> lambda_max, per latent unit^2), the other parameter at `base`
+    (dt, alpha, pi_vis); `points` (columns alpha, pi_vis, dt: one row per preset) marked on every line. Above 1
+    explicit Euler overshoots (period 2), above 2 it diverges."""
+    dt, alpha, pi = base
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    alphas, pis = np.linspace(0, 0.99, 100), np.logspace(-4, -1, 121)
+    for i, (name, lam) in enumerate(lams.items()):
+        c = f"C{i}"
+        axes[0].plot(alphas, dt * (1 - alphas) * pi * lam, color=c, label=f"{name} (λ = {lam:.0f})")
+        axes[1].plot(pis, dt * (1 - alpha) * pis * lam, color=c, label=name)
+        g = points["dt"] * (1 - points["alpha"]) * points["pi_vis"] * lam
+        axes[0].plot(points["alpha"], g, "o", color=c, ms=5)
+        axes[1].plot(points["pi_vis"], g, "o", color=c, ms=5)
+    for ax in axes:
+        ax.axhline(1.0, color="k", lw=0.8, ls="--")
+        ax.axhline(2.0, color="k", lw=0.8, ls=":")
+        ax.set_yscale("log")
+    axes[1].set_xscale("log")
+    axes[0].set_xlabel(f"α ($\\pi_{{vis}}$ = {pi:g})")
+    axes[1].set_xlabel(f"$\\pi_{{vis}}$ (α = {alpha:g})")
+    axes[0].set_ylabel("per-step visual gain (1)")
+    axes[0].legend(fontsize="small", title="model (dots: the presets)")
+    fig.suptitle(title or "Stability of the belief update: below 1 (dashed) stable, above 2 (dotted) divergent")
+    fig.tight_layout()
+    return _finish(fig, save)

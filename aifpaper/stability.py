@@ -10,24 +10,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numpy as np
-import torch
 
+def model_lambdas() -> dict[str, float]:
+    """lambda_max(J^T J) of the two shipped models where their conditions' beliefs sit (the focus-set rows):
+    {"ideal": ..., "calibrated": ...}, per latent unit^2 (vae.calibrated.coordinate_gain)."""
+    from . import condition
+    from .vae.calibrated import coordinate_gain
 
-def jtj_lambda(vae, z: torch.Tensor) -> np.ndarray:
-    """Largest eigenvalue of J^T J (per latent unit^2) of the decoder at each latent row of z (N, L)."""
-    torch.set_num_threads(1)
-    out = []
-    for zi in z.float():
-        J = torch.autograd.functional.jacobian(lambda q: vae.decode(q[None])[0].flatten(), zi)
-        out.append(float(torch.linalg.eigvalsh(J.T @ J)[-1]))
-    return np.asarray(out)
-
-
-def focus_lambda(vae, focus: Sequence[torch.Tensor], n: int = 48) -> float:
-    """max lambda_max(J^T J) over n evenly spaced rows of each focus set (where the agent's belief sits)."""
-    rows = [f[np.linspace(0, len(f) - 1, min(n, len(f))).astype(int)] for f in focus]
-    return float(jtj_lambda(vae, torch.cat(rows)).max())
+    return {
+        "ideal": coordinate_gain(*condition.load("ideal"))["lambda_max"],
+        "calibrated": coordinate_gain(*condition.load("thesis"))["lambda_max"],
+    }
 
 
 def visual_gain(params, lam: float) -> float:

@@ -18,10 +18,12 @@ from collections.abc import Mapping, Sequence
 from concurrent.futures import Executor, as_completed
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import torch
 
 from . import __version__, atomic, journal, metrics
+from . import condition as conditions
 from .agent import AgentParams, ModeSchedule
 from .profiles import ROOT
 from .progress import bar as progress_bar
@@ -29,7 +31,7 @@ from .trial import TrialSpec, run_trials
 from .world import Timing
 
 PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(AgentParams) if f.name != "n_orders")
-SPEC_FIELDS = ("length", "modes")
+SPEC_FIELDS = ("length", "modes", "condition")
 TIMING_FIELDS = tuple(f.name for f in dataclasses.fields(Timing))
 VALID = PARAM_FIELDS + SPEC_FIELDS + TIMING_FIELDS
 METRICS = ("reach_error", "reach_time", "reach_stability", "perception_error", "perception_stability",
@@ -81,6 +83,15 @@ def model_hash(vae) -> str:
     return hashlib.sha256(buf.getvalue()).hexdigest()[:16]
 
 
+def focus_hash(focus) -> str:
+    """SHA-256 (first 16 hex digits) of focus sets: a cache entry belongs to one model and one set of intentions."""
+    h = hashlib.sha256()
+    for f in focus:
+        h.update(np.ascontiguousarray(f.numpy() if hasattr(f, "numpy") else f, dtype=np.float32).tobytes())
+        h.update(b"|")
+    return h.hexdigest()[:16]
+
+
 def _key(spec: TrialSpec, mhash: str) -> str:
     blob = json.dumps({"spec": spec.to_dict(), "vae": mhash, "version": __version__}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
@@ -116,7 +127,9 @@ def run_sweep(
 ) -> pd.DataFrame:
     """Run every cell of `grid` for every seed; one row per (cell, seed), in grid order then seed order.
 
-    vae/focus: default the shipped model. executor: any concurrent.futures.Executor (a ProcessPoolExecutor,
+    vae/focus: None: each spec's condition brings its model and focus sets (aifpaper.condition); a VAE (and
+    focus sets, default the shipped ones) replaces them for every cell. A grid may vary "condition".
+    executor: any concurrent.futures.Executor (a ProcessPoolExecutor,
     a Dask ``client.get_executor()``); None runs the batches in this process. Every cell is validated
     before any trial runs.
     """
@@ -127,17 +140,18 @@ def run_sweep(
         raise ValueError(f"run_sweep: batch_size = {batch_size!r} must be an integer >= 1")
     cells = expand(grid)
     jobs = [(c, s, apply(base, c, s)) for c in cells for s in seeds]  # validates every value first
+    names = sorted({spec.condition for _, _, spec in jobs})
     if vae is None:
-        from .vae import load_vae
+        models = {c: conditions.load(c) for c in names}
+    else:
+        if focus is None:
+            from .vae import load_focus
 
-        vae = load_vae()
-    if focus is None:
-        from .vae import load_focus
-
-        focus = load_focus()
+            focus = load_focus()
+        models = {c: (vae, focus) for c in names}
     folder = Path(cache_dir) if cache_dir else ROOT / "build" / "sweeps"
-    mhash = model_hash(vae)
-    keys = [_key(spec, mhash) for _, _, spec in jobs]
+    mhash = {c: model_hash(v) + focus_hash(f) for c, (v, f) in models.items()}
+    keys = [_key(spec, mhash[spec.condition]) for _, _, spec in jobs]
     results: dict[str, dict] = {}
     if cache:
         for k in keys:
@@ -149,7 +163,10 @@ def run_sweep(
                     f.unlink()  # a torn file cannot exist (atomic writes); treat anything unreadable as missing
     first = {k: i for i, k in reversed(list(enumerate(keys)))}  # a repeated cell runs once
     todo = sorted(i for k, i in first.items() if k not in results)
-    batches = [todo[i : i + batch_size] for i in range(0, len(todo), batch_size)]
+    batches = []
+    for c in names:  # one model per batch
+        mine = [i for i in todo if jobs[i][2].condition == c]
+        batches += [mine[i : i + batch_size] for i in range(0, len(mine), batch_size)]
 
     def done(batch, rows):
         for i, row in zip(batch, rows):
@@ -163,10 +180,13 @@ def run_sweep(
     try:
         if executor is None:
             for batch in batches:
-                done(batch, run_batch([jobs[i][2] for i in batch], vae, focus))
+                done(batch, run_batch([jobs[i][2] for i in batch], *models[jobs[batch[0]][2].condition]))
                 bar.update(len(batch))
         else:
-            futures = {executor.submit(run_batch, [jobs[i][2] for i in b], vae, focus): b for b in batches}
+            futures = {
+                executor.submit(run_batch, [jobs[i][2] for i in b], *models[jobs[b[0]][2].condition]): b
+                for b in batches
+            }
             for fut in as_completed(futures):
                 done(futures[fut], fut.result())
                 bar.update(len(futures[fut]))

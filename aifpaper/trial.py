@@ -15,8 +15,9 @@ import numpy as np
 import pandas as pd
 import torch
 
-from . import __version__, conditions
+from . import __version__
 from . import camera as C
+from . import condition as conditions
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
 from .needs import ConstantNeeds, SinusoidNeeds, SwitchingNeeds
 from .progress import bar
@@ -56,7 +57,7 @@ class TrialSpec:
     reference: str | None = None
     """Name of the original log this trial reproduces (aifpaper.reference.names())."""
     condition: str = "thesis"
-    """What the agent perceives (aifpaper.conditions): "thesis" (calibrated VAE, original-statistics focus
+    """What the agent perceives (aifpaper.condition): "thesis" (calibrated VAE, original-statistics focus
     sets, stale proprioception) or "ideal" (sharp VAE, its own focus sets, synchronous sensors), or a
     single-factor condition of notebook 08."""
 
@@ -211,7 +212,7 @@ def run_trials(
 ) -> list[pd.DataFrame]:
     """Run the trials in lockstep with one batched agent per condition; one log per spec, in order.
 
-    vae: None (each spec's condition brings its model and focus sets, aifpaper.conditions) or a VAE that
+    vae: None (each spec's condition brings its model and focus sets, aifpaper.condition) or a VAE that
     replaces them for every spec; focus: the focus sets to use with it (default: the shipped model's own).
     Each spec's condition always sets its sensing (stale proprioception).
     pov_steps: 1-based steps at which to keep point-of-view frames (sensed image, prediction, believed and

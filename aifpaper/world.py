@@ -197,7 +197,7 @@ class Timing:
     stale_prop_p: float | None = None
     """Probability that a sensor refresh leaves the proprioceptive reading at its previous value (the
     original's unsynchronised ROS topics: a stale orientation makes the next commands restart from where the
-    camera was, so it moves less). None: as the trial's condition says (aifpaper.conditions); 0: synchronous.
+    camera was, so it moves less). None: as the trial's condition says (aifpaper.condition); 0: synchronous.
     Valid [0, 1)."""
 
     def __post_init__(self):

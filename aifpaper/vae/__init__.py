@@ -17,7 +17,7 @@ Modules, one concept each:
 * recipes: named complete configs (the shipped model's, the thesis's).
 """
 
-from . import recipes
+from . import calibrated, files, recipes
 from .compact import (
     CoordChannels,
     GatedKeypointEncoder,
@@ -60,7 +60,7 @@ __all__ = [
     "HeatmapDecoder", "KeypointEncoder", "LOG_2PI", "Network", "OPTIONS", "PositionalNorm", "REGENERATE",
     "ResBlock", "SCHEDULES", "VAE", "VAEConfig", "build_focus_sets", "conv_encoder", "coordinate_errors",
     "decoder_vjp", "encode_means", "frame_images", "load_focus", "load_vae", "loss", "lr_factor", "paths",
-    "prior_means", "read_card", "reconstruct", "recipes", "register_decoder", "register_encoder",
+    "prior_means", "read_card", "reconstruct", "recipes", "calibrated", "files", "register_decoder", "register_encoder",
     "resnet_decoder", "resnet_encoder", "save_checkpoint", "save_focus", "save_vae", "train",
     "upgrade_config", "upsample_decoder",
 ]  # fmt: skip

@@ -137,14 +137,28 @@ def read_card(path: str | Path | None = None) -> dict:
     return card
 
 
-def load_vae(path: str | Path | None = None, expect_arch: str | None = None, expect_latent: int | None = None) -> VAE:
+def load_vae(
+    path: str | Path | None = None,
+    expect_arch: str | None = None,
+    expect_latent: int | None = None,
+    condition: str | None = None,
+) -> VAE:
     """Load a checkpoint written by save_vae (default: the shipped data/vae_compact.pt), in eval mode.
+
+    condition: instead of a path, the shipped model of a condition (aifpaper.condition: "thesis" -> the
+    calibrated model, "ideal" -> data/vae_compact.pt); giving both is an error.
 
     Checks, each failing with an error naming the file, what was expected and the fix: the .pt and its card
     exist (FileNotFoundError); the .pt's SHA-256 equals the card's; the file loads (weights_only) and holds a
     config and a state dict; its arch ("compact" or "resnet", VAEConfig.arch) and latent size match the card
     and expect_arch / expect_latent.
     """
+    if condition is not None:
+        from .. import condition as conditions
+
+        if path is not None:
+            raise ValueError(f"load_vae: give a path or a condition, not both (path={path!r}, condition={condition!r})")
+        path = conditions.VAES[conditions.get(condition).vae]
     p = paths(path or DEFAULT_PATH)
     if not p["pt"].exists():
         raise FileNotFoundError(f"VAE checkpoint {p['pt']} is missing; {REGENERATE}")

@@ -56,8 +56,13 @@ class Condition:
             raise ValueError(f"Condition.focus = {self.focus!r} is not one of ['original', 'own']")
 
 
-conditions: Mapping[str, Condition] = {
-    c.name: c
+class _Conditions(dict):
+    def __repr__(self) -> str:
+        return "\n".join(f"{c.name:12s} {c.description}" for c in self.values())
+
+
+conditions: Mapping[str, Condition] = _Conditions(
+    (c.name, c)
     for c in (
         Condition("thesis", "calibrated VAE, original-statistics focus sets, stale proprioception (the default)",
                   vae="calibrated", focus="original", stale_prop=True),
@@ -66,8 +71,8 @@ conditions: Mapping[str, Condition] = {
         Condition("ideal+focus", "ideal, but with original-statistics focus sets", focus="original"),
         Condition("ideal+async", "ideal, but with stale proprioception", stale_prop=True),
     )
-}  # fmt: skip
-"""Every condition by name, with a one-line description each (`describe()` prints them)."""
+)  # fmt: skip
+"""Every condition by name; its repr lists them with a one-line description each."""
 
 
 def get(name: str) -> Condition:
@@ -75,11 +80,6 @@ def get(name: str) -> Condition:
     if name not in conditions:
         raise KeyError(f"unknown condition {name!r}; valid conditions: {', '.join(conditions)}")
     return conditions[name]
-
-
-def describe() -> str:
-    """One line per condition: name and description."""
-    return "\n".join(f"{c.name:12s} {c.description}" for c in conditions.values())
 
 
 # -- models and focus sets ------------------------------------------------------------------------------------
@@ -151,3 +151,79 @@ def stale_p(spec) -> float:
 def resolve(spec):
     """The spec with its condition's sensing made concrete (timing.stale_prop_p a number)."""
     return dataclasses.replace(spec, timing=dataclasses.replace(spec.timing, stale_prop_p=stale_p(spec)))
+
+
+# -- building the calibrated model ----------------------------------------------------------------------------
+BASELINE_LOGS = ("ex8-precisions/alpha/alpha0.5", "ex8-precisions/beta/beta0.1", "ex8-precisions/k/k0.06",
+                 "ex8-precisions/pi/pi0.006")  # fmt: skip
+"""The four runs of the baseline configuration in the original's precision sweeps."""
+
+
+def build_calibrated(out=None, recipe=None, progress: bool = True) -> dict:
+    """Train the calibrated model and write its bundle (default data/calibrated/): returns its card.
+
+    1. Target: the mean per-step relaxation rate of the original's four baseline runs (calibration).
+    2. sigma_px: the decoder noise whose per-step visual gain dt (1 - alpha) pi_vis J^T J at the
+       original-statistics focus rows equals that rate (vae.calibrated.calibrate_sigma over a grid).
+    3. The final decoder at that sigma; card with the calibration statistics, the stability gain of every
+       preset, and the focus sets with the original's statistics beside it.
+    """
+    import time
+
+    from . import calibration
+    from . import vae as V
+    from .dataset import DatasetConfig, collect
+    from .stability import preset_gains, visual_gain
+    from .trial import presets
+
+    t0 = time.perf_counter()
+    out = VAES["calibrated"] if out is None else out
+    recipe = recipe or V.calibrated.NoiseRecipe(sigma_px=0.0)
+    base, own = _model("ideal")
+    focus = original_focus(own, base.config.n_coord)
+    cfg = DatasetConfig()
+    frames = collect(cfg, progress=progress).subset(slice(0, recipe.n_frames))
+    rates = {n: calibration.relaxation_rate(reference.load(n), 0) for n in BASELINE_LOGS}
+    target = float(np.mean(list(rates.values())))
+    params = presets["precision_baseline"].params
+    cal = V.calibrated.calibrate_sigma(base, frames, focus, target, visual_gain(params, 1.0), recipe=recipe,
+                                       progress=progress)  # fmt: skip
+    final = dataclasses.replace(recipe, sigma_px=round(cal["sigma_px"], 2))
+    vae, hist = V.calibrated.retrain_decoder(base, frames, final, progress=progress)
+    gain = V.calibrated.coordinate_gain(vae, focus)
+    stab = preset_gains(gain["lambda_max"])
+    card = {
+        "description": "the thesis-calibrated model: the ideal model's encoder, its decoder retrained under "
+        f"{final.sigma_px} px of coordinate-latent noise, so that the per-step visual relaxation rate at the "
+        "baseline matches the original's baseline runs",
+        "recipe": dataclasses.asdict(final),
+        "base_model": "vae_compact.pt (its encoder, unchanged)",
+        "dataset": {"train": dataclasses.asdict(cfg) | {"n_frames_used": recipe.n_frames}},
+        "calibration": {
+            "statistic": "per-step visual relaxation rate, aifpaper.calibration.relaxation_rate",
+            "original_baseline_rates": rates,
+            "target_rate": target,
+            "grid": cal["grid"],
+            "sigma_px": final.sigma_px,
+            "model_rate": visual_gain(params, gain["relax"]),
+            "relax_jtj": gain["relax"],
+            "lambda_max_jtj": gain["lambda_max"],
+            "preset_gains": stab.to_dict("records"),
+            "max_preset_gain": float(stab["gain"].max()),
+            "original_statistics": calibration.original_statistics(),
+        },
+        "history": hist,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    V.save_vae(vae, out, card)
+    V.save_focus(focus, [float("nan")] * len(focus), out)
+    full = V.read_card(out)
+    full["focus"] = {
+        "files": [f"focus_{k}.csv" for k in range(len(focus))],
+        "counts": [len(f) for f in focus],
+        "selection": "the original focus sets' coordinate columns (data/reference/original-focus); free latents "
+        "= mean free latents of the ideal model's own focus set of the same object (conditions.original_focus)",
+    }
+    V.files._write_json(V.paths(out)["card"], full)
+    return full

@@ -1,0 +1,154 @@
+"""Why the numbers differ (notebook 08): every thesis quantity and claim under each condition.
+
+The conditions go from ``ideal`` (sharp VAE, own focus sets, synchronous sensors) to ``thesis`` (all three
+calibrated ingredients), through one single-factor condition per ingredient. For each quantity (the Table 5.1
+cells, the baseline band, alpha = 1, pi_vis = 1e-4, pursuit of the moving ball) the table puts our mean and
+sd over seeds beside the original's value; for each claim it gives the verdict under every condition and
+the factors that turn a verdict of ``ideal`` into "reproduced".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+
+import numpy as np
+import pandas as pd
+
+from . import analysis, calibration, reference
+from .condition import BASELINE_LOGS
+from .profiles import Profile
+from .sweep import run_sweep
+from .trial import presets
+
+CONDITIONS = ("ideal", "ideal+vae", "ideal+focus", "ideal+async", "thesis")
+"""The factor analysis's conditions, from ideal to thesis (aifpaper.conditions)."""
+FACTOR = {"ideal+vae": "calibrated VAE", "ideal+focus": "original-statistics focus sets",
+          "ideal+async": "asynchronous sensing", "thesis": "all together"}  # fmt: skip
+"""What each condition adds to ideal."""
+T51 = ("modes_visible_mean", "modes_invisible_mean", "modes_visible_closest", "modes_invisible_closest")
+CELLS = ({"alpha": 0.5}, {"alpha": 1.0}, {"pi_vis": 1e-4}, {"pi_vis": 6e-3}, {"pi_vis": 5e-2}, {"pi_vis": 1e-1})
+"""Baseline-trial cells of the failure claims (alpha = 0.5 and pi_vis = 6e-3 are the baseline itself)."""
+
+
+def run(profile: Profile, conditions=CONDITIONS) -> dict:
+    """Run every trial of the factor analysis; returns {"t51": {condition: table_5_1}, "baseline": {condition:
+    [logs]}, "sweep": run_sweep DataFrame (a "condition" column), "moving": {condition: [logs]}}."""
+    t51, baseline = {}, {}
+    for c in conditions:
+        runs = analysis.run_presets([*T51, "precision_baseline"], profile, n_seeds=profile.seeds_table, condition=c)
+        baseline[c] = runs.pop("precision_baseline")
+        t51[c] = analysis.table_5_1(runs)
+    base = dataclasses.replace(presets["precision_baseline"], length=profile.length(400))
+    grid = [{"condition": c, **cell} for c in conditions for cell in CELLS]
+    sweep = run_sweep(base, grid, seeds=range(profile.seeds_table), batch_size=256, progress=False)
+    moving = {c: analysis.run_presets(["focus_moving"], profile, condition=c)["focus_moving"] for c in conditions}
+    return {"t51": t51, "baseline": baseline, "sweep": sweep, "moving": moving}
+
+
+def quantities(res: Mapping) -> pd.DataFrame:
+    """One row per quantity: ours (mean, sd, n) under each condition, the original's value and its band."""
+    conds = list(res["t51"])
+    band = reference.reference_metrics()["baseline_replicates"]["stats"]
+    author = {v: k for k, v in analysis.AUTHOR.items()}
+    rows = []
+
+    def add(group: str, quantity: str, unit: str, per: dict, original: float, orig_sd: float = np.nan):
+        row = {"group": group, "quantity": quantity, "unit": unit, "original": original, "original_sd": orig_sd}
+        for c in conds:
+            st = per[c] if isinstance(per[c], analysis.SeedStats) else analysis.SeedStats.of(per[c])
+            row |= {f"{c} mean": st.mean, f"{c} sd": st.sd, f"{c} n": st.n}
+        rows.append(row)
+
+    for mode, vis in analysis.TABLE_5_1_RUNS:
+        label = f"{mode}, {vis}"
+        for metric in analysis.TABLE_5_1:
+            per, thesis = {}, np.nan
+            for c in conds:
+                t = res["t51"][c]
+                r = t[(t.run == label) & (t.metric == metric)]
+                if len(r):
+                    r = r.iloc[0]
+                    per[c] = analysis.SeedStats(float(r["ours_mean"]), float(r["ours_sd"]), int(r["n"]))
+                    thesis = r["thesis"] if pd.notna(r["thesis"]) else r["original_log"]
+                else:
+                    per[c] = analysis.SeedStats(np.nan, np.nan, 0)
+            add("Table 5.1", f"{label}: {metric}", analysis.UNITS[metric], per, float(thesis))
+    sw = res["sweep"]
+    base = {c: analysis.metrics_frame(res["baseline"][c]) for c in conds}
+    for metric in ("reach_error", "reach_time", "reach_stability", "perception_error_other", "opm"):
+        st = band.get(author.get(metric, metric), {})
+        per = {c: base[c][metric] for c in conds}
+        add("baseline band", f"baseline: {metric}", analysis.UNITS[metric], per, st.get("mean", np.nan),
+            st.get("sd", np.nan))  # fmt: skip
+    for var, value, orig in (("alpha", 1.0, 25.83), ("pi_vis", 1e-4, 15.35)):
+        per = {c: sw[(sw.condition == c) & np.isclose(pd.to_numeric(sw[var], errors="coerce"), value)]["reach_error"]
+               for c in conds}  # fmt: skip
+        add("failures", f"{var} = {value:g}: reach_error", "px", per, orig)
+    ex4 = reference.load("ex4-focus_on_moving/red")
+    p2 = calibration.period2(ex4, 0)
+    o = analysis.original_metrics("ex4-focus_on_moving/red", 0, 1)
+    for q, orig, f in (
+        ("reach_time", o["reach_time"], lambda lg: analysis.summarize_log(lg)["reach_time"]),
+        ("reach_error", o["reach_error"], lambda lg: analysis.summarize_log(lg)["reach_error"]),
+        ("belief-error lag-1 autocorrelation", p2["lag1"], lambda lg: calibration.period2(lg, 0)["lag1"]),
+        ("belief period-2 amplitude (px)", p2["amplitude"], lambda lg: calibration.period2(lg, 0)["amplitude"]),
+    ):
+        add("moving pursuit", f"focus_moving: {q}", "", {c: [f(lg) for lg in res["moving"][c]] for c in conds}, orig)
+    return pd.DataFrame(rows)
+
+
+def verdicts(res: Mapping) -> pd.DataFrame:
+    """One row per claim: the verdict under each condition and the factors that bring it back."""
+    conds = list(res["t51"])
+    per = {}
+    for c in conds:
+        modes = analysis.claims_modes(res["t51"][c])
+        sw = res["sweep"][res["sweep"].condition == c].drop(columns="condition")
+        prec = analysis.claims_precisions(sw)
+        prec = prec[prec["claim"].str.contains("fail|unstable")]
+        per[c] = pd.concat([modes, prec], ignore_index=True)
+    first = per[conds[0]]
+    keys = list(zip(first["claim"], first["metric"] if "metric" in first else [""] * len(first)))
+    out = []
+    for i, (claim, metric) in enumerate(keys):
+        row = {"claim": claim, "metric": metric}
+        for c in conds:
+            row[c] = per[c]["verdict"].iloc[i]
+            if "effect_ratio" in per[c]:
+                row[f"{c} ratio"] = per[c]["effect_ratio"].iloc[i]
+        back = [FACTOR[c] for c in conds if c != "ideal" and c in FACTOR and row[c] == "reproduced"
+                and row.get("ideal") != "reproduced"]  # fmt: skip
+        row["brought back by"] = ", ".join(back) if back else ("(already in ideal)" if row.get("ideal") ==
+                                                               "reproduced" else "none")  # fmt: skip
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def counts(v: pd.DataFrame) -> pd.DataFrame:
+    """Verdict counts per condition (columns) from a verdicts() table."""
+    conds = [c for c in CONDITIONS if c in v]
+    return pd.DataFrame({c: v[c].value_counts() for c in conds}).fillna(0).astype(int)
+
+
+def calibration_table(res: Mapping) -> pd.DataFrame:
+    """The calibration statistics, original against ours under each condition: the baseline's relaxation rate
+    and refresh-stall fraction, the moving trial's period-2 amplitude and lag-1 autocorrelation."""
+    conds = list(res["t51"])
+    orig_base = [reference.load(n) for n in BASELINE_LOGS]
+    ex4 = [reference.load("ex4-focus_on_moving/red")]
+    stats = (
+        ("baseline: relaxation rate (1/step)", "baseline", lambda lg: calibration.relaxation_rate(lg, 0)),
+        ("baseline: saccade stall fraction", "baseline", lambda lg: calibration.stall_fraction(lg, 0)["fraction"]),
+        ("focus_moving: period-2 amplitude (px)", "moving", lambda lg: calibration.period2(lg, 0)["amplitude"]),
+        ("focus_moving: lag-1 autocorrelation", "moving", lambda lg: calibration.period2(lg, 0)["lag1"]),
+    )
+    rows = []
+    for label, key, f in stats:
+        o = analysis.SeedStats.of(f(lg) for lg in (orig_base if key == "baseline" else ex4))
+        row = {"statistic": label, "original": o.mean, "original_sd": o.sd}
+        for c in conds:
+            st = analysis.SeedStats.of(f(lg) for lg in res[key][c])
+            row |= {f"{c} mean": st.mean, f"{c} sd": st.sd}
+        rows.append(row)
+    return pd.DataFrame(rows)

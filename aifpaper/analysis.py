@@ -56,6 +56,14 @@ def by_condition(tables: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     return pd.concat(tables, names=["condition"]).reset_index(0).reset_index(drop=True)
 
 
+def per_trial(runs_by: Mapping[str, Mapping[str, Sequence[pd.DataFrame]]], table) -> pd.DataFrame:
+    """table(logs) -> DataFrame for every condition and trial of run_conditions' output, stacked with leading
+    "condition" and "trial" columns."""
+    return by_condition(
+        {c: pd.concat({n: table(r[n]) for n in r}, names=["trial"]).reset_index(0) for c, r in runs_by.items()}
+    )
+
+
 def condition_cells(cells: Sequence[Mapping], conditions: Sequence[str] = CONDITIONS) -> list[dict]:
     """Sweep cells repeated under each condition (run_sweep varies "condition" like any other field)."""
     return [{"condition": c, **cell} for c in conditions for cell in cells]

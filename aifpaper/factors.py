@@ -99,7 +99,9 @@ def quantities(res: Mapping) -> pd.DataFrame:
 
 
 def verdicts(res: Mapping) -> pd.DataFrame:
-    """One row per claim: the verdict under each condition and the factors that bring it back."""
+    """One row per claim: the verdict under each condition, the factors under which a claim that ideal does not
+    reproduce is reproduced ("brought back by"), and those under which one that ideal reproduces is not
+    ("lost by")."""
     conds = list(res["t51"])
     per = {}
     for c in conds:
@@ -108,6 +110,13 @@ def verdicts(res: Mapping) -> pd.DataFrame:
         prec = analysis.claims_precisions(sw)
         prec = prec[prec["claim"].str.contains("fail|unstable")]
         per[c] = pd.concat([modes, prec], ignore_index=True)
+    return merge(per)
+
+
+def merge(per: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+    """The claim tables of each condition (same claims, same order: columns claim, metric, verdict and
+    optionally effect_ratio) side by side, with "brought back by" and "lost by" (see verdicts)."""
+    conds = list(per)
     first = per[conds[0]]
     keys = list(zip(first["claim"], first["metric"] if "metric" in first else [""] * len(first)))
     out = []
@@ -117,10 +126,11 @@ def verdicts(res: Mapping) -> pd.DataFrame:
             row[c] = per[c]["verdict"].iloc[i]
             if "effect_ratio" in per[c]:
                 row[f"{c} ratio"] = per[c]["effect_ratio"].iloc[i]
-        back = [FACTOR[c] for c in conds if c != "ideal" and c in FACTOR and row[c] == "reproduced"
-                and row.get("ideal") != "reproduced"]  # fmt: skip
-        row["brought back by"] = ", ".join(back) if back else ("(already in ideal)" if row.get("ideal") ==
-                                                               "reproduced" else "none")  # fmt: skip
+        ideal_ok = row.get("ideal") == "reproduced"
+        back = [FACTOR[c] for c in conds if c in FACTOR and row[c] == "reproduced" and not ideal_ok]
+        lost = [FACTOR[c] for c in conds if c in FACTOR and row[c] != "reproduced" and ideal_ok]
+        row["brought back by"] = ", ".join(back) if back else "(reproduced in ideal)" if ideal_ok else "none"
+        row["lost by"] = ", ".join(lost)
         out.append(row)
     return pd.DataFrame(out)
 

@@ -98,15 +98,15 @@ def coordinate_gain(vae: VAE, focus, n: int = 32) -> dict:
     for u and v (the linear rate at which vision removes a coordinate error, per unit of dt (1 - alpha)
     pi_vis).
     """
-    torch.set_num_threads(1)
     lam, relax = [], []
-    for k, f in enumerate(focus):
-        rows = f[torch.linspace(0, len(f) - 1, min(n, len(f))).long()].float()
-        for zi in rows:
-            J = torch.autograd.functional.jacobian(lambda q: vae.decode(q[None])[0].flatten(), zi)
-            M = J.T @ J
-            lam.append(float(torch.linalg.eigvalsh(M)[-1]))
-            relax.append(float(M[2 * k, 2 * k] + M[2 * k + 1, 2 * k + 1]) / 2)
+    f = torch.func.jacfwd(lambda q: vae.decode(q[None])[0].flatten())  # 3072 x L, L forward passes
+    for k, fs in enumerate(focus):
+        rows = fs[torch.linspace(0, len(fs) - 1, min(n, len(fs))).long()].float()
+        with torch.no_grad():
+            J = torch.cat([torch.vmap(f)(rows[i : i + 16]) for i in range(0, len(rows), 16)])  # (n, 3072, L)
+        M = J.transpose(1, 2) @ J
+        lam += torch.linalg.eigvalsh(M)[:, -1].tolist()
+        relax += ((M[:, 2 * k, 2 * k] + M[:, 2 * k + 1, 2 * k + 1]) / 2).tolist()
     return {"lambda_max": max(lam), "relax": sum(relax) / len(relax)}
 
 

@@ -68,6 +68,7 @@ class CameraConfig:
 
 
 DEFAULT = CameraConfig()
+BEHIND_PX = 1e12  # distance from the principal point, px, at which points behind the camera are placed
 
 
 def _xp(x):
@@ -92,16 +93,23 @@ def to_optical(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: Camera
 def project_unclipped(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: CameraConfig = DEFAULT):
     """World points (..., 3) -> (uv (..., 2) px, in_front (...) bool), without the clip.
 
-    A point behind the camera (Z <= 0) is sent to infinity in the direction of its (X, Y), so that after
-    the clip it sits on the border on the side where it lies, never mirrored into the image.
+    A point behind the camera (optical Z <= 1e-9 world units) has no image; it is sent BEHIND_PX pixels from
+    the principal point in the direction of its optical (X, Y), or toward (+u, +v) when it lies on the axis,
+    so that after the clip it sits on the border on its own side (at least 26 px from the centre for the
+    thesis camera), never mirrored into the image and never at the centre.
     """
     xyz = to_optical(points, pitch_deg, yaw_deg, cam)
     X, Y, Z = xyz[..., 0], xyz[..., 1], xyz[..., 2]
     in_front = Z > 1e-9
-    Zs = np.where(in_front, Z, 1e-9)
+    Zs = np.where(in_front, Z, 1.0)
     cu, cv = cam.c
     uv = np.stack([cam.f * X / Zs + cu, cam.f * Y / Zs + cv], axis=-1)
-    return uv, in_front
+    n = np.hypot(X, Y)
+    on_axis = n < 1e-12
+    direction = np.stack([np.where(on_axis, 1.0, X), np.where(on_axis, 1.0, Y)], axis=-1)
+    direction = direction / np.linalg.norm(direction, axis=-1, keepdims=True)
+    behind = np.asarray(cam.c) + BEHIND_PX * direction
+    return np.where(in_front[..., None], uv, behind), in_front
 
 
 def clip(uv: Array, cam: CameraConfig = DEFAULT) -> Array:

@@ -91,3 +91,25 @@ def test_clip_and_visibility():
 def test_config_validation(kwargs, field):
     with pytest.raises(ValueError, match=field):
         C.CameraConfig(**kwargs)
+
+
+@pytest.mark.parametrize("point", [(-4, 0, 1), (0, 0, 1), (-4, 1e-14, 1), (-4, 0.5, 1)])
+def test_behind_the_camera_is_never_centred(point):
+    # directly behind (optical X = Y = 0) once projected to the principal point (16, 16) and counted as centred
+    uv = C.project(np.array(point, dtype=float), 0, 0)
+    assert np.linalg.norm(uv - np.array(C.DEFAULT.c)) >= 26 and not C.visible(np.array(point, dtype=float), 0, 0)
+    assert np.all((uv >= -10) & (uv <= 42))
+
+
+def test_directly_behind_goes_to_the_clip_maximum():
+    np.testing.assert_allclose(C.project(np.array([-4.0, 0.0, 1.0]), 0, 0), [42, 42])
+    np.testing.assert_allclose(C.project(np.array([-4.0, 0.5, 1.0]), 0, 0), [-10, 16])  # left of the axis: left
+
+
+@given(st.floats(-10, -1e-6), st.floats(-4, 4), st.floats(-4, 4), st.floats(-60, 60), st.floats(-60, 60))
+def test_behind_property(depth, y, z, pitch, yaw):
+    # a point behind the camera's own viewing direction: mirror a point in front through the camera centre
+    R = C.rotation(pitch, yaw)
+    p = np.asarray(C.DEFAULT.position) + R @ np.array([depth, y, z])
+    uv = C.project(p, pitch, yaw)
+    assert np.abs(uv - 16).max() >= 26 - 1e-9

@@ -161,3 +161,20 @@ def test_worlds_do_not_interfere():
 def test_bad_scene_input(make, match):
     with pytest.raises(ValueError, match=match):
         make()
+
+
+def test_ball_behind_the_camera_is_not_reached(tiny_vae, tiny_focus):
+    # the red ball straight behind the camera (optical X = Y = 0) once projected to (16, 16): reach time 0
+    import dataclasses
+
+    from aifpaper import metrics
+    from aifpaper.trial import presets, run_trials
+
+    scene = SceneConfig.static(red=(-4, 0, 1), blue=(4, 1, 1))
+    with World(scene) as w:
+        np.testing.assert_allclose(w.sensed_projections()[0], [42, 42])
+        assert not w.visible_sensed()[0]
+    spec = dataclasses.replace(presets["focus_static_visible_red"], scene=scene, length=6)
+    (log,) = run_trials([spec], tiny_vae, tiny_focus, progress=False)
+    m = metrics.summarize(log, target=0, other=1)
+    assert m["reach_time"] is None and m["reach_error"] > 26

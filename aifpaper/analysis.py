@@ -590,7 +590,7 @@ def layer_table(model, input_shape: tuple[int, ...]) -> pd.DataFrame:
 
 
 def history_frame(history: Mapping) -> pd.DataFrame:
-    """A training history (vae.train / data/vae_compact.history.json) as one row per epoch, per-ball columns."""
+    """A training history (vae.train / data/ideal/history.json) as one row per epoch, per-ball columns."""
     rows = []
     for r in history["epochs"]:
         row = {k: v for k, v in r.items() if not isinstance(v, list)}
@@ -636,37 +636,132 @@ HELD_OUT = {"n_frames": 2000, "seed": 12345}
 """The freshly rendered held-out frames every VAE is evaluated on (never used in training)."""
 
 
-def vae_for_profile(profile: Profile, progress: bool = False):
-    """The VAE of a profile's notebook 02 run: (vae, history, card).
+CARRIED_CARD_FIELDS = ("description", "experiments", "experiments_protocol", "prior_variance_comparison")
+"""Card fields a retraining of the shipped recipe keeps from the shipped card: they say why the recipe was
+chosen (the experiments behind it), not what one training run measured."""
 
-    tiny: trains the shipped recipe for 2 epochs on a few hundred frames into build/vae_smoke/ (never data/);
-    shipped: loads data/vae_compact.* as they are; full: retrains the shipped recipe (its card's config) on
-    the full 47,000 frames and rewrites data/ (the checkpoint, its card, history and focus sets).
+
+def _colour_centroid(image: np.ndarray, channel: int, margin: float = 0.3) -> list | None:
+    """[u, v, n] of the pixels of an image (3, H, W) in [0, 1] whose `channel` exceeds both others by more
+    than `margin`: their mean position (px, pixel i covering [i, i + 1)) and count; None when there are none."""
+    others = np.delete(image, channel, axis=0).max(0)
+    rows, cols = np.nonzero(image[channel] - others > margin)
+    if len(rows) == 0:
+        return None
+    return [round(float(cols.mean()) + 0.5, 1), round(float(rows.mean()) + 0.5, 1), int(len(rows))]
+
+
+def _decoder_vjp_ms(vae, repeats: int = 100) -> float:
+    """Median wall time of one decoder forward + VJP (vae.decoder_vjp) at batch 1 on one torch thread, ms."""
+    import time
+
+    import torch
+
+    from .vae import decoder_vjp
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        z, image = torch.zeros(1, vae.latent_dim), torch.zeros(1, 3, vae.config.image_size, vae.config.image_size)
+        decoder_vjp(vae.decoder, z, image)  # warm-up
+        secs = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            decoder_vjp(vae.decoder, z, image)
+            secs.append(time.perf_counter() - t0)
+    finally:
+        torch.set_num_threads(threads)
+    return 1000 * float(np.median(secs))
+
+
+def training_card(model, history: Mapping, frames, data_cfg, description: str, carry: Mapping | None = None):
+    """The model card of one training run of `model` on `frames` (collected by DatasetConfig `data_cfg`), and
+    its focus sets: (card, focus sets, radii px) for vae.save_vae(..., focus=..., focus_card={"radius_px"}).
+
+    The card has the fields of the shipped one: dataset (train, split, held-out configs), epochs planned and
+    run, stopped_early, wall_time_s (s), machine, torch, validation (coordinate errors on the HELD_OUT frames,
+    px, and whether they meet the bar mean <= 1 px, p95 <= 2 px per ball), final_split_val (the last epoch's
+    row of the history), decoder_vjp_ms_batch1_1thread (ms), mean_intention (per focus set: column means, the
+    pixel position of every object in latent units -> px, and the decoded balls' colour centroids [u, v, n]);
+    `carry` adds fields kept from another card (CARRIED_CARD_FIELDS for a retraining of the shipped recipe).
     """
-    import json
+    import platform
+
+    import torch
 
     from . import vae as V
     from .dataset import DatasetConfig, collect
 
-    card = V.read_card()
+    cfg = model.config
+    held_cfg = DatasetConfig(**HELD_OUT)
+    per = V.coordinate_errors(model, collect(held_cfg, progress=False))["per_ball"]
+    sets, radii = V.build_focus_sets(model, frames)
+    mi = mean_intentions(model, sets)
+    colours = {"red": 0, "green": 1, "blue": 2}
+    balls = [b for b in data_cfg.balls if b in colours]
+    vf = cfg.val_fraction
+    card = {
+        "description": description,
+        "dataset": {
+            "train": dataclasses.asdict(data_cfg),
+            "train_split": f"{100 * (1 - vf):g}% / {100 * vf:g}% by seed {cfg.seed}",
+            "held_out": dataclasses.asdict(held_cfg),
+        },
+        "epochs_planned": cfg.epochs,
+        "epochs_run": len(history["epochs"]),
+        "stopped_early": bool(history.get("stopped_early", False)),
+        "wall_time_s": history["wall_s"],
+        "machine": f"{platform.machine()}, torch.set_num_threads({torch.get_num_threads()}), CPU",
+        "torch": torch.__version__,
+        "validation": {
+            "frames": f"held-out DatasetConfig(n_frames={held_cfg.n_frames}, seed={held_cfg.seed}), visible balls only",
+            "per_ball": per,
+            "units": "pixels, |latent_to_pixels(encoder mean) - true clipped projection|",
+            "bar": "mean <= 1.0 px and p95 <= 2.0 px per ball",
+            "meets_bar": all(p["n"] > 0 and p["mean"] <= 1.0 and p["p95"] <= 2.0 for p in per),
+        },
+        "final_split_val": history["epochs"][-1],
+        "decoder_vjp_ms_batch1_1thread": _decoder_vjp_ms(model),
+        "mean_intention": {
+            f"focus_{k}": {
+                "column_mean": torch.as_tensor(s).mean(0).tolist(),
+                "latent_px": mi["pixels"][k].tolist(),
+                **{f"decoded_{b}_centroid_u_v_npx": _colour_centroid(mi["images"][k], colours[b]) for b in balls},
+            }
+            for k, s in enumerate(sets)
+        },
+    }
+    return card | dict(carry or {}), sets, radii
+
+
+def vae_for_profile(profile: Profile, progress: bool = False, bundle=None):
+    """The VAE of a profile's notebook 02 run: (vae, history, card).
+
+    bundle: the shipped bundle (default data/ideal/). tiny: trains the shipped recipe for 2 epochs on a few
+    hundred frames into the bundle build/smoke_vae/ (never data/); shipped: loads the bundle as it is (every
+    member hash-checked); full: retrains the shipped recipe (its card's config) on the full 47,000 frames and
+    writes a complete new bundle (weights, card with the shipped card's fields, history, focus sets), which
+    replaces the shipped one only once it is complete.
+    """
+    from . import vae as V
+    from .dataset import DatasetConfig, collect
+
+    shipped = V.bundle(bundle)
     if profile.train == "shipped":
-        hist_path = V.paths()["history"]
-        return V.load_vae(), json.loads(hist_path.read_text()), card
+        return V.load_vae(shipped), V.read_history(shipped), V.verify(shipped)
+    card = V.read_card(shipped)
     cfg = V.VAEConfig(**card["config"])
     if profile.train == "tiny":
         cfg = dataclasses.replace(cfg, epochs=2, batch_size=64, warmup_steps=10)
-        frames, path = (
-            collect(DatasetConfig(n_frames=profile.sample_frames, seed=2)),
-            ROOT / "build" / "vae_smoke" / "vae.pt",
-        )
+        data_cfg, out, carry = DatasetConfig(n_frames=profile.sample_frames, seed=2), ROOT / "build" / "smoke_vae", None
+        description = f"smoke: the shipped recipe for {cfg.epochs} epochs on {data_cfg.n_frames} frames"
     else:
-        frames, path = collect(DatasetConfig()), V.DEFAULT_PATH
+        data_cfg, out = DatasetConfig(), shipped
+        carry = {k: card[k] for k in CARRIED_CARD_FIELDS if k in card}
+        description = carry.get("description", "the shipped recipe retrained")
+    V.files.check_target(out)  # before hours of training, not after
+    frames = collect(data_cfg)
     model, history = V.train(cfg, frames, progress=progress, history_epochs=(1, 2, cfg.epochs))
-    held = collect(DatasetConfig(**HELD_OUT))
-    new_card = {"dataset": {"n_frames": len(frames)}, "epochs": cfg.epochs, "wall_time_s": history["wall_s"],
-                "validation": {k: v for k, v in V.coordinate_errors(model, held).items() if k != "dist"}}  # fmt: skip
-    written = V.save_vae(model, path, card=new_card, history=history)
-    if profile.train == "full":
-        sets, radii = V.build_focus_sets(model, frames)
-        V.save_focus(sets, radii, path)
+    new_card, sets, radii = training_card(model, history, frames, data_cfg, description, carry)
+    written = V.save_vae(model, out, new_card, history=history, focus=sets, focus_card={"radius_px": radii})
     return model, history, written

@@ -2,7 +2,7 @@
 
 Every number is the median of repeated timings, and every ratio compares two things measured in this same run
 (the machine may be shared, so absolute numbers are noisy; the ratios are the result). Timing uses untrained
-VAEs (the cost of a network does not depend on its weights), or data/vae_compact.pt for the compact numbers
+VAEs (the cost of a network does not depend on its weights), or data/ideal/model.pt for the compact numbers
 when it exists, so the bench runs on a fresh clone. The agent and the runner use one torch thread
 (architecture.md, "Performance habits"); `threads` in the JSON records that.
 

@@ -3,7 +3,7 @@
 The agent code is the same in every condition; a condition says which shipped VAE predicts the image, which
 focus sets the visual intentions are drawn from, and whether the sensors are synchronous.
 
-- ``ideal``: the sharp shipped VAE (data/vae_compact.pt), its own focus sets, synchronous sensing.
+- ``ideal``: the sharp shipped VAE (the bundle data/ideal/), its own focus sets, synchronous sensing.
 - ``thesis``: the calibrated VAE (its decoder as weak as the original's, measured by the per-step visual
   relaxation rate of the original logs), focus sets with the original's statistics, and stale proprioception
   at the rate measured in the original's recording sessions (docs/calibration.md).
@@ -27,8 +27,9 @@ import torch
 from . import reference
 from .profiles import ROOT
 
-VAES = {"ideal": ROOT / "data" / "vae_compact.pt", "calibrated": ROOT / "data" / "calibrated" / "vae_calibrated.pt"}
-"""The two shipped models, by name: each file with its card, history and focus sets beside it."""
+VAES = {"ideal": ROOT / "data" / "ideal", "calibrated": ROOT / "data" / "calibrated"}
+"""The two shipped models, by name: each a bundle folder (model.pt, card.json with every member's SHA-256,
+focus_<k>.csv, ...; aifpaper.vae.files), checked as a whole on every load."""
 
 
 @dataclass(frozen=True)
@@ -108,7 +109,8 @@ def original_focus(own: list[torch.Tensor], n_coord: int) -> list[torch.Tensor]:
 
 @functools.cache
 def load(name: str):
-    """(vae, focus sets) of the condition `name`, loaded once per process (hash-checked against the cards)."""
+    """(vae, focus sets) of the condition `name`, loaded once per process (every member of the bundle
+    hash-checked against its card)."""
     c = get(name)
     vae, own = _model(c.vae)
     if c.focus == "own":
@@ -160,13 +162,14 @@ BASELINE_LOGS = ("ex8-precisions/alpha/alpha0.5", "ex8-precisions/beta/beta0.1",
 
 
 def build_calibrated(out=None, recipe=None, progress: bool = True) -> dict:
-    """Train the calibrated model and write its bundle (default data/calibrated/): returns its card.
+    """Train the calibrated model and write its bundle (default data/calibrated/, replaced only once the new
+    bundle is complete): returns its card.
 
     1. Target: the mean per-step relaxation rate of the original's four baseline runs (calibration).
     2. sigma_px: the decoder noise whose per-step visual gain dt (1 - alpha) pi_vis J^T J at the
        original-statistics focus rows equals that rate (vae.calibrated.calibrate_sigma over a grid).
     3. The final decoder at that sigma; card with the calibration statistics, the stability gain of every
-       preset, and the focus sets with the original's statistics beside it.
+       preset, and the focus sets with the original's statistics in the same bundle.
     """
     import time
 
@@ -197,7 +200,7 @@ def build_calibrated(out=None, recipe=None, progress: bool = True) -> dict:
         f"{final.sigma_px} px of coordinate-latent noise, so that the per-step visual relaxation rate at the "
         "baseline matches the original's baseline runs",
         "recipe": dataclasses.asdict(final),
-        "base_model": "vae_compact.pt (its encoder, unchanged)",
+        "base_model": "data/ideal/model.pt (its encoder, unchanged)",
         "dataset": {"train": dataclasses.asdict(cfg) | {"n_frames_used": recipe.n_frames}},
         "calibration": {
             "statistic": "per-step visual relaxation rate, aifpaper.calibration.relaxation_rate",
@@ -215,15 +218,8 @@ def build_calibrated(out=None, recipe=None, progress: bool = True) -> dict:
         "history": hist,
         "wall_time_s": time.perf_counter() - t0,
     }
-    out.parent.mkdir(parents=True, exist_ok=True)
-    V.save_vae(vae, out, card)
-    V.save_focus(focus, [float("nan")] * len(focus), out)
-    full = V.read_card(out)
-    full["focus"] = {
-        "files": [f"focus_{k}.csv" for k in range(len(focus))],
-        "counts": [len(f) for f in focus],
-        "selection": "the original focus sets' coordinate columns (data/reference/original-focus); free latents "
-        "= mean free latents of the ideal model's own focus set of the same object (conditions.original_focus)",
-    }
-    V.files._write_json(V.paths(out)["card"], full)
-    return full
+    selection = (
+        "the original focus sets' coordinate columns (data/reference/original-focus); free latents = mean free "
+        "latents of the ideal model's own focus set of the same object (conditions.original_focus)"
+    )
+    return V.save_vae(vae, out, card, focus=focus, focus_card={"selection": selection})

@@ -38,7 +38,7 @@ def test_load_vae_by_condition():
         assert ka == kb and torch.equal(a, b)  # the calibrated model keeps the ideal encoder
     assert any(not torch.equal(a, b) for a, b in zip(ideal.decoder.parameters(), cal.decoder.parameters()))
     with pytest.raises(ValueError, match="not both"):
-        ap.load_vae("data/vae_compact.pt", condition="ideal")
+        ap.load_vae("data/ideal", condition="ideal")
 
 
 def test_stale_probability_per_condition():

@@ -340,63 +340,67 @@ def saved(tmp_path):
 
 def test_save_and_load_roundtrip(saved):
     vae, path, card = saved
-    assert card["sha256"] == V.files._sha256(path) and card["note"] == "test" and card["arch"] == "compact"
-    assert json.loads(path.with_suffix("").with_suffix(".history.json").read_text())["epochs"] == [{"epoch": 1}]
-    blob = torch.load(path, weights_only=True)
+    p = V.paths(path)
+    assert p["dir"] == path.with_suffix("") and p["pt"] == p["dir"] / "model.pt"  # `tiny.pt` names the bundle tiny/
+    assert card["sha256"] == V.files._sha256(p["pt"]) and card["note"] == "test" and card["arch"] == "compact"
+    assert V.read_history(path)["epochs"] == [{"epoch": 1}]
+    blob = torch.load(p["pt"], weights_only=True)
     assert set(blob) == {"config", "state_dict"}
     loaded = V.load_vae(path, expect_arch="compact", expect_latent=6)
     assert not loaded.training
     x = torch.rand(3, 3, 32, 32)
     assert torch.equal(loaded.encode(x)[0], vae.encode(x)[0])
-    assert not list(path.parent.glob("*.tmp"))
+    assert sorted(f.name for f in path.parent.iterdir()) == ["tiny"]  # no temporary folder left
 
 
 def test_missing_checkpoint(tmp_path):
-    with pytest.raises(FileNotFoundError, match=r"nothere\.pt.*aifpaper train"):
+    with pytest.raises(FileNotFoundError, match=r"bundle .*nothere is missing.*aifpaper train"):
         V.load_vae(tmp_path / "nothere.pt")
 
 
 def test_missing_card(saved):
     _, path, _ = saved
-    path.with_suffix(".card.json").unlink()
-    with pytest.raises(FileNotFoundError, match=r"tiny\.card\.json"):
+    V.paths(path)["card"].unlink()
+    with pytest.raises(FileNotFoundError, match=r"tiny/card\.json"):
         V.load_vae(path)
 
 
 def test_hash_mismatch(saved):
     _, path, _ = saved
-    data = bytearray(path.read_bytes())
+    pt = V.paths(path)["pt"]
+    data = bytearray(pt.read_bytes())
     data[-100] ^= 0xFF
-    path.write_bytes(bytes(data))
-    with pytest.raises(ValueError, match=r"tiny\.pt has SHA-256 .*expects .*aifpaper train"):
+    pt.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=r"tiny/model\.pt has SHA-256 .*expects .*aifpaper train"):
         V.load_vae(path)
 
 
 def test_truncated_checkpoint(saved):
     _, path, _ = saved
-    path.write_bytes(path.read_bytes()[:200])
-    with pytest.raises(ValueError, match=r"tiny\.pt has SHA-256"):
+    pt = V.paths(path)["pt"]
+    pt.write_bytes(pt.read_bytes()[:200])
+    with pytest.raises(ValueError, match=r"tiny/model\.pt has SHA-256"):
         V.load_vae(path)
     # and when the card is made to agree with the damaged file, loading itself fails, naming the file
-    card_path = path.with_suffix(".card.json")
+    card_path = V.paths(path)["card"]
     card = json.loads(card_path.read_text())
-    card["sha256"] = V.files._sha256(path)
+    card["sha256"] = card["members"]["model.pt"] = V.files._sha256(pt)
     card_path.write_text(json.dumps(card))
-    with pytest.raises(ValueError, match=r"tiny\.pt is unreadable.*save_vae"):
+    with pytest.raises(ValueError, match=r"tiny/model\.pt is unreadable.*save_vae"):
         V.load_vae(path)
 
 
 def test_wrong_arch_or_latent(saved):
     _, path, _ = saved
-    with pytest.raises(ValueError, match=r"tiny\.pt has arch 'compact', but the caller expects 'resnet'"):
+    with pytest.raises(ValueError, match=r"tiny/model\.pt has arch 'compact', but the caller expects 'resnet'"):
         V.load_vae(path, expect_arch="resnet")
-    with pytest.raises(ValueError, match=r"tiny\.pt has latent size 6, but the caller expects 8"):
+    with pytest.raises(ValueError, match=r"tiny/model\.pt has latent size 6, but the caller expects 8"):
         V.load_vae(path, expect_latent=8)
-    card_path = path.with_suffix(".card.json")
+    card_path = V.paths(path)["card"]
     card = json.loads(card_path.read_text())
     card["latent_dim"] = 10
     card_path.write_text(json.dumps(card))
-    with pytest.raises(ValueError, match=r"tiny\.pt has latent size 6, but its card expects 10"):
+    with pytest.raises(ValueError, match=r"tiny/model\.pt has latent size 6, but its card expects 10"):
         V.load_vae(path)
 
 
@@ -433,10 +437,10 @@ def test_shipped_checkpoint_meets_the_bar(tmp_path):
         assert p["p95"] <= 2.0, f"ball {k}: p95 error {p['p95']:.2f} px > 2.0 px"
     focus = V.load_focus()
     assert len(focus) == 2 and all(f.shape[1] == 6 and len(f) >= 400 for f in focus)
-    # a copy elsewhere loads too (the card travels with it)
-    for suffix in (".pt", ".card.json"):
-        shutil.copy(V.DEFAULT_PATH.with_suffix(suffix), tmp_path / f"copy{suffix}")
-    V.load_vae(tmp_path / "copy.pt")
+    # a copy elsewhere loads too (the bundle travels as one folder)
+    shutil.copytree(V.DEFAULT_BUNDLE, tmp_path / "copy")
+    V.load_vae(tmp_path / "copy")
+    V.load_vae(tmp_path / "copy" / "model.pt")
 
 
 def test_decoder_vjp_in_chunks_equals_one_piece():

@@ -13,7 +13,8 @@ Modules, one concept each:
   decoders);
 * model:   the VAE module, the decoder's vector-Jacobian product, encoder means of a frame set;
 * train:   the loss, the learning-rate schedule, train(), coordinate errors, reconstructions;
-* files:   checkpoints, model cards (with the .pt's SHA-256) and focus sets;
+* files:   bundles: one folder per model (weights, card with every member's SHA-256, history, focus
+  sets), written and checked as a unit;
 * recipes: named complete configs (the shipped model's, the thesis's).
 """
 
@@ -40,27 +41,33 @@ from .config import (
 )
 from .files import (
     DATA,
+    DEFAULT_BUNDLE,
     DEFAULT_PATH,
     REGENERATE,
     build_focus_sets,
+    bundle,
+    focus_paths,
     load_focus,
     load_vae,
     paths,
     read_card,
+    read_history,
+    read_recon,
     save_checkpoint,
     save_focus,
     save_vae,
+    verify,
 )
 from .model import VAE, decoder_vjp, encode_means, frame_images
 from .thesis import PositionalNorm, ResBlock, resnet_decoder, resnet_encoder
 from .train import LOG_2PI, coordinate_errors, loss, lr_factor, prior_means, reconstruct, train
 
 __all__ = [
-    "ARCHS", "CoordChannels", "DATA", "DECODERS", "DEFAULT_PATH", "ENCODERS", "GatedKeypointEncoder",
-    "HeatmapDecoder", "KeypointEncoder", "LOG_2PI", "Network", "OPTIONS", "PositionalNorm", "REGENERATE",
-    "ResBlock", "SCHEDULES", "VAE", "VAEConfig", "build_focus_sets", "conv_encoder", "coordinate_errors",
-    "decoder_vjp", "encode_means", "frame_images", "load_focus", "load_vae", "loss", "lr_factor", "paths",
-    "prior_means", "read_card", "reconstruct", "recipes", "calibrated", "files", "register_decoder", "register_encoder",
-    "resnet_decoder", "resnet_encoder", "save_checkpoint", "save_focus", "save_vae", "train",
-    "upgrade_config", "upsample_decoder",
+    "ARCHS", "CoordChannels", "DATA", "DECODERS", "DEFAULT_BUNDLE", "DEFAULT_PATH", "ENCODERS",
+    "GatedKeypointEncoder", "HeatmapDecoder", "KeypointEncoder", "LOG_2PI", "Network", "OPTIONS", "PositionalNorm",
+    "REGENERATE", "ResBlock", "SCHEDULES", "VAE", "VAEConfig", "build_focus_sets", "bundle", "conv_encoder",
+    "coordinate_errors", "decoder_vjp", "encode_means", "focus_paths", "frame_images", "load_focus", "load_vae",
+    "loss", "lr_factor", "paths", "prior_means", "read_card", "read_history", "read_recon", "reconstruct",
+    "recipes", "calibrated", "files", "register_decoder", "register_encoder", "resnet_decoder", "resnet_encoder",
+    "save_checkpoint", "save_focus", "save_vae", "train", "upgrade_config", "upsample_decoder", "verify",
 ]  # fmt: skip

@@ -1,16 +1,30 @@
-"""Checkpoints, model cards and focus sets on disk.
+"""VAE bundles on disk: one folder per model, written and trusted as a unit.
 
-A checkpoint is ``<stem>.pt`` (a plain dict {"config", "state_dict"}, loadable with
-torch.load(weights_only=True)), ``<stem>.card.json`` (the model card, holding the .pt's SHA-256),
-``<stem>.history.json`` and optionally ``<stem>.recon.npz``; the focus sets ``focus_<k>.csv`` sit beside it.
-Configs written in the earlier layout (arch + booleans) are read through config.upgrade_config.
+A bundle is a folder (the shipped ones: data/ideal/ and data/calibrated/) holding
+
+    model.pt        {"config", "state_dict"}, loadable with torch.load(weights_only=True)
+    card.json       the model card: how the model was made, and the SHA-256 of every other member
+    history.json    the training history (optional)
+    recon.npz       reconstructions of fixed validation frames per epoch (optional)
+    focus_<k>.csv   the focus sets, header-less N_k x L floats, one per object (optional)
+
+save_vae writes every member into a temporary folder beside the bundle, the card last, and only then
+renames it onto the bundle's name, so an interrupted write leaves the previous bundle as it was and a
+training run never writes into another model's folder. load_vae, load_focus and read_history first check
+every member named by the card against its hash and refuse a bundle with a missing or changed member, with
+a one-line error naming the file. Configs written in the earlier layout (arch + booleans) are read through
+config.upgrade_config.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Sequence
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -23,23 +37,40 @@ from .config import VAEConfig, upgrade_config
 from .model import VAE, encode_means
 
 DATA = Path(__file__).resolve().parents[2] / "data"
-DEFAULT_PATH = DATA / "vae_compact.pt"
+MODEL, CARD, HISTORY, RECON = "model.pt", "card.json", "history.json", "recon.npz"
+DEFAULT_BUNDLE = DATA / "ideal"
+"""The shipped ideal model's bundle (the `ideal` condition)."""
+DEFAULT_PATH = DEFAULT_BUNDLE / MODEL
+"""Its weights."""
 REGENERATE = (
-    "regenerate it with `aifpaper train` (or the full profile of notebook 02), which writes the .pt, "
-    ".card.json and focus_<k>.csv files together"
+    "regenerate it with `aifpaper train --out FOLDER` (or the full profile of notebook 02), which writes the "
+    "whole bundle at once; a shipped bundle comes back with `git checkout data/`"
+)
+FOCUS_SELECTION = (
+    "encoder means of the training frames whose object k's true projection is within radius_px of the image "
+    "centre (16, 16)"
 )
 
 
+def bundle(path: str | Path | None = None) -> Path:
+    """The bundle folder of `path` (default: the shipped ideal model): a folder is itself, `.../model.pt`
+    is its folder, and any other `<stem>.pt` names the folder `<stem>/` beside it (so `--out build/exp.pt`
+    is the bundle build/exp/)."""
+    path = Path(path or DEFAULT_BUNDLE)
+    if path.name == MODEL:
+        return path.parent
+    return path.with_suffix("") if path.suffix == ".pt" else path
+
+
 def paths(path: str | Path | None = None) -> dict[str, Path]:
-    """The files of a checkpoint (default: the shipped one): "pt", "card", "history", "recon" paths."""
-    path = Path(path or DEFAULT_PATH)
-    stem = path.with_suffix("")
-    return {
-        "pt": path,
-        "card": Path(f"{stem}.card.json"),
-        "history": Path(f"{stem}.history.json"),
-        "recon": Path(f"{stem}.recon.npz"),
-    }
+    """The member files of a bundle (default: the shipped one): "dir", "pt", "card", "history", "recon"."""
+    d = bundle(path)
+    return {"dir": d, "pt": d / MODEL, "card": d / CARD, "history": d / HISTORY, "recon": d / RECON}
+
+
+def focus_paths(path: str | Path | None, K: int) -> list[Path]:
+    """The focus-set files of a bundle with K objects: focus_0.csv ... focus_<K-1>.csv."""
+    return [bundle(path) / f"focus_{k}.csv" for k in range(K)]
 
 
 def _sha256(path: Path) -> str:
@@ -72,7 +103,8 @@ def _jsonable(obj):
 
 
 def save_checkpoint(vae: VAE, path: str | Path) -> None:
-    """Write the .pt alone, atomically: {"config": the config as a dict, "state_dict": the weights}."""
+    """Write one .pt alone, atomically: {"config": the config as a dict, "state_dict": the weights}
+    (train's per-epoch checkpoint; a bundle's model.pt has the same format)."""
     blob = {
         "config": asdict(vae.config),
         "state_dict": {k: v.detach().clone() for k, v in vae.state_dict().items()},
@@ -81,60 +113,228 @@ def save_checkpoint(vae: VAE, path: str | Path) -> None:
 
 
 # --------------------------------------------------------------------------------------------------------
-# Checkpoints and model cards
+# Writing a bundle as a unit
 
 
-def save_vae(vae: VAE, path: str | Path, card: dict, history: dict | None = None) -> dict:
-    """Write `<stem>.pt`, `<stem>.card.json` (card + generated fields) and, with history,
-    `<stem>.history.json` and `<stem>.recon.npz`. All writes are atomic. Returns the card as written.
+def check_target(path: str | Path) -> None:
+    """Where a bundle may be written: a new folder or an existing bundle (replaced as a unit), never another
+    folder (data/ itself, say) or a folder inside another bundle. ValueError naming the folder otherwise."""
+    d = bundle(path)
+    for parent in d.parents:
+        if (parent / CARD).exists():
+            raise ValueError(f"VAE bundle {d} would be inside the bundle {parent}; write it elsewhere")
+    if d.exists() and not (d.is_dir() and ((d / CARD).exists() or not any(d.iterdir()))):
+        raise ValueError(f"{d} exists and is not a VAE bundle (no {CARD}); choose another folder")
+
+
+def _commit(d: Path, fill: Callable[[Path], dict]) -> dict:
+    """fill(tmp) writes the members into a fresh temporary folder beside `d` and returns the card; the card,
+    with every member's SHA-256 under "members", is written last; then the folder takes the name `d`. The
+    previous bundle at `d` is moved aside only once the new one is complete, and deleted after the rename.
+    On any exception (KeyboardInterrupt included) the temporary folder is removed and `d` is unchanged."""
+    check_target(d)
+    d.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=d.parent, prefix=f".{d.name}.tmp-"))
+    old = None
+    try:
+        card = fill(tmp)
+        card["members"] = {f.name: _sha256(f) for f in sorted(tmp.iterdir()) if f.name != CARD}
+        _write_json(tmp / CARD, card)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700 folders
+        if d.exists():
+            old = d.parent / f".{d.name}.old-{tmp.name.rsplit('-', 1)[-1]}"
+            os.rename(d, old)
+        try:
+            os.rename(tmp, d)
+        except BaseException:
+            if old is not None:
+                os.rename(old, d)
+            raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    if old is not None:
+        shutil.rmtree(old)
+    return card
+
+
+def _write_focus(folder: Path, sets: Sequence[torch.Tensor], L: int) -> None:
+    for k, s in enumerate(sets):
+        a = np.asarray(s.numpy() if hasattr(s, "numpy") else s, dtype=np.float32)
+        if a.ndim != 2 or a.shape[1] != L or len(a) == 0 or not np.isfinite(a).all():
+            raise ValueError(f"focus set {k} has shape {a.shape} (or non-finite values): need (N >= 1, {L}) floats")
+        np.savetxt(folder / f"focus_{k}.csv", a, fmt="%.7g", delimiter=",")
+
+
+def save_vae(
+    vae: VAE,
+    path: str | Path,
+    card: dict,
+    history: dict | None = None,
+    focus: Sequence[torch.Tensor] | None = None,
+    focus_card: Mapping | None = None,
+) -> dict:
+    """Write a whole bundle (model.pt, card.json and, when given, history.json, recon.npz and the focus sets
+    focus_<k>.csv) as a unit, replacing the bundle at `path` only once the new one is complete. Returns the
+    card as written.
 
     The generated card fields: arch, config, latent_dim, latent_layout, params, prior variances, encoder
-    variance convention, file name, size and SHA-256 of the .pt. Fields of `card` (e.g. dataset, epochs,
-    wall_time_s, validation, experiments) are kept and override nothing generated.
+    variance convention, file name, size and SHA-256 of model.pt, "members" (the SHA-256 of every member) and,
+    with focus sets, "focus": their files and counts, then the fields of `focus_card` (e.g. radius_px, px;
+    selection, default FOCUS_SELECTION). Fields of `card` (e.g. dataset, epochs, wall_time_s, validation,
+    experiments) are kept and override nothing generated.
     """
-    p = paths(path)
-    save_checkpoint(vae, p["pt"])
     cfg = vae.config
     K = cfg.n_objects
-    full = {
-        **_jsonable(card),
-        "arch": cfg.arch,
-        "config": asdict(cfg),
-        "latent_dim": cfg.latent_dim,
-        "latent_layout": [f"obj{k}_{a}" for k in range(K) for a in "uv"] + [f"free{j}" for j in range(cfg.n_free)],
-        "latent_units": "coordinates z = px / 16 - 1 (camera.pixels_to_latent); free latents unitless",
-        "params": vae.n_params(),
-        "prior_var_coord": cfg.prior_var_coord,
-        "prior_var_free": cfg.prior_var_free,
-        "encoder_variance": "log-variance: encode() returns (mu, logvar); sampling std = exp(logvar / 2)",
-        "decoder_output": "raw unit-variance Gaussian mean, no output activation",
-        "file": p["pt"].name,
-        "file_bytes": p["pt"].stat().st_size,
-        "sha256": _sha256(p["pt"]),
-    }
-    _write_json(p["card"], full)
-    if history is not None:
-        _write_json(p["history"], _jsonable({k: v for k, v in history.items() if k not in ("recon", "recon_truth")}))
-        if history.get("recon"):
-            arrays = {f"epoch_{e}": a for e, a in history["recon"].items()}
-            arrays["truth"] = history["recon_truth"]
-            atomic.write(p["recon"], lambda tmp: np.savez_compressed(open(tmp, "wb"), **arrays))
-    return full
+    if focus is not None and len(focus) != K:
+        raise ValueError(f"save_vae: {len(focus)} focus sets for a model of {K} objects")
+
+    def fill(tmp: Path) -> dict:
+        save_checkpoint(vae, tmp / MODEL)
+        full = {
+            **_jsonable(card),
+            "arch": cfg.arch,
+            "config": asdict(cfg),
+            "latent_dim": cfg.latent_dim,
+            "latent_layout": [f"obj{k}_{a}" for k in range(K) for a in "uv"] + [f"free{j}" for j in range(cfg.n_free)],
+            "latent_units": "coordinates z = px / 16 - 1 (camera.pixels_to_latent); free latents unitless",
+            "params": vae.n_params(),
+            "prior_var_coord": cfg.prior_var_coord,
+            "prior_var_free": cfg.prior_var_free,
+            "encoder_variance": "log-variance: encode() returns (mu, logvar); sampling std = exp(logvar / 2)",
+            "decoder_output": "raw unit-variance Gaussian mean, no output activation",
+            "file": MODEL,
+            "file_bytes": (tmp / MODEL).stat().st_size,
+            "sha256": _sha256(tmp / MODEL),
+        }
+        if history is not None:
+            _write_json(
+                tmp / HISTORY, _jsonable({k: v for k, v in history.items() if k not in ("recon", "recon_truth")})
+            )
+            if history.get("recon"):
+                arrays = {f"epoch_{e}": a for e, a in history["recon"].items()}
+                arrays["truth"] = history["recon_truth"]
+                np.savez_compressed(tmp / RECON, **arrays)
+        if focus is not None:
+            _write_focus(tmp, focus, cfg.latent_dim)
+            full["focus"] = {"files": [f"focus_{k}.csv" for k in range(K)], "counts": [len(s) for s in focus],
+                             "selection": FOCUS_SELECTION, **_jsonable(dict(focus_card or {}))}  # fmt: skip
+        return full
+
+    return _commit(bundle(path), fill)
+
+
+def save_focus(
+    sets: Sequence[torch.Tensor],
+    radii: Sequence[float],
+    vae_path: str | Path | None = None,
+    selection: str | None = None,
+) -> dict:
+    """Replace the focus sets of an existing bundle (default: the shipped one), as a unit: the verified
+    members are copied into a new bundle with the new focus_<k>.csv files and a card with their radii (px),
+    counts and hashes. Returns the new card."""
+    src = bundle(vae_path)
+    card = verify(src)
+    L = card["latent_dim"]
+    if len(sets) != card["config"]["n_objects"]:
+        raise ValueError(
+            f"save_focus: {len(sets)} focus sets for {src}, which has {card['config']['n_objects']} objects"
+        )
+
+    def fill(tmp: Path) -> dict:
+        for name in card["members"]:
+            if not name.startswith("focus_"):
+                shutil.copy2(src / name, tmp / name)
+        _write_focus(tmp, sets, L)
+        out = {k: v for k, v in card.items() if k != "members"}
+        out["focus"] = {
+            "files": [f"focus_{k}.csv" for k in range(len(sets))],
+            "radius_px": [float(r) for r in radii],
+            "counts": [len(s) for s in sets],
+            "selection": selection or FOCUS_SELECTION,
+        }
+        return out
+
+    return _commit(src, fill)
+
+
+# --------------------------------------------------------------------------------------------------------
+# Reading a bundle: every member checked against the card first
+
+
+def _missing(d: Path, path: str | Path | None) -> str:
+    msg = f"VAE bundle {d} is missing"
+    left = sorted(d.parent.glob(f".{d.name}.old-*")) if d.parent.exists() else []
+    if left:
+        msg += f" (an interrupted replacement left the previous bundle at {left[0]}: rename it back)"
+    elif path is not None and Path(path).is_file():
+        msg += f" ({path} is a single-file checkpoint of the earlier layout; bundles are folders)"
+    return f"{msg}; {REGENERATE}"
 
 
 def read_card(path: str | Path | None = None) -> dict:
-    """The model card of a checkpoint (default: the shipped data/vae_compact.pt), its "config" in the current
-    VAEConfig fields (a card written in the earlier layout is translated, the file is left as it is)."""
-    p = paths(path or DEFAULT_PATH)
+    """The model card of a bundle (default: the shipped data/ideal/), its "config" in the current VAEConfig
+    fields (a card written in the earlier layout is translated, the file is left as it is). Reads the card
+    only; `verify` also checks the members."""
+    p = paths(path)
+    if not p["dir"].is_dir():
+        raise FileNotFoundError(_missing(p["dir"], path))
     if not p["card"].exists():
-        raise FileNotFoundError(f"model card {p['card']} is missing (it belongs to {p['pt']}); {REGENERATE}")
+        raise FileNotFoundError(
+            f"model card {p['card']} is missing (it belongs to the bundle {p['dir']}); {REGENERATE}"
+        )
     try:
         card = json.loads(p["card"].read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ValueError(f"model card {p['card']} is unreadable ({err}); {REGENERATE}") from err
+    if not isinstance(card, dict):
+        raise ValueError(f"model card {p['card']} is not a JSON object; {REGENERATE}")
     if isinstance(card.get("config"), dict):
         card["config"] = upgrade_config(card["config"])
     return card
+
+
+def verify(path: str | Path | None = None) -> dict:
+    """Check a bundle (default: the shipped one) and return its card: the card lists every member with its
+    SHA-256 ("members"), model.pt among them (and its "sha256"), and every listed file exists and matches.
+    FileNotFoundError / ValueError naming the first file that fails."""
+    p = paths(path)
+    card = read_card(path)
+    members = card.get("members")
+    if not isinstance(members, dict) or MODEL not in members:
+        raise ValueError(f"model card {p['card']} lists no member hashes (written by an earlier version); {REGENERATE}")
+    if members[MODEL] != card.get("sha256"):
+        raise ValueError(f"model card {p['card']} disagrees with itself on the SHA-256 of {MODEL}; {REGENERATE}")
+    for name, want in members.items():
+        f = p["dir"] / name
+        if not f.is_file():
+            raise FileNotFoundError(f"{f} is missing (a member of the bundle {p['dir']}); {REGENERATE}")
+        got = _sha256(f)
+        if got != want:
+            raise ValueError(
+                f"{f} has SHA-256 {got[:16]}..., but its card {p['card'].name} expects {str(want)[:16]}... (the "
+                f"file is truncated, corrupt, edited or from another training run); {REGENERATE}"
+            )
+    return card
+
+
+def read_history(path: str | Path | None = None) -> dict:
+    """The training history of a bundle (default: the shipped one), after checking the bundle."""
+    p = paths(path)
+    if HISTORY not in verify(path)["members"]:
+        raise FileNotFoundError(f"VAE bundle {p['dir']} holds no {HISTORY}; {REGENERATE}")
+    return json.loads(p["history"].read_text())
+
+
+def read_recon(path: str | Path | None = None) -> dict[str, np.ndarray]:
+    """The stored reconstructions of a bundle ("epoch_<e>", "truth": uint8 (n, 3, H, W)), after checking it."""
+    p = paths(path)
+    if RECON not in verify(path)["members"]:
+        raise FileNotFoundError(f"VAE bundle {p['dir']} holds no {RECON}; {REGENERATE}")
+    with np.load(p["recon"]) as z:
+        return {k: z[k] for k in z.files}
 
 
 def load_vae(
@@ -143,15 +343,15 @@ def load_vae(
     expect_latent: int | None = None,
     condition: str | None = None,
 ) -> VAE:
-    """Load a checkpoint written by save_vae (default: the shipped data/vae_compact.pt), in eval mode.
+    """Load the model of a bundle written by save_vae (default: the shipped data/ideal/), in eval mode.
 
-    condition: instead of a path, the shipped model of a condition (aifpaper.condition: "thesis" -> the
-    calibrated model, "ideal" -> data/vae_compact.pt); giving both is an error.
+    path: the bundle folder or its model.pt. condition: instead of a path, the shipped model of a condition
+    (aifpaper.condition: "thesis" -> data/calibrated/, "ideal" -> data/ideal/); giving both is an error.
 
-    Checks, each failing with an error naming the file, what was expected and the fix: the .pt and its card
-    exist (FileNotFoundError); the .pt's SHA-256 equals the card's; the file loads (weights_only) and holds a
-    config and a state dict; its arch ("compact" or "resnet", VAEConfig.arch) and latent size match the card
-    and expect_arch / expect_latent.
+    Checks, each failing with a one-line error naming the file, what was expected and the fix: every member
+    of the bundle matches its SHA-256 on the card (`verify`); model.pt loads (weights_only) and holds a config
+    and a state dict; its arch ("compact" or "resnet", VAEConfig.arch) and latent size match the card and
+    expect_arch / expect_latent.
     """
     if condition is not None:
         from .. import condition as conditions
@@ -159,17 +359,8 @@ def load_vae(
         if path is not None:
             raise ValueError(f"load_vae: give a path or a condition, not both (path={path!r}, condition={condition!r})")
         path = conditions.VAES[conditions.get(condition).vae]
-    p = paths(path or DEFAULT_PATH)
-    if not p["pt"].exists():
-        raise FileNotFoundError(f"VAE checkpoint {p['pt']} is missing; {REGENERATE}")
-    card = read_card(p["pt"])
-    digest = _sha256(p["pt"])
-    if digest != card.get("sha256"):
-        raise ValueError(
-            f"VAE checkpoint {p['pt']} has SHA-256 {digest[:16]}..., but its card {p['card'].name} expects "
-            f"{str(card.get('sha256'))[:16]}... (the file is truncated, corrupt "
-            f"or from another training run); {REGENERATE}"
-        )
+    p = paths(path)
+    card = verify(path)
     try:
         blob = torch.load(p["pt"], map_location="cpu", weights_only=True)
         cfg = VAEConfig(**upgrade_config(blob["config"]))
@@ -202,55 +393,41 @@ def load_vae(
 # Focus sets: encoder means of frames with one object near the image centre
 
 
-def build_focus_sets(vae: VAE, frames, target_count: int = 500) -> tuple[list[torch.Tensor], list[float]]:
+def build_focus_sets(
+    vae: VAE, frames, target_count: int = 500, max_fraction: float = 0.1
+) -> tuple[list[torch.Tensor], list[float]]:
     """Encoder means of the frames whose object k is near the image centre, per object k.
 
-    For each k the radius r_k (px) is the target_count-th smallest distance |proj_k - (W/2, H/2)|, so that
-    about target_count frames (ties included) qualify. Returns (sets: K float32 tensors (N_k, L), radii_px).
+    For each k the radius r_k (px) is the n-th smallest distance |proj_k - (W/2, H/2)|, n = min(target_count,
+    ceil(max_fraction * N)) for N frames, so that about n frames (ties included) qualify. The cap keeps
+    "centred" rare when N is small: without it, N <= target_count puts every frame into every set and all
+    focus sets come out identical. Returns (sets: K float32 tensors (N_k, L), radii_px).
     """
+    if not (0 < max_fraction <= 1):
+        raise ValueError(f"build_focus_sets: max_fraction = {max_fraction!r} is outside (0, 1]")
     K = vae.config.n_objects
     centre = np.array(C.DEFAULT.c, dtype=np.float64)
+    n = max(1, min(int(target_count), math.ceil(max_fraction * len(frames))))
     mu = encode_means(vae, frames)
     sets, radii = [], []
     for k in range(K):
         d = np.linalg.norm(frames.proj[:, k].astype(np.float64) - centre, axis=-1)
-        r = float(np.sort(d)[min(target_count, len(d)) - 1])
+        r = float(np.sort(d)[n - 1])
         sets.append(mu[torch.from_numpy(d <= r)].float().clone())
         radii.append(r)
     return sets, radii
 
 
-def _focus_paths(vae_path: str | Path | None, K: int) -> list[Path]:
-    parent = Path(vae_path or DEFAULT_PATH).parent
-    return [parent / f"focus_{k}.csv" for k in range(K)]
-
-
-def save_focus(sets: Sequence[torch.Tensor], radii: Sequence[float], vae_path: str | Path | None = None) -> None:
-    """Write focus_<k>.csv (header-less N x L floats) beside the checkpoint; the card gets r and the counts
-    (and, if it was written in the earlier layout, its "config" in the current fields)."""
-    p = paths(vae_path or DEFAULT_PATH)
-    for path, s in zip(_focus_paths(p["pt"], len(sets)), sets):
-        atomic.write(path, lambda tmp, s=s: np.savetxt(tmp, s.numpy(), fmt="%.7g", delimiter=","))
-    card = read_card(p["pt"])
-    card["focus"] = {
-        "files": [f"focus_{k}.csv" for k in range(len(sets))],
-        "radius_px": [float(r) for r in radii],
-        "counts": [len(s) for s in sets],
-        "selection": "encoder means of the training frames whose object k's true projection is within "
-        "radius_px of the image centre (16, 16)",
-    }
-    _write_json(p["card"], card)
-
-
 def load_focus(vae_path: str | Path | None = None) -> list[torch.Tensor]:
-    """The focus sets beside a checkpoint (default: the shipped one): K float32 tensors (N_k, L)."""
-    p = paths(vae_path or DEFAULT_PATH)
-    card = read_card(p["pt"])
+    """The focus sets of a bundle (default: the shipped one), after checking every member's hash against the
+    card: K float32 tensors (N_k, L), K and L from the card."""
+    p = paths(vae_path)
+    card = verify(vae_path)
     K, L = card["config"]["n_objects"], card["latent_dim"]
     out = []
-    for path in _focus_paths(p["pt"], K):
-        if not path.exists():
-            raise FileNotFoundError(f"focus set {path} is missing (it belongs to {p['pt']}); {REGENERATE}")
+    for path in focus_paths(vae_path, K):
+        if path.name not in card["members"]:
+            raise FileNotFoundError(f"focus set {path} is missing (the bundle {p['dir']} lists none); {REGENERATE}")
         try:
             a = np.loadtxt(path, delimiter=",", dtype=np.float32, ndmin=2)
         except ValueError as err:

@@ -9,7 +9,7 @@ from .config import VAEConfig
 
 
 def ideal() -> VAEConfig:
-    """The shipped compact model, data/vae_compact.pt (its card's "config"): gated keypoint encoder, heatmap
+    """The shipped compact model, the bundle data/ideal/ (its card's "config"): gated keypoint encoder, heatmap
     decoder, a small coordinate prior variance and a short cosine-decayed run (6 epochs of 42,300 frames,
     about 14 minutes on one CPU thread)."""
     return VAEConfig(

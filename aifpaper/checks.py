@@ -1,4 +1,4 @@
-"""Validation of config fields: a ValueError naming the field, the value and the valid range (issue 7)."""
+"""Validation of config fields: a ValueError naming the field, the value and the valid range."""
 
 from __future__ import annotations
 
@@ -7,17 +7,23 @@ import math
 import numpy as np
 
 
+def _is_real(value) -> bool:
+    """True for a real number: int, float or a numpy real scalar, not a bool (nor a str, a complex, ...)."""
+    real = isinstance(value, int | float | np.number) and not isinstance(value, np.complexfloating)
+    return real and not isinstance(value, bool | np.bool_)
+
+
 def number(owner: str, name: str, value, lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False, unit="") -> None:
-    """`owner.name` must be a finite number in [lo, hi] (open ends as asked); `unit` is appended to the message."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        v = math.nan
-    ok = not isinstance(value, bool) and math.isfinite(v)
-    ok = ok and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
+    """`owner.name` must be a finite real number in [lo, hi] (open ends as asked); `unit` is appended to the
+    message. Strings ("0.2") and bools are rejected, not converted."""
+    lb, rb = "(" if lo_open or lo == -math.inf else "[", ")" if hi_open or hi == math.inf else "]"
+    valid = f"{lb}{lo}, {hi}{rb}{unit}"
+    if not _is_real(value):
+        raise ValueError(f"{owner}.{name} = {value!r} is a {type(value).__name__}, not a number; valid range {valid}")
+    v = float(value)
+    ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
     if not ok:
-        lb, rb = "(" if lo_open or lo == -math.inf else "[", ")" if hi_open or hi == math.inf else "]"
-        raise ValueError(f"{owner}.{name} = {value!r} is outside the valid range {lb}{lo}, {hi}{rb}{unit}")
+        raise ValueError(f"{owner}.{name} = {value!r} is outside the valid range {valid}")
 
 
 def integer(owner: str, name: str, value, lo: int | None = None) -> None:

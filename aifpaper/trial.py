@@ -24,6 +24,7 @@ from .progress import bar
 from .world import SceneConfig, Timing, World
 
 Needs = ConstantNeeds | SwitchingNeeds | SinusoidNeeds
+SEED_END = 2**63  # seeds are non-negative and below this (torch and numpy seed with 64-bit integers)
 
 
 @dataclass(frozen=True)
@@ -45,7 +46,8 @@ class TrialSpec:
     needs: Needs = ConstantNeeds((1.0, 0.0))
     """The needs sensor signal."""
     seed: int = 0
-    """Seed of the action noise and of random ball motion."""
+    """Seed of the action noise and of random ball motion: an integer in [0, 2^63 - 1] (not a bool; never
+    converted from a float or a string)."""
     timing: Timing = Timing()
     """Simulated seconds per step, sensor period, camera controller."""
     cam: C.CameraConfig = C.DEFAULT
@@ -68,8 +70,9 @@ class TrialSpec:
             )
         if not (isinstance(self.length, int | np.integer) and self.length >= 1):
             raise ValueError(f"TrialSpec.length = {self.length!r} is outside the valid range: integer >= 1 steps")
-        if not isinstance(self.seed, int | np.integer) or isinstance(self.seed, bool):
-            raise ValueError(f"TrialSpec.seed = {self.seed!r} must be an integer")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) or not 0 <= self.seed < SEED_END:
+            raise ValueError(f"TrialSpec.seed = {self.seed!r} is outside the valid range: integer in [0, 2^63 - 1]")
+        object.__setattr__(self, "seed", int(self.seed))  # numpy integers become plain ints (logs, cache keys)
         K = len(self.scene.balls)
         nk = self.needs.k
         if nk != K:
@@ -354,8 +357,9 @@ def _pov(agent: Agent, b: int, image: torch.Tensor, K: int) -> dict:
 
 
 def with_seeds(spec: TrialSpec, seeds: Sequence[int]) -> list[TrialSpec]:
-    """Copies of `spec` with the given seeds."""
-    return [replace(spec, seed=int(s)) for s in seeds]
+    """Copies of `spec` with the given seeds, each validated by TrialSpec (1.7, "3" or True are errors, not
+    converted)."""
+    return [replace(spec, seed=s) for s in seeds]
 
 
 __all__ = ["TrialSpec", "presets", "run_trials", "with_seeds", "DivergenceError"]

@@ -4,15 +4,16 @@ and the valid range, and accepts every valid one (property tests); the CLI turns
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aifpaper import cli
+from aifpaper import cli, sweep
 from aifpaper.agent import AgentParams, Attention, ModeSchedule
 from aifpaper.camera import CameraConfig
 from aifpaper.dataset import DatasetConfig
-from aifpaper.trial import presets
+from aifpaper.trial import presets, with_seeds
 from aifpaper.vae import VAEConfig
 from aifpaper.world import Ball, SceneConfig, Timing
 
@@ -99,3 +100,47 @@ def test_cli_errors_are_one_line(argv, words, capsys):
     assert err.startswith("aifpaper: error:") and "\n" not in err and "Traceback" not in err
     for w in words:
         assert w in err
+
+
+SEED_RANGE = "is outside the valid range: integer in [0, 2^63 - 1]"
+
+
+@pytest.mark.parametrize("seed", [1.7, "3", True, False, -5, 2**63, 2**64, None, np.float64(2.0)])
+def test_trial_seed_is_never_coerced(seed):
+    # with_seeds once turned 1.7 into 1, "3" into 3 and True into 1; negative and 2^64 seeds failed deep inside
+    # numpy or torch without naming the field
+    for make in (lambda: dataclasses.replace(presets["focus_moving"], seed=seed),
+                 lambda: with_seeds(presets["focus_moving"], [seed])):  # fmt: skip
+        with pytest.raises(ValueError) as err:
+            make()
+        assert str(err.value) == f"TrialSpec.seed = {seed!r} {SEED_RANGE}"
+
+
+def test_trial_seed_accepts_numpy_integers_as_plain_ints():
+    specs = with_seeds(presets["focus_moving"], np.arange(2, 4))
+    assert [s.seed for s in specs] == [2, 3] and all(type(s.seed) is int for s in specs)
+    assert dataclasses.replace(presets["focus_moving"], seed=2**63 - 1).seed == 2**63 - 1
+
+
+@pytest.mark.parametrize(
+    "cls, name, value",
+    [(AgentParams, "alpha", "0.2"), (AgentParams, "pi_vis", "1e-3"), (AgentParams, "beta", True),
+     (Timing, "controller_speed", "0.5"), (Timing, "sim_dt_per_step", None), (CameraConfig, "fov_rad", "1.3"),
+     (AgentParams, "k", 1j)],
+)  # fmt: skip
+def test_numbers_are_not_parsed_from_strings(cls, name, value):
+    with pytest.raises(ValueError) as err:
+        cls(**{name: value})
+    msg = str(err.value)
+    assert msg.startswith(f"{cls.__name__}.{name} = {value!r} is a {type(value).__name__}, not a number; valid range")
+
+
+def test_grid_values_of_the_wrong_type_are_rejected():
+    # {"alpha": ["0.2"]} once passed validation (float("0.2") is 0.2) and reached the agent as a string
+    base = presets["precision_baseline"]
+    for grid, msg in [({"alpha": ["0.2"]}, "AgentParams.alpha = '0.2' is a str, not a number; valid range [0.0, 1.0]"),
+                      ({"controller_speed": ["1"]}, "Timing.controller_speed = '1' is a str, not a number; "
+                                                    "valid range (0.0, inf)")]:  # fmt: skip
+        with pytest.raises(ValueError) as err:
+            sweep.run_sweep(base, grid, [0], cache=False, progress=False)  # validated before any model loads
+        assert str(err.value) == msg

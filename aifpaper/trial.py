@@ -8,6 +8,7 @@ as last refreshed, needs), agent step, command the camera, advance the world.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -249,6 +250,23 @@ def run_trials(
     return _run(specs, vae, focus, pov_steps, progress, on_divergence)
 
 
+def _one_torch_thread(fn):
+    """Run fn with torch at one thread (the agent loop's reduction order never depends on the machine's
+    cores), then give the caller back its own thread count, also when fn raises."""
+
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            torch.set_num_threads(threads)
+
+    return wrapped
+
+
+@_one_torch_thread
 def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataFrame]:
     """run_trials for one model and one set of focus sets."""
     K = len(specs[0].scene.balls)
@@ -258,7 +276,6 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataF
             raise ValueError("run_trials: all specs of one batch need the same number of balls and camera")
     if int(vae.config.n_objects) != K:
         raise ValueError(f"the VAE models {vae.config.n_objects} objects but the scenes have K = {K} balls")
-    torch.set_num_threads(1)
     specs = [conditions.resolve(s) for s in specs]
     worlds = [World(s.scene, s.cam, s.timing, seed=s.seed) for s in specs]
     agent = Agent(vae, focus, [s.params for s in specs], [s.modes for s in specs],

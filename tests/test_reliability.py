@@ -127,3 +127,20 @@ def test_atomic_write_keeps_suffix_and_permissions_and_cleans_up(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         atomic.write(tmp_path / "a.npz", dies)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npz"] and (tmp_path / "a.npz").read_text() == "x"
+
+
+# -- threads: run_trials works on one torch thread and gives the caller back its own ------------------------
+def test_run_trials_restores_the_callers_thread_count(tiny_vae, tiny_focus):
+    import torch
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        run_trials([dataclasses.replace(BASE, length=3)], tiny_vae, tiny_focus, progress=False)
+        assert torch.get_num_threads() == 2
+        with pytest.raises(DivergenceError):  # also when the trial fails
+            run_trials([dataclasses.replace(BASE, params=AgentParams(pi_vis=1e30, alpha=0.0))], tiny_vae, tiny_focus,
+                       progress=False)  # fmt: skip
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)

@@ -3,7 +3,10 @@
 `run_sweep(base, {"alpha": [0.0, 0.5, 1.0]}, seeds=range(5))` returns a tidy DataFrame, one row per cell
 and seed: the swept parameters, the seed, every metric under both definitions (`<metric>` for the
 author's definitions, `<metric>_vector` for the thesis text's), and the status ("ok" or "diverged").
-A repeated or interrupted sweep recomputes only the cells it has no cached result for.
+A repeated or interrupted sweep recomputes only the cells it has no cached result for. A cell's cache key
+holds its resolved trial spec, the model's weights, the focus sets and the hash of the package's source
+files (aifpaper.cache.source_hash), so no edit to the code or the models can bring back a stale entry; each
+entry carries its own checksum, and a damaged one is removed and recomputed with a warning.
 """
 
 from __future__ import annotations
@@ -22,8 +25,9 @@ import numpy as np
 import pandas as pd
 import torch
 
-from . import __version__, atomic, journal, metrics
+from . import cache as caches
 from . import condition as conditions
+from . import journal, metrics
 from .agent import AgentParams, ModeSchedule
 from .profiles import ROOT
 from .progress import bar as progress_bar
@@ -92,8 +96,18 @@ def focus_hash(focus) -> str:
     return h.hexdigest()[:16]
 
 
-def _key(spec: TrialSpec, mhash: str) -> str:
-    blob = json.dumps({"spec": spec.to_dict(), "vae": mhash, "version": __version__}, sort_keys=True, default=str)
+REQUIRED = ("status", "error", "steps", *METRICS, *(f"{m}_vector" for m in METRICS))
+"""Fields every cached row must have."""
+
+
+def _key(spec: TrialSpec, mhash: str, source: str | None = None) -> str:
+    """Cache key of one trial: its spec with the condition's sensing resolved, the model + focus-set hash and
+    the package's source hash (default: this process's, caches.source_hash())."""
+    blob = json.dumps(
+        {"spec": conditions.resolve(spec).to_dict(), "vae": mhash, "source": source or caches.source_hash()},
+        sort_keys=True,
+        default=str,
+    )
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
@@ -154,13 +168,10 @@ def run_sweep(
     keys = [_key(spec, mhash[spec.condition]) for _, _, spec in jobs]
     results: dict[str, dict] = {}
     if cache:
-        for k in keys:
-            f = folder / f"{k}.json"
-            if f.exists():
-                try:
-                    results[k] = json.loads(f.read_text())
-                except json.JSONDecodeError:
-                    f.unlink()  # a torn file cannot exist (atomic writes); treat anything unreadable as missing
+        for k in dict.fromkeys(keys):
+            row = caches.read_json(folder / f"{k}.json", k, REQUIRED)  # None (and a warning) if damaged
+            if row is not None:
+                results[k] = row
     first = {k: i for i, k in reversed(list(enumerate(keys)))}  # a repeated cell runs once
     todo = sorted(i for k, i in first.items() if k not in results)
     batches = []
@@ -172,7 +183,7 @@ def run_sweep(
         for i, row in zip(batch, rows):
             results[keys[i]] = row
             if cache:
-                atomic.write_text(folder / f"{keys[i]}.json", json.dumps(row))
+                caches.write_json(folder / f"{keys[i]}.json", keys[i], row)
             if row["status"] != "ok":
                 journal.note("diverged", trial=jobs[i][2].name, cell=jobs[i][0], seed=jobs[i][1], error=row["error"])
 

@@ -3,7 +3,9 @@
 Both balls are placed at random pixel positions that cover the view plus margins (projections spanning the
 clip range [-10, 42] px), under random camera orientations, then back-projected onto the plane x = depth.
 Some frames therefore have a ball (or both) out of view, and some have them overlapping. A collection is
-cached in one compressed file under build/, keyed by a hash of its config and the package version.
+cached in one compressed file under build/datasets/, keyed by a hash of its config and of the package's
+source files (aifpaper.cache.source_hash); the file holds the config and a SHA-256 of every array, checked
+on every load, and a damaged or mismatched cache file is removed and rendered again with a warning.
 """
 
 from __future__ import annotations
@@ -12,13 +14,17 @@ import hashlib
 import json
 import math
 import os
+import shutil
+import tempfile
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from . import __version__, atomic
+from . import atomic
+from . import cache as caches
 from . import camera as C
 from .checks import integer, number
 from .progress import bar
@@ -64,8 +70,8 @@ class DatasetConfig:
                 raise ValueError(f"DatasetConfig.{name} = {(lo, hi)!r}: need -60 <= lo < hi <= 60 degrees")
 
     def key(self) -> str:
-        """Cache key: hash of the config and the package version."""
-        blob = json.dumps({"config": asdict(self), "version": __version__}, sort_keys=True)
+        """Cache key: hash of the config and of the package's source files."""
+        blob = json.dumps({"config": asdict(self), "source": caches.source_hash()}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -112,16 +118,63 @@ def _draw_pixel(rng: np.random.Generator, cfg: DatasetConfig, cam: C.CameraConfi
             return u, v
 
 
+def frame_bytes(n_frames: int, n_balls: int, cam: C.CameraConfig = C.DEFAULT) -> int:
+    """Uncompressed size of a collection, bytes: images (3 x H x W uint8 per frame) and labels (proj, orient,
+    visible, positions); an upper bound of its cache file."""
+    per = 3 * cam.height * cam.width + n_balls * (2 * 4 + 1 + 3 * 4) + 2 * 4
+    return int(n_frames) * per
+
+
+def check_writable(folder: Path, need_bytes: int) -> None:
+    """Fail before any work, with a one-line ValueError naming `folder`, if it cannot be created or written
+    or has less than `need_bytes` free."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as err:
+        raise ValueError(
+            f"dataset cache folder {folder} is not writable ({type(err).__name__}: {err}); set AIFPAPER_BUILD to "
+            "a writable folder or collect with cache=False"
+        ) from err
+    free = shutil.disk_usage(folder).free
+    if free < need_bytes:
+        raise ValueError(
+            f"dataset cache folder {folder} has {free / 1e6:.1f} MB free, the collection needs about "
+            f"{need_bytes / 1e6:.1f} MB; free some space or set AIFPAPER_BUILD to another folder"
+        )
+
+
 def collect(
     cfg: DatasetConfig = DatasetConfig(),
     cam: C.CameraConfig = C.DEFAULT,
     cache: bool = True,
     progress: bool = True,
 ) -> FrameSet:
-    """Render (or load from build/datasets/) the frames of `cfg`. Deterministic by cfg.seed."""
-    path = BUILD / "datasets" / f"frames-{cfg.key()}.npz"
+    """Render (or load from build/datasets/) the frames of `cfg`. Deterministic by cfg.seed.
+
+    With cache: a cache file that fails its checks (unreadable, an array's SHA-256, another config or key)
+    is removed with a warning and rendered again; before rendering, the folder must be writable and hold
+    frame_bytes(...) free bytes (ValueError naming the folder otherwise). An interrupted or failing run
+    leaves no file behind.
+    """
+    folder = BUILD / "datasets"
+    path = folder / f"frames-{cfg.key()}.npz"
     if cache and path.exists():
-        return load_frames(path, cfg)
+        try:
+            return _read_frames(path, cfg, key=cfg.key())
+        except _BadCache as err:
+            warnings.warn(f"dataset cache {path} is {err}; removed it, rendering again", stacklevel=2)
+            path.unlink(missing_ok=True)
+    if cache:
+        check_writable(folder, frame_bytes(cfg.n_frames, len(cfg.balls), cam))
+    out = _render(cfg, cam, progress)
+    if cache:
+        save_frames(out, path, cfg)  # atomic: its temporary file is removed on any failure or interrupt
+    return out
+
+
+def _render(cfg: DatasetConfig, cam: C.CameraConfig, progress: bool) -> FrameSet:
     rng = np.random.default_rng(cfg.seed)
     K = len(cfg.balls)
     scene = SceneConfig(tuple(Ball(n, (cfg.depth_x, 0.0, 1.0)) for n in cfg.balls))
@@ -158,32 +211,62 @@ def collect(
             out.orient[n] = (pitch, yaw)
             out.visible[n] = world.visible()
             out.positions[n] = pos
-    if cache:
-        save_frames(out, path, cfg)
     return out
 
 
+def _array_sha256(a: np.ndarray) -> str:
+    h = hashlib.sha256(f"{a.dtype.str}{a.shape}".encode())
+    h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
 def save_frames(frames: FrameSet, path: Path, cfg: DatasetConfig | None = None):
-    """Write a FrameSet atomically (temporary file, then rename) as a compressed .npz."""
-    meta = json.dumps({"config": asdict(cfg) if cfg else None, "version": __version__})
+    """Write a FrameSet atomically (temporary file, then rename) as a compressed .npz whose "meta" holds the
+    config, its cache key and the SHA-256 of every array."""
     arrays = {k: getattr(frames, k) for k in FrameSet.__dataclass_fields__}
+    meta = json.dumps(
+        {
+            "config": asdict(cfg) if cfg else None,
+            "key": cfg.key() if cfg else None,
+            "sha256": {k: _array_sha256(a) for k, a in arrays.items()},
+        }
+    )
     atomic.write(path, lambda tmp: np.savez_compressed(tmp, meta=np.array(meta), **arrays))
 
 
-def load_frames(path: Path, cfg: DatasetConfig | None = None) -> FrameSet:
-    """Load a FrameSet written by save_frames; a corrupted file is an error naming the file and the fix."""
+class _BadCache(Exception):
+    """A dataset cache file that must not be trusted (the message says why)."""
+
+
+def _read_frames(path: Path, cfg: DatasetConfig | None, key: str | None = None) -> FrameSet:
     try:
         with np.load(path, allow_pickle=False) as z:
             frames = FrameSet(**{k: z[k] for k in FrameSet.__dataclass_fields__})
             meta = json.loads(str(z["meta"]))
     except Exception as err:  # zipfile/KeyError/ValueError: all mean the same thing to the user
-        raise ValueError(
-            f"dataset cache {path} is unreadable ({type(err).__name__}: {err}); delete it and rerun "
-            "`aifpaper collect` (or the notebook) to regenerate it"
-        ) from err
+        raise _BadCache(f"unreadable ({type(err).__name__}: {err})") from err
+    sums = meta.get("sha256") if isinstance(meta, dict) else None
+    if not isinstance(sums, dict):
+        raise _BadCache("without checksums (written by an earlier version)")
+    for k in FrameSet.__dataclass_fields__:
+        if sums.get(k) != _array_sha256(getattr(frames, k)):
+            raise _BadCache(f"corrupt or edited (the SHA-256 of {k!r} does not match)")
     if cfg is not None and meta.get("config") != json.loads(json.dumps(asdict(cfg))):
-        raise ValueError(f"dataset cache {path} was written for another config; delete it to regenerate")
+        raise _BadCache("written for another config")
+    if key is not None and meta.get("key") != key:
+        raise _BadCache("written by another version of the package (another cache key)")
     return frames
+
+
+def load_frames(path: Path, cfg: DatasetConfig | None = None) -> FrameSet:
+    """Load a FrameSet written by save_frames, checking every array's SHA-256 and, given `cfg`, that it was
+    written for that config; a file that fails is a ValueError naming the file and the fix."""
+    try:
+        return _read_frames(Path(path), cfg)
+    except _BadCache as err:
+        raise ValueError(
+            f"dataset cache {path} is {err}; delete it and rerun `aifpaper collect` (or the notebook) to regenerate it"
+        ) from err
 
 
 def prior_means(proj: np.ndarray, n_free: int, cam: C.CameraConfig = C.DEFAULT) -> np.ndarray:

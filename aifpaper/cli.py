@@ -29,9 +29,11 @@ def stderr_outputs(path: Path) -> list[str]:
 
 
 def _reproduce(args) -> int:
+    """Run the notebooks in order; build/reproduce-<profile>.json (per-notebook status and seconds) is
+    written only when every notebook has run, and each executed copy gets its name only once complete."""
     import papermill as pm
 
-    from . import journal
+    from . import atomic, journal
 
     nbs = sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
     if args.only:
@@ -40,33 +42,48 @@ def _reproduce(args) -> int:
         raise ValueError(f"no notebooks match {args.only!r} in {ROOT / 'notebooks'}")
     out = ROOT / "build" / "notebooks" / args.profile
     out.mkdir(parents=True, exist_ok=True)
+    summary = ROOT / "build" / f"reproduce-{args.profile}.json"
+    summary.unlink(missing_ok=True)  # a run that never reaches the end leaves no summary behind
     jpath = ROOT / "build" / f"journal-{args.profile}.jsonl"
     jpath.unlink(missing_ok=True)
     os.environ.update(AIFPAPER_PROFILE=args.profile, AIFPAPER_JOURNAL=str(jpath))
-    times, failed = {}, []
+    status: dict[str, dict] = {}
     t_all = time.perf_counter()
     for nb in nbs:
         t0 = time.perf_counter()
         print(f"[{args.profile}] {nb.name} ...", flush=True)
+        partial = out / f".partial-{nb.name}"  # papermill saves after every cell; the copy is renamed at the end
+        row: dict = {"status": "ok"}
         try:
             pm.execute_notebook(
-                str(nb), str(out / nb.name), parameters={"profile": args.profile}, kernel_name="python3",
+                str(nb), str(partial), parameters={"profile": args.profile}, kernel_name="python3",
                 progress_bar=False, cwd=str(nb.parent), log_output=False,
             )  # fmt: skip
         except pm.PapermillExecutionError as err:
-            failed.append(nb.name)
-            journal.note("notebook-failed", notebook=nb.name, error=f"{err.ename}: {err.evalue}")
-        if (out / nb.name).exists() and nb.name not in failed:
-            for text in stderr_outputs(out / nb.name):
+            row = {"status": "failed", "error": f"{err.ename}: {err.evalue}"}
+            journal.note("notebook-failed", notebook=nb.name, error=row["error"])
+        except BaseException:
+            partial.unlink(missing_ok=True)  # interrupted: no half-executed copy under any name
+            raise
+        if partial.exists():
+            os.replace(partial, out / nb.name)  # complete (or stopped at its failing cell, marked as such)
+        if row["status"] == "ok" and (out / nb.name).exists():
+            texts = stderr_outputs(out / nb.name)
+            for text in texts:
                 journal.note("stderr", notebook=nb.name, text=text.strip()[:300])
-                if args.profile == "smoke":
-                    failed.append(nb.name)
-        times[nb.stem] = round(time.perf_counter() - t0, 1)
-        print(f"[{args.profile}] {nb.name} {times[nb.stem]:.1f} s", flush=True)
-    times["total"] = round(time.perf_counter() - t_all, 1)
-    (ROOT / "build" / f"reproduce-{args.profile}.json").write_text(json.dumps(times, indent=1))
+            row["stderr_outputs"] = len(texts)
+            if texts and args.profile == "smoke":
+                row["status"] = "stderr"
+        row["seconds"] = round(time.perf_counter() - t0, 1)
+        status[nb.stem] = row
+        print(f"[{args.profile}] {nb.name} {row['seconds']:.1f} s", flush=True)
+    total = round(time.perf_counter() - t_all, 1)
+    failed = [name for name, row in status.items() if row["status"] != "ok"]
+    result = {"profile": args.profile, "status": "failed" if failed else "ok", "failed": failed, "total": total,
+              "notebooks": status}  # fmt: skip
+    atomic.write_text(summary, json.dumps(result, indent=1) + "\n")
     events = journal.read(str(jpath))
-    print(f"\nreproduce ({args.profile}): {len(nbs)} notebooks in {times['total']:.0f} s; executed copies in {out}")
+    print(f"\nreproduce ({args.profile}): {len(nbs)} notebooks in {total:.0f} s; executed copies in {out}")
     if events:
         print(f"{len(events)} problem(s):")
         for e in events:

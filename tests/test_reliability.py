@@ -144,3 +144,54 @@ def test_run_trials_restores_the_callers_thread_count(tiny_vae, tiny_focus):
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+# -- reproduce: the summary only at the end, executed notebooks under their name only when complete ----------
+def _fake_notebooks(tmp_path, monkeypatch, fail=(), interrupt=()):
+    import papermill as pm
+
+    from aifpaper import cli
+
+    (tmp_path / "notebooks").mkdir()
+    for name in ("01_a", "02_b", "03_c"):
+        (tmp_path / "notebooks" / f"{name}.ipynb").write_text("{}")
+    monkeypatch.setattr(cli, "ROOT", tmp_path)
+    monkeypatch.setenv("AIFPAPER_PROFILE", "smoke")  # restored afterwards (reproduce sets both)
+    monkeypatch.setenv("AIFPAPER_JOURNAL", "")
+    seen = []
+
+    def execute(src, dst, **kw):
+        seen.append(dst)
+        stem = src.rsplit("/", 1)[-1][:4]
+        with open(dst, "w") as f:  # papermill writes its output as it goes
+            json.dump({"cells": [{"cell_type": "code", "outputs": []}]}, f)
+        if stem in fail:
+            raise pm.PapermillExecutionError(0, 1, "x", "ZeroDivisionError", "division by zero", [])
+        if stem in interrupt:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(pm, "execute_notebook", execute)
+    return cli, seen
+
+
+def test_reproduce_summary_has_per_notebook_status(tmp_path, monkeypatch):
+    cli, seen = _fake_notebooks(tmp_path, monkeypatch, fail=("02_b",))
+    assert cli.main(["reproduce", "--profile", "smoke"]) == 1
+    summary = json.loads((tmp_path / "build" / "reproduce-smoke.json").read_text())
+    assert summary["status"] == "failed" and summary["failed"] == ["02_b"] and "total" in summary
+    assert {k: v["status"] for k, v in summary["notebooks"].items()} == {"01_a": "ok", "02_b": "failed", "03_c": "ok"}
+    assert summary["notebooks"]["02_b"]["error"] == "ZeroDivisionError: division by zero"
+    assert all("/.partial-" in d for d in seen)  # executed under a temporary name, renamed when done
+    out = tmp_path / "build" / "notebooks" / "smoke"
+    assert sorted(p.name for p in out.iterdir()) == ["01_a.ipynb", "02_b.ipynb", "03_c.ipynb"]
+
+
+def test_killed_reproduce_claims_nothing(tmp_path, monkeypatch):
+    # a killed run once left a half-executed notebook under its final name and the previous run's summary
+    cli, _ = _fake_notebooks(tmp_path, monkeypatch, interrupt=("02_b",))
+    (tmp_path / "build").mkdir()
+    (tmp_path / "build" / "reproduce-smoke.json").write_text('{"total": 1.0}')  # an earlier, complete run
+    assert cli.main(["reproduce", "--profile", "smoke"]) == 130
+    assert not (tmp_path / "build" / "reproduce-smoke.json").exists()
+    out = tmp_path / "build" / "notebooks" / "smoke"
+    assert sorted(p.name for p in out.iterdir()) == ["01_a.ipynb"]  # no 02 under any name

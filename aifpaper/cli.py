@@ -1,7 +1,8 @@
 """`aifpaper reproduce | collect | train | trial | bench`: the command line.
 
-Bad input (a config value out of range, an unknown preset, a broken checkpoint) ends with a one-line
-message on stderr and exit status 2, never a traceback.
+Bad input (a config value out of range, an unknown preset, a broken checkpoint, an output folder that
+cannot be written) ends with a one-line message on stderr and exit status 2, never a traceback; output
+paths are checked before the work that would fill them.
 """
 
 from __future__ import annotations
@@ -9,7 +10,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -136,26 +139,84 @@ def _train(args) -> int:
     return 0
 
 
+WRITABLE = "valid: a file in an existing folder that accepts new files"
+
+
+def _check_writable(flag: str, path: str) -> Path:
+    """Fail before the work, not after it: `path` must be a file name in an existing folder that accepts
+    new files (tried by creating and removing an empty file there). ValueError naming the flag and value."""
+    p = Path(path)
+    if not str(path).strip():
+        raise ValueError(f"{flag} = {path!r} is empty ({WRITABLE})")
+    if p.is_dir():
+        raise ValueError(f"{flag} = {path!r} is a folder ({WRITABLE})")
+    folder = p.parent
+    if not folder.is_dir():
+        why = "is not a folder" if folder.exists() else "does not exist"
+        raise ValueError(f"{flag} = {path!r} cannot be written: the folder {folder} {why} ({WRITABLE})")
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".aifpaper-probe-")
+        os.close(fd)
+        os.remove(probe)
+    except OSError as err:
+        raise ValueError(
+            f"{flag} = {path!r} cannot be written: the folder {folder} refuses new files ({err.strerror}; {WRITABLE})"
+        ) from err
+    return p
+
+
+def _model(path: str | None, condition: str):
+    """(vae, focus sets) of `trial --vae PATH` (a VAE bundle folder or its model.pt) or, with no path, of the
+    condition. A card whose content has the wrong shape (a list where a mapping belongs, a missing field) is
+    a one-line error naming the card, not an AttributeError, TypeError or KeyError from deep inside."""
+    from . import condition as conditions
+    from . import vae as V
+
+    if path is None:
+        bundle = conditions.VAES[conditions.get(condition).vae]
+        where = f"the model of condition {condition!r}"
+
+        def load():
+            return conditions.load(condition)
+    else:
+        bundle, where = path, f"trial --vae = {path!r}"
+        valid = "valid: a VAE bundle folder written by `aifpaper train --out FOLDER`, e.g. data/ideal, or its model.pt"
+        if not path.strip():
+            raise ValueError(f"{where} is empty ({valid})")
+        pt = V.paths(path)["pt"]
+        if Path(path).is_dir() and not pt.is_file():
+            raise ValueError(f"{where} is a folder but not a VAE bundle: it holds no {pt.name} ({valid})")
+
+        def load():
+            return V.load_vae(path), V.load_focus(path)
+
+    try:
+        return load()
+    except (AttributeError, TypeError, KeyError) as err:
+        card = V.paths(bundle)["card"]
+        why = f"{type(err).__name__}: {_message(err)}"
+        raise ValueError(f"{where}: its model card {card} is malformed ({why}); {V.REGENERATE}") from err
+
+
 def _trial(args) -> int:
     import dataclasses
 
-    from . import metrics
+    from . import atomic, metrics
     from .sweep import apply
     from .trial import presets, run_trials
-    from .vae import load_focus, load_vae
 
     spec = presets[args.preset]
     cell = dict(_assignment(a) for a in args.set or [])
     spec = apply(spec, cell, args.seed if args.seed is not None else spec.seed)
     spec = dataclasses.replace(spec, condition=args.condition)
-    if args.length:
+    if args.length is not None:  # --length 0 is an error, never "the preset's length"
         spec = dataclasses.replace(spec, length=args.length)
-    if args.vae:
-        (log,) = run_trials([spec], load_vae(args.vae), load_focus(args.vae))
-    else:
-        (log,) = run_trials([spec])
-    if args.out:
-        log.to_csv(args.out, index=False)
+    if args.out is not None:
+        _check_writable("trial --out", args.out)
+    vae, focus = _model(args.vae, spec.condition)
+    (log,) = run_trials([spec], vae, focus)
+    if args.out is not None:
+        atomic.write(args.out, lambda tmp: log.to_csv(tmp, index=False))
     m = metrics.summarize(log, target=spec.target, other=spec.other)
     print(json.dumps({"preset": spec.name, "seed": spec.seed, "steps": len(log), **m}, indent=1))
     return 0
@@ -175,6 +236,8 @@ def _assignment(text: str) -> tuple[str, object]:
 def _bench(args) -> int:
     from .bench import run
 
+    if args.json is not None:
+        _check_writable("bench --json", args.json)
     run(quick=args.quick, json_path=args.json, reproduce=args.reproduce)
     return 0
 
@@ -202,21 +265,35 @@ def parser() -> argparse.ArgumentParser:
     t.set_defaults(fn=_train)
     tr = sub.add_parser("trial", help="run one preset trial and print its metrics")
     tr.add_argument("preset")
-    tr.add_argument("--seed", type=int)
-    tr.add_argument("--length", type=int)
-    tr.add_argument("--out", help="write the log as CSV")
+    tr.add_argument("--seed", type=int, help="integer in [0, 2^63 - 1] (default: the preset's)")
+    tr.add_argument("--length", type=int, help="agent steps, >= 1 (default: the preset's)")
+    tr.add_argument("--out", help="write the log as CSV (into an existing folder)")
     tr.add_argument("--set", action="append", metavar="NAME=VALUE", help="change a parameter, e.g. alpha=0.3")
     tr.add_argument(
         "--condition", default="thesis", help="thesis (default), ideal, ideal+vae, ideal+focus, ideal+async"
     )
-    tr.add_argument("--vae", help="checkpoint to use instead of the condition's model (its focus sets too)")
+    tr.add_argument(
+        "--vae", help="a VAE bundle folder (or its model.pt) instead of the condition's model, focus sets too"
+    )
     tr.set_defaults(fn=_trial)
     b = sub.add_parser("bench", help="benchmarks (ratios measured in one run)")
     b.add_argument("--quick", action="store_true", help="a run under a minute")
-    b.add_argument("--json", help="write the results as JSON to this path")
+    b.add_argument("--json", help="write the results as JSON to this path (into an existing folder)")
     b.add_argument("--reproduce", action="store_true", help="also time `make reproduce` (default profile)")
     b.set_defaults(fn=_bench)
     return p
+
+
+def _message(err: BaseException) -> str:
+    """The one-line text of an error: a KeyError's own message, an operating-system error's file and reason."""
+    if isinstance(err, KeyError) and err.args:
+        text = str(err.args[0])
+    elif isinstance(err, OSError) and err.filename is not None and err.strerror:
+        names = str(err.filename) + (f" -> {err.filename2}" if err.filename2 is not None else "")
+        text = f"{names}: {err.strerror}"
+    else:
+        text = str(err)
+    return " ".join(text.split()) or type(err).__name__
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -226,9 +303,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("aifpaper: interrupted; finished results are kept, rerun to continue", file=sys.stderr)
         return 130
-    except (ValueError, KeyError, FileNotFoundError, TypeError, FloatingPointError) as err:
-        msg = err.args[0] if isinstance(err, KeyError) and err.args else err
-        print(f"aifpaper: error: {msg}", file=sys.stderr)
+    except (ValueError, KeyError, TypeError, FloatingPointError, OSError, subprocess.CalledProcessError) as err:
+        print(f"aifpaper: error: {_message(err)}", file=sys.stderr)
         return 2
 
 

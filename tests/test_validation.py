@@ -2,9 +2,12 @@
 and the valid range, and accepts every valid one (property tests); the CLI turns them into one line + exit 2."""
 
 import dataclasses
+import json
 import math
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -92,7 +95,7 @@ def test_schedule_and_trial_validation():
     [(["trial", "focus_statik_visible_red"], ["unknown preset", "focus_static_visible_red"]),
      (["trial", "focus_moving", "--set", "alpha=1.5"], ["alpha", "1.5", "[0.0, 1.0]"]),
      (["trial", "focus_moving", "--set", "alpah=0.5"], ["unknown parameter", "alpha"]),
-     (["trial", "focus_moving", "--vae", "/nonexistent/vae.pt"], ["/nonexistent/vae.pt", "missing"])],
+     (["trial", "focus_moving", "--vae", "/nonexistent/vae.pt"], ["/nonexistent/vae", "missing"])],
 )  # fmt: skip
 def test_cli_errors_are_one_line(argv, words, capsys):
     assert cli.main(argv) == 2
@@ -144,3 +147,88 @@ def test_grid_values_of_the_wrong_type_are_rejected():
         with pytest.raises(ValueError) as err:
             sweep.run_sweep(base, grid, [0], cache=False, progress=False)  # validated before any model loads
         assert str(err.value) == msg
+
+
+# -- the whole message of CLI errors: the field, the value and the valid range ------------------------------
+WRITABLE = "(valid: a file in an existing folder that accepts new files)"
+BUNDLE = "(valid: a VAE bundle folder written by `aifpaper train --out FOLDER`, e.g. data/ideal, or its model.pt)"
+CLI_MESSAGES = [
+    # --length 0 once ran the preset's 400 steps; the seeds once failed without naming the field
+    (["trial", "focus_moving", "--length", "0"], "TrialSpec.length = 0 is outside the valid range: integer >= 1 steps"),
+    (["trial", "focus_moving", "--seed", "-5"], f"TrialSpec.seed = -5 {SEED_RANGE}"),
+    (["trial", "focus_moving", "--seed", str(2**64)], f"TrialSpec.seed = {2**64} {SEED_RANGE}"),
+    (["trial", "focus_moving", "--set", "alpha=abc"],
+     "AgentParams.alpha = 'abc' is a str, not a number; valid range [0.0, 1.0]"),
+    # --vae "" once used the shipped model without a word
+    (["trial", "focus_moving", "--vae", ""], f"trial --vae = '' is empty {BUNDLE}"),
+    (["trial", "focus_moving", "--vae", "{tmp}"], "trial --vae = '{tmp}' is a folder but not a VAE bundle: it holds "
+                                                  f"no model.pt {BUNDLE}"),
+    # the output folder is checked before the trial or the benchmark runs, not after
+    (["trial", "focus_moving", "--out", "/nonexistent/d/x.csv"],
+     f"trial --out = '/nonexistent/d/x.csv' cannot be written: the folder /nonexistent/d does not exist {WRITABLE}"),
+    (["trial", "focus_moving", "--out", "{tmp}/file.txt/x.csv"],
+     "trial --out = '{tmp}/file.txt/x.csv' cannot be written: the folder {tmp}/file.txt is not a folder "
+     f"{WRITABLE}"),
+    (["trial", "focus_moving", "--out", "{tmp}"], f"trial --out = '{{tmp}}' is a folder {WRITABLE}"),
+    (["bench", "--quick", "--json", "/nonexistent/d/b.json"],
+     f"bench --json = '/nonexistent/d/b.json' cannot be written: the folder /nonexistent/d does not exist {WRITABLE}"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("argv, message", CLI_MESSAGES, ids=[" ".join(a[:4]) for a, _ in CLI_MESSAGES])
+def test_cli_error_messages_in_full(argv, message, tmp_path, capsys, monkeypatch):
+    from aifpaper import bench, trial
+
+    def never(*a, **k):
+        pytest.fail("the work ran although its input was invalid")
+
+    monkeypatch.setattr(trial, "run_trials", never)
+    monkeypatch.setattr(bench, "run", never)
+    (tmp_path / "file.txt").write_text("x")
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    assert cli.main(argv) == 2
+    assert capsys.readouterr().err == f"aifpaper: error: {message.replace('{tmp}', str(tmp_path))}\n"
+    assert not Path("/nonexistent").exists()
+
+
+def _bundle_with_card(tmp_path, text: str) -> Path:
+    import shutil
+
+    from aifpaper import vae as V
+
+    d = tmp_path / "bundle"
+    shutil.copytree(V.DEFAULT_BUNDLE, d)
+    (d / "card.json").write_text(text)
+    return d
+
+
+@pytest.mark.parametrize("card", ["[1, 2]", "__config_list__"])
+def test_cli_malformed_card_is_one_line(card, tmp_path, capsys):
+    # a card that is a JSON list once ended in an AttributeError traceback
+    if card == "__config_list__":
+        from aifpaper import vae as V
+
+        card = json.dumps(json.loads((V.DEFAULT_BUNDLE / "card.json").read_text()) | {"config": [1, 2]})
+    d = _bundle_with_card(tmp_path, card)
+    assert cli.main(["trial", "focus_moving", "--length", "2", "--vae", str(d)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("aifpaper: error: ") and err.count("\n") == 1 and str(d / "card.json") in err
+
+
+def test_cli_os_errors_name_the_file(capsys, monkeypatch):
+    # any OSError left (a full disk, a read-only build folder) is one line naming the file, exit 2
+    from aifpaper import dataset
+
+    def denied(*a, **k):
+        raise PermissionError(13, "Permission denied", "/build/datasets/frames-x.npz")
+
+    monkeypatch.setattr(dataset, "collect", denied)
+    assert cli.main(["collect", "--frames", "10"]) == 2
+    assert capsys.readouterr().err == "aifpaper: error: /build/datasets/frames-x.npz: Permission denied\n"
+
+
+def test_cli_trial_writes_its_log(tmp_path, capsys):
+    out = tmp_path / "log.csv"
+    assert cli.main(["trial", "focus_moving", "--length", "3", "--out", str(out)]) == 0
+    assert len(pd.read_csv(out)) == 3 and sorted(p.name for p in tmp_path.iterdir()) == ["log.csv"]
+    assert json.loads(capsys.readouterr().out)["steps"] == 3

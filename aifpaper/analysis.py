@@ -703,7 +703,7 @@ def training_card(model, history: Mapping, frames, data_cfg, description: str, c
     card = {
         "description": description,
         "dataset": {
-            "train": dataclasses.asdict(data_cfg),
+            "train": dataclasses.asdict(data_cfg) | {"n_frames": len(frames)},
             "train_split": f"{100 * (1 - vf):g}% / {100 * vf:g}% by seed {cfg.seed}",
             "held_out": dataclasses.asdict(held_cfg),
         },

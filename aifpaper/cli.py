@@ -142,6 +142,11 @@ def _train(args) -> int:
 WRITABLE = "valid: a file in an existing folder that accepts new files"
 
 
+def _special(path: Path) -> bool:
+    """True for an existing file that is neither a regular file nor a folder (a device such as /dev/null)."""
+    return path.exists() and not path.is_file() and not path.is_dir()
+
+
 def _check_writable(flag: str, path: str) -> Path:
     """Fail before the work, not after it: `path` must be a file name in an existing folder that accepts
     new files (tried by creating and removing an empty file there). ValueError naming the flag and value."""
@@ -150,6 +155,10 @@ def _check_writable(flag: str, path: str) -> Path:
         raise ValueError(f"{flag} = {path!r} is empty ({WRITABLE})")
     if p.is_dir():
         raise ValueError(f"{flag} = {path!r} is a folder ({WRITABLE})")
+    if _special(p):  # /dev/null, a named pipe: written in place, never renamed over
+        if not os.access(p, os.W_OK):
+            raise ValueError(f"{flag} = {path!r} cannot be written: permission denied ({WRITABLE})")
+        return p
     folder = p.parent
     if not folder.is_dir():
         why = "is not a folder" if folder.exists() else "does not exist"
@@ -215,7 +224,9 @@ def _trial(args) -> int:
         _check_writable("trial --out", args.out)
     vae, focus = _model(args.vae, spec.condition)
     (log,) = run_trials([spec], vae, focus)
-    if args.out is not None:
+    if args.out is not None and _special(Path(args.out)):
+        log.to_csv(args.out, index=False)
+    elif args.out is not None:
         atomic.write(args.out, lambda tmp: log.to_csv(tmp, index=False))
     m = metrics.summarize(log, target=spec.target, other=spec.other)
     print(json.dumps({"preset": spec.name, "seed": spec.seed, "steps": len(log), **m}, indent=1))

@@ -232,3 +232,19 @@ def test_cli_trial_writes_its_log(tmp_path, capsys):
     assert cli.main(["trial", "focus_moving", "--length", "3", "--out", str(out)]) == 0
     assert len(pd.read_csv(out)) == 3 and sorted(p.name for p in tmp_path.iterdir()) == ["log.csv"]
     assert json.loads(capsys.readouterr().out)["steps"] == 3
+
+
+def test_cli_trial_out_to_a_pipe_is_written_in_place(tmp_path, capsys):
+    # the atomic rename would replace a device or a pipe (as root: /dev/null itself) with a regular file
+    import os
+    import stat
+    import threading
+
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()), daemon=True)
+    reader.start()
+    assert cli.main(["trial", "focus_moving", "--length", "3", "--out", str(fifo)]) == 0
+    reader.join(30)
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and got and got[0].startswith("step,")

@@ -1,4 +1,4 @@
-"""Training frames for the VAE (thesis §4.1.2, thesis-model.md section 4.6).
+"""Training frames for the VAE (thesis §4.1.2).
 
 Both balls are placed at random pixel positions that cover the view plus margins (projections spanning the
 clip range [-10, 42] px), under random camera orientations, then back-projected onto the plane x = depth.
@@ -270,7 +270,7 @@ def load_frames(path: Path, cfg: DatasetConfig | None = None) -> FrameSet:
 
 
 def prior_means(proj: np.ndarray, n_free: int, cam: C.CameraConfig = C.DEFAULT) -> np.ndarray:
-    """Prior-mean vectors (N, 2K + n_free) of ruling 6: normalised clipped projections, then zeros."""
+    """Prior-mean vectors (N, 2K + n_free): the normalised clipped projections, then zeros for the free latents."""
     z = C.pixels_to_latent(np.asarray(proj, dtype=np.float32), cam).reshape(len(proj), -1)
     return np.concatenate([z, np.zeros((len(proj), n_free), np.float32)], axis=1)
 

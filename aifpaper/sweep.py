@@ -76,7 +76,7 @@ def apply(base: TrialSpec, cell: Mapping, seed: int) -> TrialSpec:
         s["modes"] = ModeSchedule.fixed(s["modes"])
     return dataclasses.replace(
         base, params=dataclasses.replace(base.params, **p), timing=dataclasses.replace(base.timing, **t),
-        seed=int(seed), **s,
+        seed=seed, **s,
     )  # fmt: skip
 
 
@@ -147,7 +147,7 @@ def run_sweep(
     a Dask ``client.get_executor()``); None runs the batches in this process. Every cell is validated
     before any trial runs.
     """
-    seeds = [int(s) for s in seeds]
+    seeds = list(seeds)  # TrialSpec validates each (no silent coercion of 1.7, "3" or True)
     if not seeds:
         raise ValueError("run_sweep: no seeds given")
     if not (isinstance(batch_size, int) and batch_size >= 1):

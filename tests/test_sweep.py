@@ -87,3 +87,9 @@ def test_process_pool_matches_in_process(tiny_vae, tiny_focus, tmp_path):
         b = sweep.run_sweep(BASE, grid, [0, 1], vae=tiny_vae, focus=tiny_focus, cache=False, executor=ex,
                             batch_size=2, progress=False)  # fmt: skip
     pd.testing.assert_frame_equal(a, b)
+
+
+@pytest.mark.parametrize("seed", [1.7, "3", True])
+def test_sweep_seeds_are_never_coerced(seed):
+    with pytest.raises(ValueError, match=rf"TrialSpec.seed = {seed!r} is outside the valid range"):
+        sweep.run_sweep(presets["precision_baseline"], {"alpha": [0.5]}, seeds=[seed], cache=False, progress=False)

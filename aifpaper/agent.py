@@ -9,8 +9,19 @@ Object i owns the coordinate latents 2i, 2i + 1 = (u, v) in units px / (W/2) - 1
 red ball, 1 the blue one. K comes from the VAE (`vae.config.n_objects`); nothing assumes two balls.
 
 `Agent.step` is thesis-model.md section 2.2 steps 1-9 and 11, in that order, for all B agents at once: one
-decoder call and one vector-Jacobian product (`Agent.decoder_vjp`) serve the whole batch, per-agent parameters,
-modes and attention are (B,) tensors, and every batch row is independent of the others.
+batched decoder forward and vector-Jacobian product (`vae.decoder_vjp`, in chunks of rows) serve the whole
+batch, per-agent parameters, modes and attention are (B,) tensors, and every batch row is independent of the
+others, bit for bit: an agent's belief, action and command are the ones it has alone, in any batch and at any
+position. The loop is chaotic enough to turn a last-bit difference into pixels within a few hundred steps, so
+nothing may reduce in a batch-dependent order:
+
+- decoder_vjp runs chunks whose size gives each row its bits alone (vae.model.alone_chunk probes a VAE's
+  decoder; any other model's runs in chunks of vae.model.ROW_CHUNK rows, right for 1x1 convolutions);
+- reset encodes one image at a time (the encoder's convolutions pick their algorithm by batch size);
+- atan2 and atan see tensors padded to a multiple of 64 elements (`_lanewise`): CPU kernels compute the
+  tail of a tensor in scalar code, whose atan2 differs from the SIMD one in the last bit;
+- the focus-set distances and the sum over objects in mu' are explicit sums in a fixed order;
+- the action noise of agent b comes from its own generator, seeded by its own seed.
 """
 
 from __future__ import annotations
@@ -25,7 +36,8 @@ from torch import Tensor
 
 from .camera import CameraConfig, latent_to_pixels, pixels_to_angles
 from .checks import integer, number
-from .vae import decoder_vjp
+from .vae import VAE, decoder_vjp
+from .vae.model import ROW_CHUNK
 
 
 class DivergenceError(FloatingPointError):
@@ -174,6 +186,23 @@ class Attention:
         return (self.first + step // self.period) % n_objects
 
 
+_LANES = 64
+"""Padding multiple of `_lanewise`, elements. PyTorch's CPU elementwise loops run 2 SIMD vectors per iteration
+(32 floats with AVX-512) and finish the remainder in scalar code; 64 is a multiple of that for any width."""
+
+
+def _lanewise(fn, *xs: Tensor):
+    """fn(*xs) for an elementwise fn (a tensor or a tuple of tensors, shaped as xs[0]), every element through
+    the same (vector) code path whatever the batch size: the flattened inputs are zero-padded to a multiple of
+    _LANES elements."""
+    n = xs[0].numel()
+    zeros = xs[0].new_zeros(-n % _LANES)
+    out = fn(*(torch.cat([x.reshape(-1), zeros]) for x in xs))
+    if isinstance(out, Tensor):
+        return out[:n].view(xs[0].shape)
+    return tuple(o[:n].view(xs[0].shape) for o in out)
+
+
 def _per_agent(name: str, value, cls, n: int) -> list:
     items = [value] * n if isinstance(value, cls) else list(value)
     if len(items) != n:
@@ -208,6 +237,7 @@ class Agent:
         device: torch.device | str | None = None,
     ):
         self.vae, self.cam = vae, cam if cam is not None else CameraConfig()
+        self._vjp_chunk = None if isinstance(vae, VAE) else ROW_CHUNK  # None: probed (module docstring)
         self.seeds = [int(s) for s in seeds]
         n = self.n_agents = len(self.seeds)
         if n < 1:
@@ -236,6 +266,7 @@ class Agent:
         self._focus_pad = torch.full((K, n_max, L), math.inf, device=dev)
         for i, c in enumerate(self.focus):
             self._focus_pad[i, : len(c)] = c
+        self._focus_cols = self._focus_pad.permute(2, 0, 1).contiguous().unbind(0)  # L columns (K, N_max)
 
         self.params = _per_agent("params", params, AgentParams, n)
         self.modes = _per_agent("modes", modes, ModeSchedule, n)
@@ -317,8 +348,8 @@ class Agent:
         image (B, 3, H, W) in [0, 1]. mu = [s_n, s_p, encoder mean], mu' = 0, a = 0, step 1."""
         s_n, s_p, image = self._inputs(s_n, s_p, image)
         n = self.n_agents
-        with torch.no_grad():
-            z = self.vae.encode(image)[0].to(self.device, torch.float32)
+        with torch.no_grad():  # one image at a time, so that z does not depend on the batch (module docstring)
+            z = torch.cat([self.vae.encode(image[b : b + 1])[0] for b in range(n)]).to(self.device, torch.float32)
         if z.shape != (n, self.L):
             raise ValueError(f"vae.encode gave a mean of shape {tuple(z.shape)}: expected ({n}, {self.L})")
         self.mu = torch.stack([torch.cat([s_n, s_p, z], 1), torch.zeros(n, self.D, device=self.device)], 1)
@@ -349,14 +380,16 @@ class Agent:
 
         # 1. predictions (Alg. 1 line 3): identity for needs and prop, the decoder for vision
         p_n, p_p = mu[:, :K], mu[:, K : K + 2]
-        P_v, JTe_v = decoder_vjp(self.vae.decoder, z, s_v)  # P_v = D(z), J_D(z)^T (s_v - P_v): one VJP
+        P_v, JTe_v = decoder_vjp(self.vae.decoder, z, s_v, self._vjp_chunk)  # D(z), J_D(z)^T (s_v - D(z))
 
         # 2. intentions h (Alg. 1 line 4), (B, K, D)
         px = latent_to_pixels(z[:, : 2 * K].reshape(n, K, 2), cam)  # extract_pixels: (u, v) of each object
-        pitch, yaw = pixels_to_angles(px[..., 0], px[..., 1], cam)
+        pitch, yaw = _lanewise(lambda u, v: pixels_to_angles(u, v, cam), px[..., 0], px[..., 1])
         h_n = p_n[:, None].expand(n, K, K)  # Eq. 3.12
         h_p = p_p[:, None] + torch.stack([pitch, yaw], -1)  # Eq. 3.13
-        d2 = ((z[:, None, None] - self._focus_pad) ** 2).sum(-1)  # (B, K, N_max) squared distances
+        d2 = torch.zeros(n, K, self._focus_pad.shape[1], device=z.device)  # (B, K, N_max) squared distances
+        for z_i, c_i in zip(z.T[:, :, None, None], self._focus_cols):  # summed latent by latent, in order
+            d2 += (z_i - c_i) ** 2
         closest = self._focus_pad[torch.arange(K, device=z.device), d2.argmin(2)]  # (B, K, L), Eq. 3.15
         h_v = torch.where(mean_mode[:, None, None], self.focus_mean, closest)  # Eq. 3.14 / Eq. 3.15
         h = torch.cat([h_n, h_p, h_v], -1)
@@ -382,13 +415,20 @@ class Agent:
 
         # 7. belief derivatives, no backward term (Alg. 1 lines 10-12)
         mu_dot = mu1 + eps_s  # Eq. 3.9
-        mu1_dot = -(gamma * E_f).sum(1)  # Eq. 3.9: mu'' - E_f gamma^T with mu'' = 0
+        gE = gamma * E_f  # (B, K, D)
+        gE_sum = gE[:, 0]
+        for i in range(1, K):  # the sum over objects in a fixed order
+            gE_sum = gE_sum + gE[:, i]
+        mu1_dot = -gE_sum  # Eq. 3.9: mu'' - E_f gamma^T with mu'' = 0
 
         # 8. action derivative (Alg. 1 line 13): the attended object's latent gradient mapped to angles
         g = eps_v.gather(1, torch.stack([2 * j, 2 * j + 1], 1))  # (g_u, g_v), latent units
         half = cam.width / 2  # latent -> px scale; atan(x / f) = atan2(x, f) since f > 0
-        pitch_v = torch.rad2deg(torch.atan(half * g[:, 1] / cam.f))
-        yaw_v = torch.rad2deg(torch.atan(-half * g[:, 0] / cam.f))
+
+        def to_angles(g_u: Tensor, g_v: Tensor) -> tuple[Tensor, Tensor]:  # (pitch, yaw), degrees
+            return torch.rad2deg(torch.atan(half * g_v / cam.f)), torch.rad2deg(torch.atan(-half * g_u / cam.f))
+
+        pitch_v, yaw_v = _lanewise(to_angles, g[:, 0], g[:, 1])
         dt = self.dt[:, None]
         a_dot = dt * torch.stack([pitch_v, yaw_v], 1) - dt * eps_p  # Eq. 3.1, inverse models Eq. 3.3-3.4
 

@@ -3,6 +3,8 @@ the decoder's vector-Jacobian product (the agent's visual update) and the encode
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 import torch
 from torch import nn
@@ -53,26 +55,74 @@ class VAE(nn.Module):
         return {"encoder": enc, "decoder": dec, "total": enc + dec}
 
 
+def _vjp(decoder: nn.Module, z: torch.Tensor, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """decoder_vjp of one chunk, in one piece."""
+    with torch.enable_grad():
+        zl = z.detach().contiguous().requires_grad_(True)
+        pred = decoder(zl)
+        e_v = (image.contiguous() - pred).detach()
+        (g,) = torch.autograd.grad(pred, zl, grad_outputs=e_v)
+    return pred.detach(), g
+
+
+ROW_CHUNK = 15
+"""Rows per decoder call where the chunk is not probed. On one thread PyTorch computes 1x1 convolutions (the
+heatmap decoder's) sample by sample below 16 rows and switches to oneDNN, whose rows differ in the last bits,
+at 16, so chunks of up to 15 rows give the shipped decoders' rows their bits alone."""
+
+_ALONE_CHUNKS: weakref.WeakKeyDictionary[nn.Module, dict] = weakref.WeakKeyDictionary()
+
+
+def alone_chunk(decoder: nn.Module, z: torch.Tensor, image: torch.Tensor, limit: int = 32) -> int:
+    """The largest chunk size c <= limit at which the decoder's forward + VJP gives every row of a chunk of
+    1, 2, ..., c rows the bits of that row computed alone.
+
+    Convolution and matrix kernels pick their algorithm by shape, and a larger batch may reduce in another
+    order. Measured on one thread: the heatmap decoder gives 15 (ROW_CHUNK); the thesis ResNet and the
+    upsampling decoder give 1 (their 3x3 convolutions switch to oneDNN at 2 rows, and a Linear layer reduces
+    one row otherwise than several). The kernels depend on shapes, not values, so one probe on random rows
+    per decoder, row shape, dtype, device, torch thread count and training mode (cached) decides; c = 1 always
+    qualifies. The probe runs the decoder on extra batches, so it is for pure networks (the registry's), not
+    for wrappers that count their calls.
+    """
+    key = (tuple(z.shape[1:]), tuple(image.shape[1:]), z.dtype, image.dtype, z.device, torch.get_num_threads(),
+           decoder.training)  # fmt: skip
+    known = _ALONE_CHUNKS.setdefault(decoder, {})
+    if key not in known:
+        g = torch.Generator().manual_seed(0)
+        zp = (0.5 * torch.randn(limit, *key[0], generator=g)).to(z.device, z.dtype)
+        ip = torch.rand(limit, *key[1], generator=g).to(image.device, image.dtype)
+        alone = [_vjp(decoder, zp[:1], ip[:1])]
+        c = 1
+        while c < limit:
+            alone.append(_vjp(decoder, zp[c : c + 1], ip[c : c + 1]))
+            pred, grad = _vjp(decoder, zp[: c + 1], ip[: c + 1])
+            if not all(torch.equal(pred[i], p[0]) and torch.equal(grad[i], q[0]) for i, (p, q) in enumerate(alone)):
+                break
+            c += 1
+        known[key] = c
+    return known[key]
+
+
 def decoder_vjp(
-    decoder: nn.Module, z: torch.Tensor, image: torch.Tensor, chunk: int = 32
+    decoder: nn.Module, z: torch.Tensor, image: torch.Tensor, chunk: int | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Prediction and the visual prediction-error gradient for a batch (thesis Eq. 3.7, `vae.get_grad`).
 
     z: (B, L) latents; image: (B, C, H, W) sensed images in [0, 1].
     Returns (P_v, g): P_v = decoder(z) (B, C, H, W) and g = J_D(z)^T (image - P_v) (B, L), a
     vector-Jacobian product (no Jacobian is formed), summed over all C*H*W outputs.
-    Batches run `chunk` rows at a time: the full-resolution activations of 32 agents stay in the CPU cache,
-    and a larger batch is limited by memory traffic (measured: 3x slower per agent at B = 256 in one piece).
+
+    Rows run in chunks of `chunk` rows, default `alone_chunk` rows (15 for the shipped decoders), so every
+    row's bits are those it has alone, whatever the batch: a trial's log does not depend on the trials beside
+    it. Chunks also keep the full-resolution activations in the CPU cache (measured: 5x slower per agent at
+    B = 256 in one piece). A fixed chunk gives a row its bits alone only where alone_chunk would allow it.
     """
-    if len(z) > chunk:
-        parts = [decoder_vjp(decoder, z[i : i + chunk], image[i : i + chunk], chunk) for i in range(0, len(z), chunk)]
-        return torch.cat([p for p, _ in parts]), torch.cat([g for _, g in parts])
-    with torch.enable_grad():
-        zl = z.detach().requires_grad_(True)
-        pred = decoder(zl)
-        e_v = (image - pred).detach()
-        (g,) = torch.autograd.grad(pred, zl, grad_outputs=e_v)
-    return pred.detach(), g
+    c = alone_chunk(decoder, z, image) if chunk is None else chunk
+    if len(z) <= c:
+        return _vjp(decoder, z, image)
+    parts = [_vjp(decoder, z[i : i + c], image[i : i + c]) for i in range(0, len(z), c)]
+    return torch.cat([p for p, _ in parts]), torch.cat([g for _, g in parts])
 
 
 def frame_images(frames, idx=slice(None)) -> torch.Tensor:

@@ -555,6 +555,16 @@ def _cell(v, floatfmt: str) -> str:
     return str(v).replace("|", "\\|").replace("\n", " ")
 
 
+def save_table(df: pd.DataFrame, path: str | os.PathLike, markdown: bool = False) -> pd.DataFrame:
+    """Write df as CSV to `path` (its suffix replaced by .csv) and, with markdown, as a Markdown table beside it
+    (.md), each atomically (a killed run leaves the old file or the new one, never half of one); returns df."""
+    path = Path(path)
+    atomic.write(path.with_suffix(".csv"), lambda tmp: df.to_csv(tmp, index=False))
+    if markdown:
+        atomic.write_text(path.with_suffix(".md"), markdown_table(df))
+    return df
+
+
 def markdown_table(df: pd.DataFrame, floatfmt: str = ".3g", index: bool = False) -> str:
     """A DataFrame as a GitHub Markdown table (header, separator, one line per row); NaN/None -> empty.
 

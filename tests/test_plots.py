@@ -338,3 +338,12 @@ def test_traversal(tmp_path):
     assert fig.axes[5].get_ylabel().startswith("v red")
     assert fig.axes[-1].get_xlabel()
     assert_png(tmp_path / "tr.png")
+
+
+def test_save_table_writes_csv_and_markdown_atomically(tmp_path):
+    df = pd.DataFrame({"a": [1.5, 2.0], "b": ["x", "y"]})
+    out = plots.save_table(df, tmp_path / "t.csv", markdown=True)
+    assert out is df
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "t.csv"), df)
+    assert (tmp_path / "t.md").read_text() == plots.markdown_table(df)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.csv", "t.md"]  # no temp files left

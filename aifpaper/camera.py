@@ -45,7 +45,9 @@ class CameraConfig:
         integer("CameraConfig", "width", self.width, 8)
         integer("CameraConfig", "height", self.height, 8)
         number("CameraConfig", "fov_rad", self.fov_rad, 0.0, math.pi, True, True, unit=" rad (0 to 180 degrees)")
-        if len(self.position) != 3 or not all(math.isfinite(float(c)) for c in self.position):
+        real = (int, float, np.integer, np.floating)
+        ok = len(self.position) == 3 and all(isinstance(c, real) and not isinstance(c, bool) for c in self.position)
+        if not ok or not all(math.isfinite(float(c)) for c in self.position):
             raise ValueError(f"CameraConfig.position = {self.position!r} must be three finite numbers")
         lo, hi = self.clip_px
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):

@@ -52,10 +52,12 @@ with _quiet_stdout():
 
 
 def _finite(name: str, values) -> tuple[float, ...]:
-    vals = tuple(float(v) for v in values)
-    if not all(math.isfinite(v) for v in vals):
+    """values as floats; a ValueError naming `name` unless every one is a finite real number (no str, bool)."""
+    real = (int, float, np.integer, np.floating)
+    ok = all(isinstance(v, real) and not isinstance(v, bool | np.bool_) for v in values)
+    if not ok or not all(math.isfinite(float(v)) for v in values):
         raise ValueError(f"{name} = {values!r} must be finite numbers")
-    return vals
+    return tuple(float(v) for v in values)
 
 
 @dataclass(frozen=True)

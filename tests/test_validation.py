@@ -4,6 +4,7 @@ and the valid range, and accepts every valid one (property tests); the CLI turns
 import dataclasses
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -248,3 +249,14 @@ def test_cli_trial_out_to_a_pipe_is_written_in_place(tmp_path, capsys):
     assert cli.main(["trial", "focus_moving", "--length", "3", "--out", str(fifo)]) == 0
     reader.join(30)
     assert stat.S_ISFIFO(os.stat(fifo).st_mode) and got and got[0].startswith("step,")
+
+
+@pytest.mark.parametrize(
+    "make, field",
+    [(lambda: CameraConfig(position=("0", 0, 1)), "CameraConfig.position"),
+     (lambda: Ball("red", ("4", 0, 1)), "Ball(red).position"),
+     (lambda: Ball("red", (4, 0, 1), color=(True, 0, 0)), "Ball(red).color")],
+)  # fmt: skip
+def test_positions_and_colours_are_not_parsed_from_strings(make, field):
+    with pytest.raises(ValueError, match=re.escape(field)):
+        make()

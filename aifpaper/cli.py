@@ -253,9 +253,26 @@ def _bench(args) -> int:
     return 0
 
 
+def _list(args) -> int:
+    from .condition import conditions
+    from .trial import presets
+
+    print("presets (aifpaper trial NAME):")
+    for name, s in presets.items():
+        print(f"  {name:32s} {s.length:4d} steps, original log {s.reference}")
+    print("conditions (--condition NAME):")
+    for c in conditions.values():
+        print(f"  {c.name:32s} {c.description}")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     p = argparse.ArgumentParser(prog="aifpaper", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"aifpaper {__version__}")
     sub = p.add_subparsers(dest="cmd", required=True)
+    sub.add_parser("list", help="the presets and conditions").set_defaults(fn=_list)
     r = sub.add_parser("reproduce", help="run every notebook in order with papermill")
     r.add_argument("--profile", default="default", choices=["smoke", "default", "full"])
     r.add_argument("--only", nargs="*", help="notebook number prefixes, e.g. 03 04")

@@ -133,3 +133,14 @@ def test_run_trials_groups_mixed_conditions_in_order():
     (alone,) = ap.run_trials([specs[2]], progress=False)
     # batched reductions may differ in the last bits (README, Reproducibility)
     np.testing.assert_allclose(alone["est_u_0"].to_numpy(), logs[2]["est_u_0"].to_numpy(), atol=1e-3)
+
+
+def test_cli_lists_presets_and_conditions_and_its_version(capsys):
+    from aifpaper import cli
+
+    assert cli.main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert all(name in out for name in ap.presets) and all(c.description in out for c in ap.conditions.values())
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == f"aifpaper {ap.__version__}"

@@ -8,7 +8,7 @@ Eq. 3.7). Layout of the D = K + 2 + L entries of each row:
 Object i owns the coordinate latents 2i, 2i + 1 = (u, v) in units px / (W/2) - 1 (camera.py); i = 0 is the
 red ball, 1 the blue one. K comes from the VAE (`vae.config.n_objects`); nothing assumes two balls.
 
-`Agent.step` is thesis-model.md section 2.2 steps 1-9 and 11, in that order, for all B agents at once: one
+`Agent.step` is steps 1-9 and 11 of docs/model.md, The agent step, in that order, for all B agents at once: one
 batched decoder forward and vector-Jacobian product (`vae.decoder_vjp`, in chunks of rows) serve the whole
 batch, per-agent parameters, modes and attention are (B,) tensors, and every batch row is independent of the
 others, bit for bit: an agent's belief, action and command are the ones it has alone, in any batch and at any
@@ -41,7 +41,7 @@ from .vae.model import ROW_CHUNK
 
 
 class DivergenceError(FloatingPointError):
-    """A NaN or inf appeared in an agent's belief, action or visual prediction (ruling 12)."""
+    """A NaN or inf appeared in an agent's belief, action or visual prediction (decision 12)."""
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class AgentParams:
 
     alpha: float = 0.5
     """Proprioception vs vision balance (Eq. 3.10): pi_prop -> alpha pi_prop, pi_vis -> (1 - alpha) pi_vis.
-    Unitless, [0, 1]; alpha = 1 shuts vision off, alpha = 0 proprioception (thesis-model §8.12)."""
+    Unitless, [0, 1]; alpha = 1 shuts vision off, alpha = 0 proprioception (decision 14)."""
     beta: float = 0.1
     """Intention precision of the visual entries of B (Eq. 3.11); its needs and prop entries are 1.
     Unitless, > 0."""
@@ -98,7 +98,7 @@ def _mean_mask(kind: Tensor, fixed_mean: Tensor, n: Tensor, block: Tensor, step:
 
 @dataclass(frozen=True)
 class ModeSchedule:
-    """Which visual intention each step uses: "closest" (Eq. 3.15) or "mean" (Eq. 3.14) (ruling 4).
+    """Which visual intention each step uses: "closest" (Eq. 3.15) or "mean" (Eq. 3.14) (decision 4).
 
     Steps are 1-based. As in the original `switch_mode`, the mode of step s is set after step s - 1, starting
     from "closest" (kinds "ratio" and "toggle"). Default: toggle(5), the committed code (Appendix A "50%").
@@ -154,7 +154,7 @@ class ModeSchedule:
 
 @dataclass(frozen=True)
 class Attention:
-    """How the attended object j, the one-hot Gamma of Eq. 3.11, is chosen (ruling 5, thesis-model §2.5)."""
+    """How the attended object j, the one-hot Gamma of Eq. 3.11, is chosen (decisions 5 and 22)."""
 
     kind: str = "needs"
     """"needs": j = argmax of the needs belief mu[0:K] at each step (ties: the lowest index); "timer": the
@@ -366,7 +366,7 @@ class Agent:
 
     @torch.no_grad()
     def step(self, s_n: Tensor, s_p: Tensor, image: Tensor) -> Tensor:
-        """One inference step (thesis-model §2.2) for all agents; returns the command (B, 2), degrees.
+        """One inference step (docs/model.md, The agent step) for all agents; returns the command (B, 2), degrees.
 
         s_n (B, K) needs, s_p (B, 2) sensed [pitch, yaw] in degrees, image (B, 3, H, W) floats in [0, 1].
         """
@@ -437,7 +437,7 @@ class Agent:
         mu1 = mu1 + dt * mu1_dot
         a_max = self.a_max[:, None]
         a = torch.minimum(torch.maximum(self.a + dt * a_dot, -a_max), a_max)
-        command = s_p + dt * (a + self._noise())  # ruling 11: the agent's own a stays noise-free
+        command = s_p + dt * (a + self._noise())  # decision 11: the agent's own a stays noise-free
 
         self.mu, self.a, self.command = torch.stack([mu, mu1], 1), a, command
         self.pred, self.h, self.attended, self.mode_mean = P_v, h, j, mean_mode
@@ -453,7 +453,7 @@ class Agent:
         K = self.K
         return latent_to_pixels(self.mu[:, 0, K + 2 : 3 * K + 2].reshape(self.n_agents, K, 2), self.cam)
 
-    # --- divergence (ruling 12) -------------------------------------------------------------------------
+    # --- divergence (decision 12) -----------------------------------------------------------------------
     _QUANTITIES = ("prediction", "mu", "a")
 
     def _flag_divergence(self) -> None:

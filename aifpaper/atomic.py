@@ -1,5 +1,5 @@
 """Atomic file writes: a temporary file in the target's folder, then a rename, so an interrupt never leaves a
-half-written file that a later run would trust (issue 7, "safe artefacts")."""
+half-written file that a later run would trust (docs/decisions.md, decision 31)."""
 
 from __future__ import annotations
 

@@ -4,7 +4,7 @@ Every number is the median of repeated timings, and every ratio compares two thi
 (the machine may be shared, so absolute numbers are noisy; the ratios are the result). Timing uses untrained
 VAEs (the cost of a network does not depend on its weights), or data/ideal/model.pt for the compact numbers
 when it exists, so the bench runs on a fresh clone. The agent and the runner use one torch thread
-(architecture.md, "Performance habits"); `threads` in the JSON records that.
+(decision 29 in docs/decisions.md); `threads` in the JSON records that.
 
 FLOP counting (`vjp_fraction_of_peak`): a forward hook records the input and output shapes of every Linear,
 Conv2d and ConvTranspose2d of the decoder; a multiply-add counts as 2 FLOPs:

@@ -1,4 +1,4 @@
-"""The pinhole camera of the thesis (thesis-model.md sections 0 and 5.3).
+"""The pinhole camera of the thesis (docs/model.md, Camera).
 
 Frames. World: x forward, y left, z up; the camera sits at ``position`` and looks along +x at
 pitch = yaw = 0. Camera angles are Euler ZYX with roll 0: R = Rz(yaw) Ry(pitch); positive yaw turns the
@@ -39,7 +39,7 @@ class CameraConfig:
     position: tuple[float, float, float] = (0.0, 0.0, 1.0)
     """Camera centre in world coordinates, world units (metres)."""
     clip_px: tuple[float, float] = (-10.0, 42.0)
-    """Projections are clipped to [lo, hi] pixels on both axes (ruling 2)."""
+    """Projections are clipped to [lo, hi] pixels on both axes (decision 2)."""
 
     def __post_init__(self):
         integer("CameraConfig", "width", self.width, 8)
@@ -115,7 +115,7 @@ def project_unclipped(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam:
 
 
 def clip(uv: Array, cam: CameraConfig = DEFAULT) -> Array:
-    """Clip pixel coordinates to cam.clip_px (ruling 2)."""
+    """Clip pixel coordinates to cam.clip_px (decision 2)."""
     lo, hi = cam.clip_px
     return uv.clamp(lo, hi) if isinstance(uv, torch.Tensor) else np.clip(uv, lo, hi)
 

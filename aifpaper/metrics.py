@@ -1,4 +1,4 @@
-"""Reach, perception and object-permanence metrics of a trial log (thesis section 5, thesis-model.md 6.2).
+"""Reach, perception and object-permanence metrics of a trial log (thesis section 5, docs/model.md, Metrics).
 
 A log is a DataFrame with one row per agent step; the metrics read only the columns ``true_u_<k>, true_v_<k>``
 (true projection of object k) and ``est_u_<k>, est_v_<k>`` (believed position), in pixels of the 32 x 32 image

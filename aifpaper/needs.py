@@ -1,8 +1,8 @@
-"""Needs signals: what the agent wants to look at (thesis §3.3, thesis-model.md section 5.5).
+"""Needs signals: what the agent wants to look at (thesis §3.3, docs/model.md, Needs).
 
 Each generator is called once per agent step with the 1-based step number and returns a float32 (K,) array
 of needs in [0, 1]. The thesis trials used constant needs (attention shifts came from an internal timer,
-ruling 5); the switching schedule and the sinusoid-with-reward publisher are offered as well.
+decision 5); the switching schedule and the sinusoid-with-reward publisher are offered as well.
 """
 
 from __future__ import annotations

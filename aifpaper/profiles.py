@@ -1,4 +1,4 @@
-"""Profiles: one notebook, three sizes (architecture.md, "Profiles")."""
+"""Profiles: one notebook, three sizes (README.md, "Profiles: one notebook, three sizes")."""
 
 from __future__ import annotations
 

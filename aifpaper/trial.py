@@ -41,9 +41,9 @@ class TrialSpec:
     params: AgentParams = AgentParams()
     """Agent precisions, gains and step size (thesis baseline by default)."""
     modes: ModeSchedule = ModeSchedule.toggle(5)
-    """Intention-mode schedule (Appendix A "50%" = toggle-5, ruling 4)."""
+    """Intention-mode schedule (Appendix A "50%" = toggle-5, decision 4)."""
     attention: Attention = Attention()
-    """Argmax of the needs belief, or an internal timer (ruling 5)."""
+    """Argmax of the needs belief, or an internal timer (decisions 5 and 22)."""
     needs: Needs = ConstantNeeds((1.0, 0.0))
     """The needs sensor signal."""
     seed: int = 0
@@ -100,7 +100,7 @@ def _plain(x):
     return x
 
 
-# -- presets: thesis Appendix A and chapter 5 (thesis-model.md section 3, reference_metrics.json) --------
+# -- presets: thesis Appendix A and chapter 5 (docs/model.md, Trials; reference_metrics.json) ------------
 IN_VERTICAL = SceneConfig.static(red=(4, 0, 2), blue=(4, 0, 0))
 IN_VERTICAL_OFFSET = SceneConfig.static(red=(4, 0.25, 2), blue=(4, -0.25, 0))
 INVISIBLE = SceneConfig.static(red=(4, 2.5, 1), blue=(4, -2.5, 1))  # worlds/static_test.world

@@ -1,4 +1,4 @@
-"""The thesis world in pybullet (thesis §4.1, thesis-model.md section 5, rulings 8-10).
+"""The thesis world in pybullet (thesis §4.1, docs/model.md, World; decisions 8-10).
 
 A camera at (0, 0, 1) on a pan/tilt mount looks at K balls (default: red and blue) in front of a flat gray
 background. The balls move kinematically (static, the thesis triangle wave, or random bouncing inside the
@@ -161,7 +161,7 @@ class SceneConfig:
         blue_z: float = 0.5,
         x: float = 4.0,
     ) -> SceneConfig:
-        """The moving trials (§5.2 motion): red and blue in antiphase along y at speed 0.2 u/s.
+        """The moving trials (docs/model.md, World): red and blue in antiphase along y at speed 0.2 u/s.
 
         Defaults are the ex4 start (trial_setups in reference_metrics.json); red_vy's sign sets the direction.
         """
@@ -182,7 +182,7 @@ class SceneConfig:
 
 @dataclass(frozen=True)
 class Timing:
-    """How agent steps map to simulated time and the camera controller (rulings 3 and 10)."""
+    """How agent steps map to simulated time and the camera controller (decisions 3 and 10; docs/model.md, Timing)."""
 
     sim_dt_per_step: float = 0.0867
     """Simulated seconds per agent step (observed in the logs; thesis-nominal 0.05)."""
@@ -371,7 +371,7 @@ class World:
 
     # -- sensing ----------------------------------------------------------------------------------------
     def render(self) -> np.ndarray:
-        """The camera image of the current state: float32 (3, H, W) in [0, 1], flat colours (ruling 9)."""
+        """The camera image of the current state: float32 (3, H, W) in [0, 1], flat colours (decision 9)."""
         return self._render(*self.orientation())
 
     def _render(self, pitch: float, yaw: float) -> np.ndarray:
@@ -394,7 +394,7 @@ class World:
         return np.take(self._lut, seg + 1, axis=1)  # (3, H, W) float32, C-contiguous
 
     def projections(self) -> np.ndarray:
-        """True pixel coordinates (K, 2) of the ball centres, (u right, v down), clipped (ruling 2)."""
+        """True pixel coordinates (K, 2) of the ball centres, (u right, v down), clipped (decision 2)."""
         return C.project(self.pos, *self.orientation(), self.cam)
 
     def visible(self) -> np.ndarray:

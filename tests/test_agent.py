@@ -1,5 +1,5 @@
 """Tests of aifpaper.agent. Expected values come from an independent float64 numpy transcription of
-thesis-model.md section 2.2 (with the thesis literals 16 px and f = 32 / (2 tan(1.3963 / 2))), from closed
+docs/model.md, The agent step (with the thesis literals 16 px and f = 32 / (2 tan(1.3963 / 2))), from closed
 forms on a linear decoder, or are written out by hand; never from what the agent returns."""
 
 import math
@@ -50,7 +50,7 @@ def images(rng, n):
     return rng.random((n, 3, H, W)).astype(np.float32)
 
 
-# --- the independent float64 reference (thesis-model.md section 2.2) ---------------------------------------
+# --- the independent float64 reference (docs/model.md, The agent step) -------------------------------------
 
 
 def deg(x):
@@ -387,7 +387,7 @@ def test_needs_attention_follows_the_belief_not_the_sensor():
     assert got == [0, 0, 0, 0, 1, 1, 1, 1]
 
 
-# --- divergence (ruling 12) ------------------------------------------------------------------------------
+# --- divergence (decision 12) ----------------------------------------------------------------------------
 
 
 class NaNRows(nn.Module):

@@ -1,4 +1,4 @@
-"""The pinhole camera against the sanity values of thesis-model.md section 0."""
+"""The pinhole camera against the values of docs/model.md, Camera."""
 
 import math
 

@@ -6,6 +6,7 @@ text may point at files a user of the repository does not have (the design notes
 numbered tracker issues).
 """
 
+import json
 import re
 import subprocess
 from pathlib import Path
@@ -26,7 +27,7 @@ FORBIDDEN = {
     "the shared folder": re.compile(r"\.\./" + "shared"),
 }
 DECISION_REF = re.compile(r"\bdecisions? (\d+)((?:\s*(?:-|–|,|and|to)\s*\d+)*)", re.IGNORECASE)
-MODEL_REF = re.compile(r"docs/model\.md, ([^\n]+)")
+MODEL_REF = re.compile(r"docs/model\.md, (?=(.{1,80}))")  # a lookahead: references may follow closely
 
 
 def tracked_files() -> list[Path]:
@@ -54,6 +55,14 @@ FILES = tracked_files()
 
 def read(path: Path) -> str:
     return path.read_text(encoding="utf-8", errors="replace")
+
+
+def prose(path: Path) -> str:
+    """The text a reader sees: a notebook's cell sources joined, any other file as it is."""
+    if path.suffix != ".ipynb":
+        return read(path)
+    cells = json.loads(read(path))["cells"]
+    return "\n".join("".join(c["source"]) if isinstance(c["source"], list) else c["source"] for c in cells)
 
 
 def headings(path: Path) -> list[str]:
@@ -106,7 +115,7 @@ def test_no_references_outside_the_repository(path):
 @pytest.mark.parametrize("path", FILES, ids=rel)
 def test_decision_references_resolve(path):
     bad = [
-        (m.group(0), n) for m in DECISION_REF.finditer(read(path)) for n in decision_numbers(m) if n not in DECISIONS
+        (m.group(0), n) for m in DECISION_REF.finditer(prose(path)) for n in decision_numbers(m) if n not in DECISIONS
     ]
     assert not bad, f"{rel(path)}: no such heading in docs/decisions.md: {bad}"
 
@@ -114,7 +123,7 @@ def test_decision_references_resolve(path):
 @pytest.mark.parametrize("path", FILES, ids=rel)
 def test_model_references_resolve(path):
     bad = []
-    for m in MODEL_REF.finditer(read(path)):
+    for m in MODEL_REF.finditer(re.sub(r"\s+", " ", prose(path))):  # a citation may wrap across lines
         rest = m.group(1)
         if rest.startswith("<"):  # the placeholder of the citation format itself
             continue
@@ -127,3 +136,7 @@ def test_model_references_resolve(path):
 def test_decision_range_parsing():
     found = [decision_numbers(m) for m in DECISION_REF.finditer("decision 3; decisions 8-10; decisions 5 and 22")]
     assert found == [[3], [8, 9, 10], [5, 22]]
+
+
+def test_the_checks_can_fail():
+    assert 99 not in DECISIONS and "The agent step" in MODEL_HEADINGS and "Timing" in MODEL_HEADINGS

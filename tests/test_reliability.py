@@ -1,5 +1,5 @@
-"""Reliability and reproducibility (issue 7), one section per point. Validated inputs: test_validation.py;
-notebook hygiene: test_notebooks.py; checkpoint checks: test_vae.py."""
+"""Reliability and reproducibility (safe artefacts, determinism), one section per point. Validated inputs:
+test_validation.py; notebook hygiene: test_notebooks.py; checkpoint checks: test_vae.py."""
 
 import dataclasses
 import json

@@ -88,7 +88,7 @@ class VAEConfig:
     are the compact ones of the shipped model (recipes.py names the complete recipes)."""
 
     encoder: str = "gated_keypoint"
-    """Encoder network, a name in ENCODERS: "resnet" (the thesis, §4.1-4.3), "conv" (three strided convs),
+    """Encoder network, a name in ENCODERS: "resnet" (the thesis; docs/model.md, The VAE), "conv" (three strided convs),
     "keypoint" (conv + 16x16 soft-argmax keypoints) or "gated_keypoint" (full-resolution soft-argmax
     keypoints with a visibility gate, the shipped model's)."""
     decoder: str = "heatmap"

@@ -37,7 +37,7 @@ def ideal() -> VAEConfig:
 
 
 def thesis_network() -> VAEConfig:
-    """The thesis network and training (§4.1-4.4): the ResNet encoder and decoder, prior variance 1, AdamW
+    """The thesis network and training (docs/model.md, The VAE): the ResNet encoder and decoder, prior variance 1, AdamW
     lr 1e-3 constant after 1000 warm-up steps, weight decay 1e-4, batch 1024, 250 epochs, a 90/10 split
     (`aifpaper train --thesis`; about a day on this CPU)."""
     return VAEConfig(

@@ -1,4 +1,4 @@
-"""The thesis network (§4.1-4.3): a pre-activation bottleneck ResNet with PositionalNorm.
+"""The thesis network (docs/model.md, The VAE): a pre-activation bottleneck ResNet with PositionalNorm.
 
 5.33 M encoder + 4.10 M decoder parameters for L = 6; about 30 ms per agent step on this CPU.
 """

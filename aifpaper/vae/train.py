@@ -1,4 +1,5 @@
-"""The thesis loss (§4.4), the learning-rate schedule, training, and the coordinate-accuracy evaluation.
+"""The thesis loss (docs/model.md, The VAE), the learning-rate schedule, training, and the coordinate-accuracy
+evaluation.
 
 The "projections as prior" semi-supervision is the KL term alone: the prior of each image is
 N(y, diag(prior_var)) with y the normalised true (clipped) projections and 0 for the free latents.
@@ -26,7 +27,7 @@ LOG_2PI = math.log(2.0 * math.pi)
 def loss(
     vae: VAE, x: torch.Tensor, prior_mean: torch.Tensor, eps: torch.Tensor | None = None
 ) -> dict[str, torch.Tensor]:
-    """Thesis loss (§4.4, with the encoder's log-variance), per image pixel-value: dict(total, recon, kl).
+    """Thesis loss (docs/model.md, The VAE; log-variance, decision 7), per image pixel-value: dict(total, recon, kl).
 
     x: (N, 3, H, W) in [0, 1]; prior_mean: (N, L) latent units; eps: optional (N, L) sampling noise.
     recon = mean_batch sum_CHW 0.5 (log 2 pi + (x - D(z))^2) / CHW (unit-variance Gaussian);

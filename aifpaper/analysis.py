@@ -15,8 +15,7 @@ from .profiles import ROOT, Profile
 from .sweep import METRICS, summarize_log
 from .trial import INVISIBLE, VISIBLE, TrialSpec, presets, run_trials
 
-REACH_PX = 1.5
-"""A target counts as reached within this distance of the image centre, px (the author's threshold)."""
+REACH_PX = metrics.REACH_PX
 
 
 def specs_for(name: str, profile: Profile, n_seeds: int | None = None, **changes) -> list[TrialSpec]:

@@ -11,11 +11,29 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import math
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
+import numpy as np
+
 from . import atomic
+
+
+def jsonable(x):
+    """A JSON-friendly copy: mappings with str keys, sequences and arrays as lists, numpy scalars as Python
+    numbers, NaN as None (strict JSON has no NaN), containers recursively."""
+    if isinstance(x, Mapping):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple | np.ndarray):
+        return [jsonable(v) for v in x]
+    if isinstance(x, float | np.floating):
+        return None if math.isnan(x) else float(x)
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
 
 PACKAGE = Path(__file__).resolve().parent
 """The package's source folder (aifpaper/)."""

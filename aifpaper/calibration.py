@@ -18,9 +18,10 @@ import numpy as np
 import pandas as pd
 
 from . import camera, metrics, reference
+from .cache import jsonable
 from .camera import DEFAULT, CameraConfig
 
-REACH_PX = 1.5  # reach radius around the image centre, px (metrics.summarize's reach_radius_px)
+REACH_PX = metrics.REACH_PX  # reach radius around the image centre, px
 MOVING_DEG = 0.4  # a refresh rotating less than this during a saccade is a stall, deg
 SWEEPS = ("alpha", "beta", "k", "pi")  # the ex8-precisions sweep folders
 BASELINES = (
@@ -290,19 +291,6 @@ def focus_stats(sets: list[np.ndarray], cam: CameraConfig = DEFAULT) -> pd.DataF
 # everything for the original data
 
 
-def _plain(x):
-    """JSON-friendly copy: numpy scalars -> python, NaN -> None, containers recursively."""
-    if isinstance(x, dict):
-        return {str(key): _plain(v) for key, v in x.items()}
-    if isinstance(x, list | tuple | np.ndarray):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.integer | np.bool_):
-        return x.item()
-    if isinstance(x, float | np.floating):
-        return None if np.isnan(x) else float(x)
-    return x
-
-
 def original_statistics() -> dict:
     """All calibration statistics of the original data, as a JSON-friendly dict (NaN -> None).
 
@@ -314,7 +302,7 @@ def original_statistics() -> dict:
     rates = {name: relaxation_rate(load(name), target(name)) for name in reference.names()}
     base = np.array([rates[n] for n in BASELINES])
     per_log = log_stall_fractions()
-    return _plain(
+    return jsonable(
         {
             "relaxation_rate": rates,
             "baseline": {"rates": {n: rates[n] for n in BASELINES}, "mean": base.mean(), "sd": base.std(ddof=1)},

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .checks import integer, number
+from .checks import integer, is_real, number
 
 Array = np.ndarray | torch.Tensor
 
@@ -45,8 +45,7 @@ class CameraConfig:
         integer("CameraConfig", "width", self.width, 8)
         integer("CameraConfig", "height", self.height, 8)
         number("CameraConfig", "fov_rad", self.fov_rad, 0.0, math.pi, True, True, unit=" rad (0 to 180 degrees)")
-        real = (int, float, np.integer, np.floating)
-        ok = len(self.position) == 3 and all(isinstance(c, real) and not isinstance(c, bool) for c in self.position)
+        ok = len(self.position) == 3 and all(is_real(c) for c in self.position)
         if not ok or not all(math.isfinite(float(c)) for c in self.position):
             raise ValueError(f"CameraConfig.position = {self.position!r} must be three finite numbers")
         lo, hi = self.clip_px

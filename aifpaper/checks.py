@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 
-def _is_real(value) -> bool:
+def is_real(value) -> bool:
     """True for a real number: int, float or a numpy real scalar, not a bool (nor a str, a complex, ...)."""
     real = isinstance(value, int | float | np.number) and not isinstance(value, np.complexfloating)
     return real and not isinstance(value, bool | np.bool_)
@@ -18,7 +18,7 @@ def number(owner: str, name: str, value, lo=-math.inf, hi=math.inf, lo_open=Fals
     message. Strings ("0.2") and bools are rejected, not converted."""
     lb, rb = "(" if lo_open or lo == -math.inf else "[", ")" if hi_open or hi == math.inf else "]"
     valid = f"{lb}{lo}, {hi}{rb}{unit}"
-    if not _is_real(value):
+    if not is_real(value):
         raise ValueError(f"{owner}.{name} = {value!r} is a {type(value).__name__}, not a number; valid range {valid}")
     v = float(value)
     ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)

@@ -156,9 +156,6 @@ def resolve(spec):
 
 
 # -- building the calibrated model ----------------------------------------------------------------------------
-BASELINE_LOGS = ("ex8-precisions/alpha/alpha0.5", "ex8-precisions/beta/beta0.1", "ex8-precisions/k/k0.06",
-                 "ex8-precisions/pi/pi0.006")  # fmt: skip
-"""The four runs of the baseline configuration in the original's precision sweeps."""
 
 
 def build_calibrated(out=None, recipe=None, progress: bool = True) -> dict:
@@ -186,7 +183,7 @@ def build_calibrated(out=None, recipe=None, progress: bool = True) -> dict:
     focus = original_focus(own, base.config.n_coord)
     cfg = DatasetConfig()
     frames = collect(cfg, progress=progress).subset(slice(0, recipe.n_frames))
-    rates = {n: calibration.relaxation_rate(reference.load(n), 0) for n in BASELINE_LOGS}
+    rates = {n: calibration.relaxation_rate(reference.load(n), 0) for n in calibration.BASELINES}
     target = float(np.mean(list(rates.values())))
     params = presets["precision_baseline"].params
     cal = V.calibrated.calibrate_sigma(base, frames, focus, target, visual_gain(params, 1.0), recipe=recipe,

@@ -16,7 +16,6 @@ import numpy as np
 import pandas as pd
 
 from . import analysis, calibration, reference
-from .condition import BASELINE_LOGS
 from .profiles import Profile
 from .sweep import run_sweep
 from .trial import presets
@@ -145,7 +144,7 @@ def calibration_table(res: Mapping) -> pd.DataFrame:
     """The calibration statistics, original against ours under each condition: the baseline's relaxation rate
     and refresh-stall fraction, the moving trial's period-2 amplitude and lag-1 autocorrelation."""
     conds = list(res["t51"])
-    orig_base = [reference.load(n) for n in BASELINE_LOGS]
+    orig_base = [reference.load(n) for n in calibration.BASELINES]
     ex4 = [reference.load("ex4-focus_on_moving/red")]
     stats = (
         ("baseline: relaxation rate (1/step)", "baseline", lambda lg: calibration.relaxation_rate(lg, 0)),

@@ -37,6 +37,10 @@ KEYS = (
 # per-row quantities
 
 
+REACH_PX = 1.5
+"""A target counts as reached within this radial distance of the image centre, px (the author's threshold)."""
+
+
 def _columns(k: int, which: str) -> list[str]:
     if which not in ("true", "est"):
         raise ValueError(f"which must be 'true' or 'est', got {which!r}")
@@ -154,7 +158,7 @@ def summarize(
     other: int | None = 1,
     definition: str = "original",
     center: Point = CENTER,
-    reach_radius_px: float = 1.5,
+    reach_radius_px: float = REACH_PX,
     perception_radius_px: float = 1.0,
 ) -> dict:
     """Thesis metrics of one log, over all of its rows (dropping rows is the loader's job).

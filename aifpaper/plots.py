@@ -23,7 +23,7 @@ from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 from PIL import Image
 
-from aifpaper import atomic, metrics
+from aifpaper import atomic, metrics, reference
 
 
 def _backend_is_set() -> bool:
@@ -44,7 +44,7 @@ OBJECT_NAMES: tuple[str, ...] = ("red", "blue", "green", "orange", "purple", "br
 REFERENCE_COLOR = "0.55"  # gray of the original log's curves
 IMAGE_SIZE = 32  # px, width and height of the camera image
 CENTER = metrics.CENTER  # (u, v) image centre, px
-REACH_RADIUS_PX = 1.5  # target reached when its true radial distance is <= this, px
+REACH_RADIUS_PX = metrics.REACH_PX  # target reached when its true radial distance is <= this, px
 OUT_OF_VIEW_PX = 16.0  # an object is out of view when its true radial distance is >= this, px
 CLIP_PX = (-10.0, 42.0)  # projections are clipped to this range on both axes, px
 DPI = 120
@@ -619,14 +619,6 @@ the author's PNG(s) it reproduces, relative to data/reference/original-figures/ 
 The thesis prints no PNG of the log folders for Fig. 5.15."""
 
 
-def original_figure(relpath: str) -> Path:
-    """Path of one of the author's PNGs, relative to data/reference/original-figures/ (FileNotFoundError,
-    with close matches, if it is not there): aifpaper.reference.original_figure."""
-    from aifpaper import reference
-
-    return reference.original_figure(relpath)
-
-
 def show_original(relpaths: str | Sequence[str], caption: str | None = None) -> Figure:
     """The author's own figure(s) (a path or paths relative to data/reference/original-figures/, e.g. a value
     of ORIGINAL_FIGURES) as images without axes, titled "original (author's figure)" and the caption; several
@@ -642,7 +634,7 @@ def show_original(relpaths: str | Sequence[str], caption: str | None = None) -> 
     for i, ax in enumerate(axes.flat):
         ax.axis("off")
         if i < n:
-            ax.imshow(np.asarray(Image.open(original_figure(paths[i])).convert("RGB")))
+            ax.imshow(np.asarray(Image.open(reference.original_figure(paths[i])).convert("RGB")))
             if n > 1:
                 ax.set_title(Path(paths[i]).stem, fontsize="small")
     head = "original (author's figure)"

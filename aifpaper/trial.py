@@ -20,6 +20,7 @@ from . import __version__
 from . import camera as C
 from . import condition as conditions
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
+from .cache import jsonable
 from .needs import ConstantNeeds, SinusoidNeeds, SwitchingNeeds
 from .progress import bar
 from .world import SceneConfig, Timing, World
@@ -87,17 +88,7 @@ class TrialSpec:
 
     def to_dict(self) -> dict:
         """A JSON-friendly description (for log attrs and cache keys)."""
-        return _plain(dataclasses.asdict(self)) | {"needs_kind": type(self.needs).__name__}
-
-
-def _plain(x):
-    if isinstance(x, Mapping):
-        return {k: _plain(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    return x
+        return jsonable(dataclasses.asdict(self)) | {"needs_kind": type(self.needs).__name__}
 
 
 # -- presets: thesis Appendix A and chapter 5 (docs/model.md, Trials; reference_metrics.json) ------------

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import camera as C
-from .checks import integer, number
+from .checks import integer, is_real, number
 
 _COLORS = {
     "red": (1.0, 0.0, 0.0),
@@ -53,9 +53,7 @@ with _quiet_stdout():
 
 def _finite(name: str, values) -> tuple[float, ...]:
     """values as floats; a ValueError naming `name` unless every one is a finite real number (no str, bool)."""
-    real = (int, float, np.integer, np.floating)
-    ok = all(isinstance(v, real) and not isinstance(v, bool | np.bool_) for v in values)
-    if not ok or not all(math.isfinite(float(v)) for v in values):
+    if not all(is_real(v) for v in values) or not all(math.isfinite(float(v)) for v in values):
         raise ValueError(f"{name} = {values!r} must be finite numbers")
     return tuple(float(v) for v in values)
 

@@ -97,7 +97,7 @@ def test_calibrated_rate_in_the_original_baseline_range_and_every_preset_stable(
     vae, focus = condition.load("thesis")
     g = V.calibrated.coordinate_gain(vae, focus)
     base = ap.presets["precision_baseline"].params
-    rates = [calibration.relaxation_rate(reference.load(n), 0) for n in condition.BASELINE_LOGS]
+    rates = [calibration.relaxation_rate(reference.load(n), 0) for n in calibration.BASELINES]
     assert min(rates) <= stability.visual_gain(base, g["relax"]) <= max(rates)
     gains = stability.preset_gains(g["lambda_max"])
     assert (gains["gain"] < 1).all(), gains

@@ -200,13 +200,13 @@ def test_original_figures_exist():
     for key, paths in plots.ORIGINAL_FIGURES.items():
         assert paths, key
         for p in paths:
-            assert plots.original_figure(p).is_file(), (key, p)
+            assert reference.original_figure(p).is_file(), (key, p)
     assert len(plots.ORIGINAL_FIGURES["figB_1"]) == 8
     for no in range(2, 8):
         assert len(plots.ORIGINAL_FIGURES[f"figB_{no}"]) == 4
     assert plots.ORIGINAL_FIGURES["fig5_9"] == ("ex3-attn_change_static_obj_permanence/graphs/only_closest_perm.png",)
     with pytest.raises(FileNotFoundError):
-        plots.original_figure("ex1-focus_on_static/graphs/none.png")
+        reference.original_figure("ex1-focus_on_static/graphs/none.png")
 
 
 def test_show_original(tmp_path):

@@ -33,6 +33,7 @@ import torch
 
 from .. import atomic
 from .. import camera as C
+from ..cache import jsonable
 from .config import VAEConfig, upgrade_config
 from .model import VAE, encode_means
 
@@ -88,18 +89,6 @@ def _write_json(path: Path, obj):
             f.write("\n")
 
     atomic.write(path, w)
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
 
 
 def save_checkpoint(vae: VAE, path: str | Path) -> None:
@@ -194,7 +183,7 @@ def save_vae(
     def fill(tmp: Path) -> dict:
         save_checkpoint(vae, tmp / MODEL)
         full = {
-            **_jsonable(card),
+            **jsonable(card),
             "arch": cfg.arch,
             "config": asdict(cfg),
             "latent_dim": cfg.latent_dim,
@@ -211,7 +200,7 @@ def save_vae(
         }
         if history is not None:
             _write_json(
-                tmp / HISTORY, _jsonable({k: v for k, v in history.items() if k not in ("recon", "recon_truth")})
+                tmp / HISTORY, jsonable({k: v for k, v in history.items() if k not in ("recon", "recon_truth")})
             )
             if history.get("recon"):
                 arrays = {f"epoch_{e}": a for e, a in history["recon"].items()}
@@ -220,7 +209,7 @@ def save_vae(
         if focus is not None:
             _write_focus(tmp, focus, cfg.latent_dim)
             full["focus"] = {"files": [f"focus_{k}.csv" for k in range(K)], "counts": [len(s) for s in focus],
-                             "selection": FOCUS_SELECTION, **_jsonable(dict(focus_card or {}))}  # fmt: skip
+                             "selection": FOCUS_SELECTION, **jsonable(dict(focus_card or {}))}  # fmt: skip
         return full
 
     return _commit(bundle(path), fill)

@@ -35,7 +35,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from .camera import CameraConfig, latent_to_pixels, pixels_to_angles
-from .checks import integer, number
+from .plumbing.checks import integer, number
 from .vae import VAE, decoder_vjp
 from .vae.model import ROW_CHUNK
 

@@ -11,7 +11,8 @@ import pandas as pd
 
 from . import metrics, reference
 from .agent import ModeSchedule
-from .profiles import ROOT, Profile
+from .plumbing import paths
+from .plumbing.profiles import Profile
 from .sweep import METRICS, summarize_log
 from .trial import INVISIBLE, VISIBLE, TrialSpec, presets, run_trials
 
@@ -752,7 +753,7 @@ def vae_for_profile(profile: Profile, progress: bool = False, bundle=None):
     cfg = V.VAEConfig(**card["config"])
     if profile.train == "tiny":
         cfg = dataclasses.replace(cfg, epochs=2, batch_size=64, warmup_steps=10)
-        data_cfg, out, carry = DatasetConfig(n_frames=profile.sample_frames, seed=2), ROOT / "build" / "smoke_vae", None
+        data_cfg, out, carry = DatasetConfig(n_frames=profile.sample_frames, seed=2), paths.build("smoke_vae"), None
         description = f"smoke: the shipped recipe for {cfg.epochs} epochs on {data_cfg.n_frames} frames"
     else:
         data_cfg, out = DatasetConfig(), shipped

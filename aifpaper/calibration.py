@@ -18,8 +18,8 @@ import numpy as np
 import pandas as pd
 
 from . import camera, metrics, reference
-from .cache import jsonable
 from .camera import DEFAULT, CameraConfig
+from .plumbing.cache import jsonable
 
 REACH_PX = metrics.REACH_PX  # reach radius around the image centre, px
 MOVING_DEG = 0.4  # a refresh rotating less than this during a saccade is a stall, deg

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .checks import integer, is_real, number
+from .plumbing.checks import integer, is_real, number
 
 Array = np.ndarray | torch.Tensor
 

@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .profiles import ROOT
+from .plumbing import paths
 
 
 def stderr_outputs(path: Path) -> list[str]:
@@ -36,20 +36,22 @@ def _reproduce(args) -> int:
     written only when every notebook has run, and each executed copy gets its name only once complete."""
     import papermill as pm
 
-    from . import atomic, journal
+    from .plumbing import atomic, journal
 
-    nbs = sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+    nbs = sorted(paths.notebooks().glob("[0-9][0-9]_*.ipynb"))
     if args.only:
         nbs = [nb for nb in nbs if any(nb.name.startswith(o) for o in args.only)]
     if not nbs:
-        raise ValueError(f"no notebooks match {args.only!r} in {ROOT / 'notebooks'}")
-    out = ROOT / "build" / "notebooks" / args.profile
+        raise ValueError(f"no notebooks match {args.only!r} in {paths.notebooks()}")
+    out = paths.build("notebooks", args.profile)
     out.mkdir(parents=True, exist_ok=True)
-    summary = ROOT / "build" / f"reproduce-{args.profile}.json"
+    summary = paths.build(f"reproduce-{args.profile}.json")
     summary.unlink(missing_ok=True)  # a run that never reaches the end leaves no summary behind
-    jpath = ROOT / "build" / f"journal-{args.profile}.jsonl"
+    jpath = paths.build(f"journal-{args.profile}.jsonl")
     jpath.unlink(missing_ok=True)
     os.environ.update(AIFPAPER_PROFILE=args.profile, AIFPAPER_JOURNAL=str(jpath))
+    if args.profile != "smoke":  # the committed figures are the reproduce run's, never a run by hand
+        os.environ[paths.FIGURES_ENV] = str(paths.committed_figures())
     status: dict[str, dict] = {}
     t_all = time.perf_counter()
     for nb in nbs:
@@ -210,7 +212,8 @@ def _model(path: str | None, condition: str):
 def _trial(args) -> int:
     import dataclasses
 
-    from . import atomic, metrics
+    from . import metrics
+    from .plumbing import atomic
     from .sweep import apply
     from .trial import presets, run_trials
 
@@ -245,7 +248,7 @@ def _assignment(text: str) -> tuple[str, object]:
 
 
 def _bench(args) -> int:
-    from .bench import run
+    from .plumbing.bench import run
 
     if args.json is not None:
         _check_writable("bench --json", args.json)
@@ -289,7 +292,7 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--thesis", action="store_true", help="the thesis network and training (about a day on a CPU)")
     t.add_argument("--calibrated", action="store_true", help="the thesis-calibrated model into data/calibrated/")
     t.add_argument("--frames", type=int, default=47_000)
-    t.add_argument("--out", default=str(ROOT / "build" / "vae" / "vae.pt"))
+    t.add_argument("--out", default=str(paths.build("vae", "vae.pt")))
     t.set_defaults(fn=_train)
     tr = sub.add_parser("trial", help="run one preset trial and print its metrics")
     tr.add_argument("preset")

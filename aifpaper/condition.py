@@ -25,9 +25,9 @@ import numpy as np
 import torch
 
 from . import reference
-from .profiles import ROOT
+from .plumbing import paths
 
-VAES = {"ideal": ROOT / "data" / "ideal", "calibrated": ROOT / "data" / "calibrated"}
+VAES = {"ideal": paths.data("ideal"), "calibrated": paths.data("calibrated")}
 """The two shipped models, by name: each a bundle folder (model.pt, card.json with every member's SHA-256,
 focus_<k>.csv, ...; aifpaper.vae.files), checked as a whole on every load."""
 

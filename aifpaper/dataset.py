@@ -4,7 +4,7 @@ Both balls are placed at random pixel positions that cover the view plus margins
 clip range [-10, 42] px), under random camera orientations, then back-projected onto the plane x = depth.
 Some frames therefore have a ball (or both) out of view, and some have them overlapping. A collection is
 cached in one compressed file under build/datasets/, keyed by a hash of its config and of the package's
-source files (aifpaper.cache.source_hash); the file holds the config and a SHA-256 of every array, checked
+source files (aifpaper.plumbing.cache.source_hash); the file holds the config and a SHA-256 of every array, checked
 on every load, and a damaged or mismatched cache file is removed and rendered again with a warning.
 """
 
@@ -13,7 +13,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import shutil
 import tempfile
 import warnings
@@ -23,14 +22,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import atomic
-from . import cache as caches
 from . import camera as C
-from .checks import integer, number
-from .progress import bar
+from .plumbing import atomic, paths
+from .plumbing import cache as caches
+from .plumbing.checks import integer, number
+from .plumbing.progress import bar
 from .world import Ball, SceneConfig, World
-
-BUILD = Path(os.environ.get("AIFPAPER_BUILD", Path(__file__).resolve().parent.parent / "build"))
 
 
 @dataclass(frozen=True)
@@ -158,7 +155,7 @@ def collect(
     frame_bytes(...) free bytes (ValueError naming the folder otherwise). An interrupted or failing run
     leaves no file behind.
     """
-    folder = BUILD / "datasets"
+    folder = paths.build("datasets")
     path = folder / f"frames-{cfg.key()}.npz"
     if cache and path.exists():
         try:

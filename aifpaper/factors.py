@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from . import analysis, calibration, reference
-from .profiles import Profile
+from .plumbing.profiles import Profile
 from .sweep import run_sweep
 from .trial import presets
 

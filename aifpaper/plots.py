@@ -2,12 +2,12 @@
 
 Every function takes data (logs, arrays, tidy DataFrames), draws with matplotlib and returns the Figure; those
 that accept ``save=path`` also write a PNG there (parent folders created, written atomically: a temporary file
-in the same folder, then a rename: aifpaper.atomic). Logs are the package's DataFrames (one row per step, columns
+in the same folder, then a rename: plumbing.atomic). Logs are the package's DataFrames (one row per step, columns
 ``step, t, est_u_<k>, est_v_<k>, true_u_<k>, true_v_<k>, attended, ...``; see ``aifpaper.trial`` and
 ``aifpaper.reference``). Pixel coordinates: origin at the image's top-left corner, u right,
 v down, pixel i covering [i, i + 1). Objects are coloured by ``OBJECT_COLORS`` (0 red, 1 blue).
 
-This module reads logs and arrays only; it imports none of the model (aifpaper.metrics, aifpaper.atomic for
+This module reads logs and arrays only; it imports none of the model (aifpaper.metrics, aifpaper.plumbing.atomic for
 safe writes, and aifpaper.reference for the author's figures).
 """
 
@@ -23,7 +23,8 @@ from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 from PIL import Image
 
-from aifpaper import atomic, metrics, reference
+from aifpaper import metrics, reference
+from aifpaper.plumbing import atomic
 
 
 def _backend_is_set() -> bool:

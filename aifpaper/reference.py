@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .plumbing import paths
+
 SIM_DT_PER_STEP = 0.0867  # simulated seconds per agent step observed in the logs (data/reference/README.md)
 N_OBJECTS = 2
 FIELDS = (
@@ -45,8 +47,8 @@ class UnknownLogError(KeyError, ValueError):
 
 
 def root() -> Path:
-    """The data/reference folder of the package's repository."""
-    return Path(__file__).resolve().parent.parent / "data" / "reference"
+    """The folder of the original's logs, focus sets and figures (data/reference/ of the shipped data)."""
+    return paths.data("reference")
 
 
 @cache

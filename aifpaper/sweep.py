@@ -5,7 +5,7 @@ and seed: the swept parameters, the seed, every metric under both definitions (`
 author's definitions, `<metric>_vector` for the thesis text's), and the status ("ok" or "diverged").
 A repeated or interrupted sweep recomputes only the cells it has no cached result for. A cell's cache key
 holds its resolved trial spec, the model's weights, the focus sets and the hash of the package's source
-files (aifpaper.cache.source_hash), so no edit to the code or the models can bring back a stale entry; each
+files (aifpaper.plumbing.cache.source_hash), so no edit to the code or the models can bring back a stale entry; each
 entry carries its own checksum, and a damaged one is removed and recomputed with a warning.
 """
 
@@ -25,12 +25,12 @@ import numpy as np
 import pandas as pd
 import torch
 
-from . import cache as caches
 from . import condition as conditions
-from . import journal, metrics
+from . import metrics
 from .agent import AgentParams, ModeSchedule
-from .profiles import ROOT
-from .progress import bar as progress_bar
+from .plumbing import cache as caches
+from .plumbing import journal, paths
+from .plumbing.progress import bar as progress_bar
 from .trial import TrialSpec, run_trials
 from .world import Timing
 
@@ -163,7 +163,7 @@ def run_sweep(
 
             focus = load_focus()
         models = {c: (vae, focus) for c in names}
-    folder = Path(cache_dir) if cache_dir else ROOT / "build" / "sweeps"
+    folder = Path(cache_dir) if cache_dir else paths.build("sweeps")
     mhash = {c: model_hash(v) + focus_hash(f) for c, (v, f) in models.items()}
     keys = [_key(spec, mhash[spec.condition]) for _, _, spec in jobs]
     results: dict[str, dict] = {}

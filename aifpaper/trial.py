@@ -20,9 +20,9 @@ from . import __version__
 from . import camera as C
 from . import condition as conditions
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
-from .cache import jsonable
 from .needs import ConstantNeeds, SinusoidNeeds, SwitchingNeeds
-from .progress import bar
+from .plumbing.cache import jsonable
+from .plumbing.progress import bar
 from .world import SceneConfig, Timing, World
 
 Needs = ConstantNeeds | SwitchingNeeds | SinusoidNeeds

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import camera as C
-from .checks import integer, is_real, number
+from .plumbing.checks import integer, is_real, number
 
 _COLORS = {
     "red": (1.0, 0.0, 0.0),

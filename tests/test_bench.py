@@ -5,7 +5,7 @@ import json
 import torch
 from torch import nn
 
-from aifpaper import bench
+from aifpaper.plumbing import bench
 
 BATCH_KEYS = {"1", "8", "64", "256"}
 

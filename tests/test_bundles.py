@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 import torch
 
-from aifpaper import analysis, cli, dataset, profiles
+from aifpaper import analysis, cli, dataset
 from aifpaper import vae as V
+from aifpaper.plumbing import profiles
 
 SHIPPED = V.DEFAULT_BUNDLE
 
@@ -43,7 +44,7 @@ def bundle(tmp_path):
 @pytest.fixture()
 def tiny_build(tmp_path, monkeypatch):
     """Dataset caches of this test under tmp_path (never the repository's build/)."""
-    monkeypatch.setattr(dataset, "BUILD", tmp_path / "build")
+    monkeypatch.setenv("AIFPAPER_BUILD", str(tmp_path / "build"))
     return tmp_path / "build"
 
 

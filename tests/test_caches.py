@@ -9,7 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from aifpaper import cache, dataset, sweep
+from aifpaper import dataset, sweep
+from aifpaper.plumbing import cache
 from aifpaper.trial import presets, run_trials
 
 BASE = dataclasses.replace(presets["precision_baseline"], length=30, condition="ideal")
@@ -132,7 +133,7 @@ def test_dataset_cache_checks_the_stored_config(tmp_path):
 
 
 def test_dataset_cache_of_another_config_is_rendered_again(tmp_path, monkeypatch):
-    monkeypatch.setattr(dataset, "BUILD", tmp_path)
+    monkeypatch.setenv("AIFPAPER_BUILD", str(tmp_path))
     a, b = dataset.DatasetConfig(n_frames=6, seed=1), dataset.DatasetConfig(n_frames=6, seed=2)
     first = dataset.collect(a, progress=False)
     src = tmp_path / "datasets" / f"frames-{a.key()}.npz"
@@ -144,7 +145,7 @@ def test_dataset_cache_of_another_config_is_rendered_again(tmp_path, monkeypatch
 
 
 def test_edited_dataset_cache_is_rendered_again(tmp_path, monkeypatch):
-    monkeypatch.setattr(dataset, "BUILD", tmp_path)
+    monkeypatch.setenv("AIFPAPER_BUILD", str(tmp_path))
     cfg = dataset.DatasetConfig(n_frames=6, seed=1)
     good = dataset.collect(cfg, progress=False)
     path = tmp_path / "datasets" / f"frames-{cfg.key()}.npz"
@@ -161,7 +162,7 @@ def test_edited_dataset_cache_is_rendered_again(tmp_path, monkeypatch):
 
 def test_collect_checks_space_and_writability_before_rendering(tmp_path, monkeypatch):
     monkeypatch.setattr(dataset, "World", None)  # rendering would fail with a TypeError, not a ValueError
-    monkeypatch.setattr(dataset, "BUILD", tmp_path)
+    monkeypatch.setenv("AIFPAPER_BUILD", str(tmp_path))
     Usage = type(shutil.disk_usage(tmp_path))
     monkeypatch.setattr(dataset.shutil, "disk_usage", lambda p: Usage(10**9, 10**9 - 1000, 1000))
     cfg = dataset.DatasetConfig(n_frames=100)
@@ -170,13 +171,13 @@ def test_collect_checks_space_and_writability_before_rendering(tmp_path, monkeyp
     with pytest.raises(ValueError, match=rf"{tmp_path / 'datasets'} has 0\.0 MB free.*needs about 0\.3 MB"):
         dataset.collect(cfg, progress=False)
     (tmp_path / "file").write_text("x")
-    monkeypatch.setattr(dataset, "BUILD", tmp_path / "file")
+    monkeypatch.setenv("AIFPAPER_BUILD", str(tmp_path / "file"))
     with pytest.raises(ValueError, match=rf"folder {tmp_path / 'file' / 'datasets'} is not writable"):
         dataset.collect(cfg, progress=False)
 
 
 def test_interrupted_or_failing_collect_leaves_no_file(tmp_path, monkeypatch):
-    monkeypatch.setattr(dataset, "BUILD", tmp_path)
+    monkeypatch.setenv("AIFPAPER_BUILD", str(tmp_path))
     cfg = dataset.DatasetConfig(n_frames=4, seed=3)
 
     def dies(*a, **k):
@@ -187,7 +188,7 @@ def test_interrupted_or_failing_collect_leaves_no_file(tmp_path, monkeypatch):
         dataset.collect(cfg, progress=False)
     assert list((tmp_path / "datasets").iterdir()) == []
     monkeypatch.undo()
-    monkeypatch.setattr(dataset, "BUILD", tmp_path)
+    monkeypatch.setenv("AIFPAPER_BUILD", str(tmp_path))
     monkeypatch.setattr(dataset.World, "render", lambda self: 1 / 0)
     with pytest.raises(ZeroDivisionError):
         dataset.collect(cfg, progress=False)

@@ -8,9 +8,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from aifpaper import dataset, journal, sweep
+from aifpaper import dataset, sweep
 from aifpaper.agent import AgentParams, DivergenceError
 from aifpaper.cli import stderr_outputs
+from aifpaper.plumbing import journal
 from aifpaper.trial import presets, run_trials
 
 BASE = dataclasses.replace(presets["precision_baseline"], length=40)
@@ -42,7 +43,7 @@ def test_collection_deterministic_by_seed():
 
 
 def test_collection_cache_is_hit(tmp_path, monkeypatch):
-    monkeypatch.setattr(dataset, "BUILD", tmp_path)
+    monkeypatch.setenv("AIFPAPER_BUILD", str(tmp_path))
     cfg = dataset.DatasetConfig(n_frames=20, seed=9)
     first = dataset.collect(cfg, progress=False)
     monkeypatch.setattr(dataset, "World", None)  # a second call must not render
@@ -111,7 +112,7 @@ def test_stderr_outputs_found(tmp_path):
 def test_atomic_write_keeps_suffix_and_permissions_and_cleans_up(tmp_path):
     import os
 
-    from aifpaper import atomic
+    from aifpaper.plumbing import atomic
 
     seen = []
     atomic.write(tmp_path / "a.npz", lambda tmp: (seen.append(tmp), open(tmp, "w").write("x")))
@@ -155,7 +156,10 @@ def _fake_notebooks(tmp_path, monkeypatch, fail=(), interrupt=()):
     (tmp_path / "notebooks").mkdir()
     for name in ("01_a", "02_b", "03_c"):
         (tmp_path / "notebooks" / f"{name}.ipynb").write_text("{}")
-    monkeypatch.setattr(cli, "ROOT", tmp_path)
+    from aifpaper.plumbing import paths
+
+    monkeypatch.setattr(paths, "repo", lambda: tmp_path)  # notebooks/ and build/ of a fake checkout
+    monkeypatch.delenv("AIFPAPER_BUILD", raising=False)
     monkeypatch.setenv("AIFPAPER_PROFILE", "smoke")  # restored afterwards (reproduce sets both)
     monkeypatch.setenv("AIFPAPER_JOURNAL", "")
     seen = []

@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass
 
 import torch
 
-from ..progress import bar as progress_bar
+from ..plumbing.progress import bar as progress_bar
 from .model import VAE, encode_means
 
 
@@ -40,7 +40,7 @@ class NoiseRecipe:
     """Seed of the shuffling and of the noise."""
 
     def __post_init__(self):
-        from ..checks import integer, number
+        from ..plumbing.checks import integer, number
 
         number("NoiseRecipe", "sigma_px", self.sigma_px, 0.0, unit=" px")
         number("NoiseRecipe", "lr", self.lr, 0.0, 1.0, lo_open=True)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, fields
 import torch
 from torch import nn
 
-from ..checks import integer, number
+from ..plumbing.checks import integer, number
 
 SCHEDULES = ("constant", "cosine")
 OPTIONS = ("width", "dec_width", "enc_hidden", "coord_channels")

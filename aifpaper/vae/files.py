@@ -31,13 +31,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .. import atomic
 from .. import camera as C
-from ..cache import jsonable
+from ..plumbing import atomic, paths
+from ..plumbing.cache import jsonable
 from .config import VAEConfig, upgrade_config
 from .model import VAE, encode_means
 
-DATA = Path(__file__).resolve().parents[2] / "data"
+DATA = paths.data()
+"""The shipped data folder (paths.data)."""
 MODEL, CARD, HISTORY, RECON = "model.pt", "card.json", "history.json", "recon.npz"
 DEFAULT_BUNDLE = DATA / "ideal"
 """The shipped ideal model's bundle (the `ideal` condition)."""

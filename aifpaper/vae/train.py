@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from .. import camera as C
-from ..progress import bar as progress_bar
+from ..plumbing.progress import bar as progress_bar
 from .config import VAEConfig
 from .files import save_checkpoint
 from .model import VAE, encode_means, frame_images

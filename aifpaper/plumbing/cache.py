@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import atomic
+from . import atomic, paths
 
 
 def jsonable(x):
@@ -35,8 +35,8 @@ def jsonable(x):
     return x
 
 
-PACKAGE = Path(__file__).resolve().parent
-"""The package's source folder (aifpaper/)."""
+PACKAGE = paths.PACKAGE
+"""The package's source folder (aifpaper/), whose *.py files key every cache."""
 
 
 def source_hash(root: str | Path | None = None) -> str:

@@ -6,8 +6,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-"""Repository root (figures/, data/, build/ live here)."""
+from . import paths
 
 
 @dataclass(frozen=True)
@@ -16,8 +15,6 @@ class Profile:
 
     name: str
     """smoke, default or full."""
-    figures: Path
-    """Where figures and tables go (smoke writes to build/ so tests never overwrite figures/)."""
     seeds: int
     """Seeds per trial in chapters 5.1-5.2."""
     seeds_table: int
@@ -33,15 +30,32 @@ class Profile:
     train: str
     """"tiny" (a few hundred frames, 1-2 epochs, into build/), "shipped" (use data/) or "full" (retrain)."""
 
+    @property
+    def figures(self) -> Path:
+        """Where this run's figures and tables go (paths.figures): figures/ only under `aifpaper reproduce`
+        in the default or full profile, build/ otherwise, so tests and runs by hand never rewrite figures/."""
+        return paths.figures(self.name)
+
     def length(self, n: int) -> int:
         """A trial length under this profile, steps."""
         return max(20, int(round(n * self.length_scale)))
 
 
+_THESIS_SIZE = dict(seeds=5, seeds_table=10, seeds_sweep=5, length_scale=1.0, sweep_stride=1, sample_frames=5000)
+
 PROFILES = {
-    "smoke": Profile("smoke", ROOT / "build" / "figures", 1, 2, 1, 0.25, 4, 400, "tiny"),
-    "default": Profile("default", ROOT / "figures", 5, 10, 5, 1.0, 1, 5000, "shipped"),
-    "full": Profile("full", ROOT / "figures", 5, 10, 5, 1.0, 1, 5000, "full"),
+    "smoke": Profile(
+        "smoke",
+        seeds=1,
+        seeds_table=2,
+        seeds_sweep=1,
+        length_scale=0.25,
+        sweep_stride=4,
+        sample_frames=400,
+        train="tiny",
+    ),
+    "default": Profile("default", **_THESIS_SIZE, train="shipped"),
+    "full": Profile("full", **_THESIS_SIZE, train="full"),
 }
 
 

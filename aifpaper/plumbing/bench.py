@@ -38,8 +38,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from . import vae as V
-from .profiles import ROOT
+from .. import vae as V
+from . import paths
 
 BATCHES = (1, 8, 64, 256)
 ARCHS = ("compact", "resnet")
@@ -117,7 +117,7 @@ def matmul_peak_gflops(n: int, repeats: int) -> float:
 
 def agent_rate(vae: V.VAE, focus, B: int, steps: int, repeats: int) -> float:
     """Agent-steps per second of one batched Agent of B agents (B * steps / time of `steps` steps)."""
-    from .agent import Agent
+    from ..agent import Agent
 
     agent = Agent(vae, focus, seeds=range(B))
     s_n, s_p, image = _inputs(B, vae.config.n_objects)
@@ -132,7 +132,7 @@ def agent_rate(vae: V.VAE, focus, B: int, steps: int, repeats: int) -> float:
 
 def sequential_rate(vae: V.VAE, focus, n_agents: int, steps: int, repeats: int) -> float:
     """Agent-steps per second stepping n_agents single-agent Agents one after the other (the unbatched way)."""
-    from .agent import Agent
+    from ..agent import Agent
 
     agents, inputs = [], []
     for b in range(n_agents):
@@ -153,7 +153,7 @@ def sequential_rate(vae: V.VAE, focus, n_agents: int, steps: int, repeats: int) 
 
 def trial_rate(vae: V.VAE, focus, B: int, length: int, repeats: int) -> float:
     """Agent-steps per second of the whole run_trials call (worlds, sensing, agent, logging) for B trials."""
-    from .trial import presets, run_trials, with_seeds
+    from ..trial import presets, run_trials, with_seeds
 
     specs = with_seeds(dataclasses.replace(presets["shift_moving"], length=length), range(B))
     return B * length / _median_time(lambda: run_trials(specs, vae, focus, progress=False), repeats)
@@ -161,8 +161,8 @@ def trial_rate(vae: V.VAE, focus, B: int, length: int, repeats: int) -> float:
 
 def render_fps(n: int, repeats: int) -> float:
     """World.render() calls per second (one 32 x 32 TinyRenderer image, flat colours)."""
-    from .trial import INVISIBLE
-    from .world import World
+    from ..trial import INVISIBLE
+    from ..world import World
 
     with World(INVISIBLE) as w:
         orient = [(float(p), float(y)) for p, y in np.random.default_rng(0).uniform(-30, 30, (n, 2))]
@@ -177,7 +177,7 @@ def render_fps(n: int, repeats: int) -> float:
 
 def collect_fps(n: int, repeats: int) -> float:
     """Dataset collection rate (dataset.collect without the cache), frames per second."""
-    from .dataset import DatasetConfig, collect
+    from ..dataset import DatasetConfig, collect
 
     cfg = DatasetConfig(n_frames=n, seed=0)
     return n / _median_time(lambda: collect(cfg, cache=False, progress=False), repeats, warmup=0)
@@ -253,7 +253,7 @@ def vjp_rate(vae: V.VAE, batch: int, repeats: int, matmul_n: int) -> dict:
 def reproduce_default() -> dict:
     """Run `aifpaper reproduce --profile default` as a subprocess; its per-notebook seconds and total."""
     subprocess.run([sys.executable, "-m", "aifpaper.cli", "reproduce", "--profile", "default"], check=True)
-    return json.loads((ROOT / "build" / "reproduce-default.json").read_text())
+    return json.loads(paths.build("reproduce-default.json").read_text())
 
 
 # -- the run ------------------------------------------------------------------------------------------------

@@ -1,0 +1,6 @@
+"""Plumbing: what the model runs on but is not the model.
+
+atomic (whole-or-nothing writes), cache (checksummed caches keyed by the source), checks (validation of
+config fields), journal (problems noted during a run), progress (progress bars), profiles (smoke / default /
+full), paths (data, build/, figures), bench (the benchmarks).
+"""

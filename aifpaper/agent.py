@@ -26,7 +26,6 @@ nothing may reduce in a batch-dependent order:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
@@ -34,6 +33,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from . import intentions
 from .camera import CameraConfig, latent_to_pixels, pixels_to_angles
 from .plumbing.checks import integer, number
 from .vae import VAE, decoder_vjp
@@ -86,39 +86,72 @@ class AgentParams:
             raise ValueError(f"AgentParams.n_orders = {self.n_orders!r} is not supported: only 2 (mu, mu')")
 
 
+@dataclass(frozen=True)
+class BatchedParams:
+    """The AgentParams of B agents, one (B,) tensor per field (same names and units as AgentParams)."""
+
+    alpha: Tensor
+    beta: Tensor
+    pi_vis: Tensor
+    pi_prop: Tensor
+    pi_need: Tensor
+    k: Tensor
+    dt: Tensor
+    a_max: Tensor
+    noise_std: Tensor
+    """sqrt(noise_var), degrees per unit time."""
+
+    @classmethod
+    def of(cls, params: Sequence[AgentParams], device: torch.device) -> BatchedParams:
+        def col(name: str) -> Tensor:
+            return torch.tensor([getattr(p, name) for p in params], dtype=torch.float32, device=device)
+
+        names = [f.name for f in fields(cls) if f.name != "noise_std"]
+        return cls(**{n: col(n) for n in names}, noise_std=col("noise_var").sqrt())
+
+
 _MODE_KINDS = {"fixed": 0, "ratio": 1, "toggle": 2}
 
 
-def _mean_mask(kind: Tensor, fixed_mean: Tensor, n: Tensor, block: Tensor, step: Tensor) -> Tensor:
-    """True where the (1-based) step uses the mean intention; all arguments broadcast (ModeSchedule)."""
+def _mode_index(kind: Tensor, fixed: Tensor, base: Tensor, alt: Tensor, n: Tensor, block: Tensor, step: Tensor):
+    """The intention-mode index (into intentions.MODES) of the 1-based step(s); all arguments broadcast."""
     ratio = (step > 1) & ((step - 1) % n == 0)  # switched after steps with step % n == 0
     toggle = ((step - 1) // block) % 2 == 1  # toggled after steps with step % block == 0
-    return torch.where(kind == 0, fixed_mean, torch.where(kind == 1, ratio, toggle))
+    return torch.where(kind == 0, fixed, torch.where(torch.where(kind == 1, ratio, toggle), alt, base))
 
 
 @dataclass(frozen=True)
 class ModeSchedule:
-    """Which visual intention each step uses: "closest" (Eq. 3.15) or "mean" (Eq. 3.14) (decision 4).
+    """Which visual intention mode (aifpaper.intentions: "closest", Eq. 3.15, "mean", Eq. 3.14, or any
+    registered one) each step uses (decision 4).
 
     Steps are 1-based. As in the original `switch_mode`, the mode of step s is set after step s - 1, starting
-    from "closest" (kinds "ratio" and "toggle"). Default: toggle(5), the committed code (Appendix A "50%").
+    from pair[0] (kinds "ratio" and "toggle"). Default: toggle(5), the committed code (Appendix A "50%").
     """
 
     kind: str = "toggle"
-    """"fixed" (always `mode`), "ratio" (mean at steps n + 1, 2n + 1, ...; thesis ratio m = 1/n) or
-    "toggle" (closest for `block` steps, then mean for `block` steps, and so on)."""
+    """"fixed" (always `mode`), "ratio" (pair[1] at steps n + 1, 2n + 1, ..., pair[0] otherwise; thesis
+    ratio m = 1/n) or "toggle" (pair[0] for `block` steps, then pair[1] for `block` steps, and so on)."""
     mode: str = "closest"
-    """The mode of kind "fixed": "closest" or "mean"."""
+    """The mode of kind "fixed": a registered intention mode."""
     n: int = 5
-    """Kind "ratio": mean after every step divisible by n, closest otherwise; steps, integer >= 1."""
+    """Kind "ratio": pair[1] after every step divisible by n, pair[0] otherwise; steps, integer >= 1."""
     block: int = 5
     """Kind "toggle": the mode toggles after every step divisible by block; steps, integer >= 1."""
+    pair: tuple[str, str] = ("closest", "mean")
+    """Kinds "ratio" and "toggle": (the mode they start with, the mode they switch to); registered modes."""
 
     def __post_init__(self):
         if self.kind not in _MODE_KINDS:
             raise ValueError(f"ModeSchedule.kind = {self.kind!r} is not one of {sorted(_MODE_KINDS)}")
-        if self.mode not in ("closest", "mean"):
-            raise ValueError(f"ModeSchedule.mode = {self.mode!r} is not one of ['closest', 'mean']")
+        object.__setattr__(self, "pair", tuple(self.pair))
+        if len(self.pair) != 2:
+            raise ValueError(f"ModeSchedule.pair = {self.pair!r}: expected two mode names")
+        for name, value in (("mode", self.mode), ("pair[0]", self.pair[0]), ("pair[1]", self.pair[1])):
+            if value not in intentions.MODES:
+                raise ValueError(
+                    f"ModeSchedule.{name} = {value!r} is not one of the intention modes {intentions.names()}"
+                )
         integer("ModeSchedule", "n", self.n, 1)
         integer("ModeSchedule", "block", self.block, 1)
 
@@ -134,22 +167,31 @@ class ModeSchedule:
     def toggle(cls, block: int) -> ModeSchedule:
         return cls(kind="toggle", block=block)
 
-    def is_mean(self, steps) -> Tensor:
-        """Bool tensor, True where the 1-based step(s) use the mean intention."""
+    @property
+    def label(self) -> str:
+        """A short name: "fixed-<mode>", "ratio-<n>" or "toggle-<block>" (with "-<pair[0]>/<pair[1]>" after it
+        when the pair is not closest/mean); run_sweep's `modes` column."""
+        tail = {"fixed": self.mode, "ratio": self.n, "toggle": self.block}[self.kind]
+        pair = "" if self.kind == "fixed" or self.pair == ("closest", "mean") else f"-{self.pair[0]}/{self.pair[1]}"
+        return f"{self.kind}-{tail}{pair}"
+
+    def _indices(self) -> tuple[Tensor, ...]:
+        return tuple(
+            torch.tensor(v)
+            for v in (_MODE_KINDS[self.kind], intentions.index(self.mode), *map(intentions.index, self.pair))
+        )
+
+    def index(self, steps) -> Tensor:
+        """Long tensor: the intention-mode index (into intentions.MODES) of the 1-based step(s)."""
         s = torch.as_tensor(steps, dtype=torch.long)
         if bool((s < 1).any()):
             raise ValueError(f"steps are 1-based, got {steps!r}")
-        return _mean_mask(
-            torch.tensor(_MODE_KINDS[self.kind]),
-            torch.tensor(self.mode == "mean"),
-            torch.tensor(self.n),
-            torch.tensor(self.block),
-            s,
-        )
+        kind, fixed, base, alt = self._indices()
+        return _mode_index(kind, fixed, base, alt, torch.tensor(self.n), torch.tensor(self.block), s)
 
     def mode_at(self, step: int) -> str:
-        """The mode ("mean" or "closest") used in the 1-based `step`."""
-        return "mean" if bool(self.is_mean(step)) else "closest"
+        """The name of the intention mode used in the 1-based `step`."""
+        return intentions.names()[int(self.index(step))]
 
 
 @dataclass(frozen=True)
@@ -218,8 +260,10 @@ class Agent:
 
     After `reset` and each `step`, read: `mu` (B, 2, D) belief, `a` (B, 2) action (deg / unit time),
     `command` (B, 2) commanded orientation (deg), `pred` (B, 3, H, W) visual prediction P_v, `h` (B, K, D)
-    intentions, `attended` (B,) long object index j, `mode_mean` (B,) bool (True where this step used the mean
-    intention), `diverged` (B,) bool, `step_no` (the 1-based number of the next step).
+    intentions, `attended` (B,) long object index j, `mode` (B,) long index into intentions.MODES of the
+    mode this step used (`mode_names()` gives the names), `diverged` (B,) bool, `step_no` (the 1-based number
+    of the next step). The per-agent parameters are `p` (BatchedParams: one (B,) tensor per AgentParams
+    field) and the focus sets `focus` (intentions.FocusSets).
     """
 
     noise_chunk: int = 256
@@ -253,20 +297,15 @@ class Agent:
 
         if len(focus) != K:
             raise ValueError(f"focus: got {len(focus)} focus sets for K = {K} objects (one (N_k, L) each)")
-        self.focus = []
+        sets = []
         for i, c in enumerate(focus):
             c = torch.as_tensor(c, dtype=torch.float32, device=dev)
             if c.ndim != 2 or c.shape[0] < 1 or c.shape[1] != L:
                 raise ValueError(f"focus[{i}] has shape {tuple(c.shape)}: expected (N_{i} >= 1, L = {L})")
             if not bool(torch.isfinite(c).all()):
                 raise ValueError(f"focus[{i}] contains NaN or inf")
-            self.focus.append(c)
-        self.focus_mean = torch.stack([c.mean(0) for c in self.focus])  # (K, L), Eq. 3.14
-        n_max = max(len(c) for c in self.focus)  # the K sets as one (K, N_max, L) tensor, padded with inf
-        self._focus_pad = torch.full((K, n_max, L), math.inf, device=dev)
-        for i, c in enumerate(self.focus):
-            self._focus_pad[i, : len(c)] = c
-        self._focus_cols = self._focus_pad.permute(2, 0, 1).contiguous().unbind(0)  # L columns (K, N_max)
+            sets.append(c)
+        self.focus = intentions.FocusSets.of(sets)
 
         self.params = _per_agent("params", params, AgentParams, n)
         self.modes = _per_agent("modes", modes, ModeSchedule, n)
@@ -277,33 +316,29 @@ class Agent:
                     f"attention[{b}].first = {att.first} is outside the valid range [0, {K - 1}] (K = {K})"
                 )
 
-        def col(values, dtype=torch.float32) -> Tensor:
+        def col(values, dtype=torch.long) -> Tensor:
             return torch.tensor(values, dtype=dtype, device=dev)
 
-        for f in fields(AgentParams):
-            if f.name != "n_orders":
-                setattr(self, f.name, col([getattr(p, f.name) for p in self.params]))  # (B,) each
-        self.noise_std = self.noise_var.sqrt()
-        self._mode_kind = col([_MODE_KINDS[m.kind] for m in self.modes], torch.long)
-        self._mode_fixed_mean = col([m.mode == "mean" for m in self.modes], torch.bool)
-        self._mode_n = col([m.n for m in self.modes], torch.long)
-        self._mode_block = col([m.block for m in self.modes], torch.long)
+        self.p = BatchedParams.of(self.params, dev)
+        self._modes = tuple(col(v) for v in zip(*(m._indices() for m in self.modes)))  # kind, fixed, base, alt
+        self._mode_n = col([m.n for m in self.modes])
+        self._mode_block = col([m.block for m in self.modes])
         self._timer = col([a.kind == "timer" for a in self.attention], torch.bool)
-        self._timer_first = col([a.first for a in self.attention], torch.long)
-        self._timer_period = col([a.period for a in self.attention], torch.long)
-        self._B_j = torch.cat([torch.ones(n, K + 2, device=dev), self.beta[:, None].expand(n, L)], 1)  # Eq. 3.11
+        self._timer_first = col([a.first for a in self.attention])
+        self._timer_period = col([a.period for a in self.attention])
+        self._B_j = torch.cat([torch.ones(n, K + 2, device=dev), self.p.beta[:, None].expand(n, L)], 1)  # Eq. 3.11
         self.mu = None
 
     # --- per-agent schedules, vectorised ------------------------------------------------------------------
     def _modes_for(self, step: int) -> Tensor:
         s = torch.as_tensor(step, device=self.device)
-        return _mean_mask(self._mode_kind, self._mode_fixed_mean, self._mode_n, self._mode_block, s)
+        return _mode_index(*self._modes, self._mode_n, self._mode_block, s)
 
     def _timer_for(self, step: int) -> Tensor:
         return (self._timer_first + step // self._timer_period) % self.K
 
     def _schedules(self, step: int) -> tuple[Tensor, Tensor]:
-        """(mean mode, timer object) of every agent at the 1-based `step`, computed noise_chunk steps at once."""
+        """(mode index, timer object) of every agent at the 1-based `step`, computed noise_chunk steps at once."""
         if not self._sched_start <= step < self._sched_start + self.noise_chunk:
             s = torch.arange(step, step + self.noise_chunk, device=self.device)[:, None]  # (chunk, 1)
             self._sched = (self._modes_for(s), self._timer_for(s))  # (chunk, B) each
@@ -318,7 +353,7 @@ class Agent:
             self._noise_buf, self._noise_at = z.to(self.device), 0
         z = self._noise_buf[:, self._noise_at]
         self._noise_at += 1
-        return self.noise_std[:, None] * z
+        return self.p.noise_std[:, None] * z
 
     # --- inputs ---------------------------------------------------------------------------------------------
     def _inputs(self, s_n, s_p, image) -> tuple[Tensor, Tensor, Tensor]:
@@ -358,8 +393,8 @@ class Agent:
         self._gens = [torch.Generator().manual_seed(s) for s in self.seeds]
         self._noise_at = self.noise_chunk
         self._sched_start = -self.noise_chunk
-        self._next_mean, self._next_timer = self._schedules(1)
-        self.pred = self.h = self.attended = self.mode_mean = self.command = None
+        self._next_mode, self._next_timer = self._schedules(1)
+        self.pred = self.h = self.attended = self.mode = self.command = None
         self.diverged = ~torch.isfinite(self.mu).flatten(1).all(1)
         self._div_step = torch.zeros(n, dtype=torch.long, device=self.device)
         self._div_what = torch.ones(n, dtype=torch.long, device=self.device)  # 0 prediction, 1 mu, 2 a
@@ -376,7 +411,7 @@ class Agent:
         n, K, cam = self.n_agents, self.K, self.cam
         mu, mu1 = self.mu[:, 0], self.mu[:, 1]
         z = mu[:, K + 2 :]
-        mean_mode = self._next_mean
+        mode, p = self._next_mode, self.p
 
         # 1. predictions (Alg. 1 line 3): identity for needs and prop, the decoder for vision
         p_n, p_p = mu[:, :K], mu[:, K : K + 2]
@@ -387,11 +422,7 @@ class Agent:
         pitch, yaw = _lanewise(lambda u, v: pixels_to_angles(u, v, cam), px[..., 0], px[..., 1])
         h_n = p_n[:, None].expand(n, K, K)  # Eq. 3.12
         h_p = p_p[:, None] + torch.stack([pitch, yaw], -1)  # Eq. 3.13
-        d2 = torch.zeros(n, K, self._focus_pad.shape[1], device=z.device)  # (B, K, N_max) squared distances
-        for z_i, c_i in zip(z.T[:, :, None, None], self._focus_cols):  # summed latent by latent, in order
-            d2 += (z_i - c_i) ** 2
-        closest = self._focus_pad[torch.arange(K, device=z.device), d2.argmin(2)]  # (B, K, L), Eq. 3.15
-        h_v = torch.where(mean_mode[:, None, None], self.focus_mean, closest)  # Eq. 3.14 / Eq. 3.15
+        h_v = intentions.visual(z, self.focus, mode)  # (B, K, L), Eq. 3.14 (mean) / Eq. 3.15 (closest)
         h = torch.cat([h_n, h_p, h_v], -1)
 
         # 3. attention (Alg. 1 line 5): one-hot Gamma on j, row j of B = [1]*K, [1, 1], [beta]*L
@@ -405,12 +436,12 @@ class Agent:
 
         # 5. dynamics errors (Alg. 1 lines 6-7)
         e_i = h - mu[:, None]  # Eq. 3.5
-        E_f = mu1[:, None] - self.k[:, None, None] * e_i  # Eq. 3.8 with f = k e_i (Eq. 3.6)
+        E_f = mu1[:, None] - p.k[:, None, None] * e_i  # Eq. 3.8 with f = k e_i (Eq. 3.6)
 
         # 6. likelihood terms, precisions [1, alpha, 1 - alpha] * [pi_need, pi_prop, pi_vis] (Alg. 1 line 9)
-        eps_n = self.pi_need[:, None] * e_n  # Eq. 3.10
-        eps_p = (self.alpha * self.pi_prop)[:, None] * e_p  # Eq. 3.10
-        eps_v = ((1 - self.alpha) * self.pi_vis)[:, None] * JTe_v  # Eq. 3.10
+        eps_n = p.pi_need[:, None] * e_n  # Eq. 3.10
+        eps_p = (p.alpha * p.pi_prop)[:, None] * e_p  # Eq. 3.10
+        eps_v = ((1 - p.alpha) * p.pi_vis)[:, None] * JTe_v  # Eq. 3.10
         eps_s = torch.cat([eps_n, eps_p, eps_v], 1)  # G^T (pi * E_s)
 
         # 7. belief derivatives, no backward term (Alg. 1 lines 10-12)
@@ -429,24 +460,29 @@ class Agent:
             return torch.rad2deg(torch.atan(half * g_v / cam.f)), torch.rad2deg(torch.atan(-half * g_u / cam.f))
 
         pitch_v, yaw_v = _lanewise(to_angles, g[:, 0], g[:, 1])
-        dt = self.dt[:, None]
+        dt = p.dt[:, None]
         a_dot = dt * torch.stack([pitch_v, yaw_v], 1) - dt * eps_p  # Eq. 3.1, inverse models Eq. 3.3-3.4
 
         # 9. Euler integration, derivatives from the old values (Alg. 1 lines 14-15)
         mu = mu + dt * mu_dot
         mu1 = mu1 + dt * mu1_dot
-        a_max = self.a_max[:, None]
+        a_max = p.a_max[:, None]
         a = torch.minimum(torch.maximum(self.a + dt * a_dot, -a_max), a_max)
         command = s_p + dt * (a + self._noise())  # decision 11: the agent's own a stays noise-free
 
         self.mu, self.a, self.command = torch.stack([mu, mu1], 1), a, command
-        self.pred, self.h, self.attended, self.mode_mean = P_v, h, j, mean_mode
+        self.pred, self.h, self.attended, self.mode = P_v, h, j, mode
         self._flag_divergence()
 
         # 11. mode switch and attention timer for the next step
-        self._next_mean, self._next_timer = self._schedules(self.step_no + 1)
+        self._next_mode, self._next_timer = self._schedules(self.step_no + 1)
         self.step_no += 1
         return command
+
+    def mode_names(self) -> list[str]:
+        """The name of the intention mode each agent used in the last step."""
+        names = intentions.names()
+        return [names[i] for i in self.mode.tolist()]
 
     def believed_pixels(self) -> Tensor:
         """The believed (u, v) of every object in pixels, (B, K, 2): extract_pixels of the visual belief."""

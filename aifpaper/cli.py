@@ -119,23 +119,18 @@ def _train(args) -> int:
         print(f"saved the calibrated model: sigma {cal['sigma_px']} px, per-step relaxation rate "
               f"{cal['model_rate']:.4f} (original baseline {cal['target_rate']:.4f})")  # fmt: skip
         return 0
-    from .analysis import training_card
-    from .dataset import DatasetConfig, collect
+    from .dataset import DatasetConfig
 
-    out = V.bundle(args.out)  # a folder; `--out build/exp.pt` is the bundle build/exp/
-    V.files.check_target(out)  # refuse data/ or another model's folder before training, not after
     # the thesis recipe (lr 1e-3 constant, 1000 warm-up steps, batch 1024, 250 epochs, prior variance 1) or
     # the shipped one, then the options given
     cfg = V.recipes.thesis_network() if args.thesis else V.recipes.ideal()
     changes = {k: getattr(args, k) for k in ("epochs", "batch_size", "prior_var_coord")}
     changes |= V.ARCHS[args.arch] if args.arch else {}
     cfg = dataclasses.replace(cfg, **{k: v for k, v in changes.items() if v is not None})
-    data_cfg = DatasetConfig(n_frames=args.frames, seed=0)
-    frames = collect(data_cfg)
-    model, history = V.train(cfg, frames)
     what = "the thesis network" if args.thesis else "the shipped recipe"
-    card, sets, radii = training_card(model, history, frames, data_cfg, f"aifpaper train: {what}, {len(frames)} frames")
-    V.save_vae(model, out, card, history=history, focus=sets, focus_card={"radius_px": radii})
+    data_cfg = DatasetConfig(n_frames=args.frames, seed=0)
+    out = V.bundle(args.out)  # a folder; `--out build/exp.pt` is the bundle build/exp/
+    _, _, card = V.train_and_save(cfg, data_cfg, out, f"aifpaper train: {what}, {args.frames} frames")
     per = [None if p["mean"] is None else round(p["mean"], 2) for p in card["validation"]["per_ball"]]
     print(f"saved the bundle {out} (model, card, history, focus sets); held-out mean error per ball {per} px")
     return 0

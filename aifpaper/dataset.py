@@ -20,7 +20,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from . import camera as C
 from .plumbing import atomic, paths
@@ -264,26 +263,6 @@ def load_frames(path: Path, cfg: DatasetConfig | None = None) -> FrameSet:
         raise ValueError(
             f"dataset cache {path} is {err}; delete it and rerun `aifpaper collect` (or the notebook) to regenerate it"
         ) from err
-
-
-def prior_means(proj: np.ndarray, n_free: int, cam: C.CameraConfig = C.DEFAULT) -> np.ndarray:
-    """Prior-mean vectors (N, 2K + n_free): the normalised clipped projections, then zeros for the free latents."""
-    z = C.pixels_to_latent(np.asarray(proj, dtype=np.float32), cam).reshape(len(proj), -1)
-    return np.concatenate([z, np.zeros((len(proj), n_free), np.float32)], axis=1)
-
-
-class FrameDataset(torch.utils.data.Dataset):
-    """torch Dataset of (image float32 (3, H, W) in [0, 1], prior mean (2K + n_free,)) pairs."""
-
-    def __init__(self, frames: FrameSet, n_free: int = 2, cam: C.CameraConfig = C.DEFAULT):
-        self.images = torch.from_numpy(frames.images)
-        self.prior = torch.from_numpy(prior_means(frames.proj, n_free, cam))
-
-    def __len__(self) -> int:
-        return len(self.images)
-
-    def __getitem__(self, i):
-        return self.images[i].float() / 255.0, self.prior[i]
 
 
 def summary(frames: FrameSet, overlap_px: float = 4.8) -> dict:

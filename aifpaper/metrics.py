@@ -41,6 +41,14 @@ REACH_PX = 1.5
 """A target counts as reached within this radial distance of the image centre, px (the author's threshold)."""
 
 
+def phases(log: pd.DataFrame) -> list[tuple[int, int, int]]:
+    """Attention phases of a log as (start row, end row exclusive, attended object): runs of equal values of
+    its `attended` column."""
+    att = log["attended"].to_numpy()
+    cuts = [0, *(np.flatnonzero(np.diff(att) != 0) + 1).tolist(), len(att)]
+    return [(s, e, int(att[s])) for s, e in zip(cuts[:-1], cuts[1:])]
+
+
 def _columns(k: int, which: str) -> list[str]:
     if which not in ("true", "est"):
         raise ValueError(f"which must be 'true' or 'est', got {which!r}")

@@ -24,6 +24,7 @@ from matplotlib.figure import Figure
 from PIL import Image
 
 from aifpaper import metrics, reference
+from aifpaper.camera import DEFAULT as CAMERA
 from aifpaper.plumbing import atomic
 
 
@@ -43,11 +44,11 @@ OBJECT_COLORS: tuple[str, ...] = ("red", "blue", "green", "orange", "purple", "b
 OBJECT_NAMES: tuple[str, ...] = ("red", "blue", "green", "orange", "purple", "brown")
 """Display name of object k."""
 REFERENCE_COLOR = "0.55"  # gray of the original log's curves
-IMAGE_SIZE = 32  # px, width and height of the camera image
+IMAGE_SIZE = CAMERA.width  # px, width and height of the camera image
 CENTER = metrics.CENTER  # (u, v) image centre, px
 REACH_RADIUS_PX = metrics.REACH_PX  # target reached when its true radial distance is <= this, px
 OUT_OF_VIEW_PX = 16.0  # an object is out of view when its true radial distance is >= this, px
-CLIP_PX = (-10.0, 42.0)  # projections are clipped to this range on both axes, px
+CLIP_PX = CAMERA.clip_px  # projections are clipped to this range on both axes, px
 DPI = 120
 
 
@@ -140,10 +141,7 @@ def _phases(log: pd.DataFrame, phase_period: int | None) -> list[tuple[float, fl
         return out
     if not has_att:
         return []
-    att = log["attended"].to_numpy().astype(int)
-    change = np.flatnonzero(np.diff(att)) + 1
-    bounds = np.concatenate([[0], change, [len(att)]])
-    return [(steps[a], steps[b - 1] + 1, int(att[a])) for a, b in zip(bounds[:-1], bounds[1:])]
+    return [(steps[a], steps[b - 1] + 1, k) for a, b, k in metrics.phases(log)]
 
 
 def _shade_phases(ax, phases, alpha=0.08) -> None:

@@ -38,8 +38,8 @@ PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(AgentParams) if f.name !
 SPEC_FIELDS = ("length", "modes", "condition")
 TIMING_FIELDS = tuple(f.name for f in dataclasses.fields(Timing))
 VALID = PARAM_FIELDS + SPEC_FIELDS + TIMING_FIELDS
-METRICS = ("reach_error", "reach_time", "reach_stability", "perception_error", "perception_stability",
-           "perception_error_other", "perception_stability_other", "opm", "angle_std_other")  # fmt: skip
+METRICS = metrics.KEYS
+"""The metrics of every sweep row (and their `_vector` twins): metrics.summarize's keys."""
 
 
 def expand(grid: Mapping[str, Sequence] | Sequence[Mapping]) -> list[dict]:
@@ -214,5 +214,4 @@ def run_sweep(
 
 
 def _label(v):
-    return v.kind + (f"-{v.n}" if v.kind == "ratio" else f"-{v.block}" if v.kind == "toggle" else f"-{v.mode}") \
-        if isinstance(v, ModeSchedule) else v  # fmt: skip
+    return v.label if isinstance(v, ModeSchedule) else v

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from . import __version__
+from . import __version__, intentions
 from . import camera as C
 from . import condition as conditions
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
@@ -275,6 +275,7 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataF
     B, cols = len(specs), _columns(K)
     data = np.full((B, T, len(cols) - 1), np.nan)  # all but "mode"
     mode = np.empty((B, T), dtype=object)
+    mode_names = np.array(intentions.names(), dtype=object)
     recs = [_Recorder(s) for s in specs]
     alive = np.ones(B, dtype=bool)
     pov_steps = set(int(p) for p in pov_steps)
@@ -300,7 +301,7 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataF
             est = agent.believed_pixels().numpy()
             mu_p = agent.mu[:, 0, K : K + 2].numpy()
             a = agent.a.numpy()
-            att, mm = agent.attended.numpy(), agent.mode_mean.numpy()
+            att, used = agent.attended.numpy(), agent.mode.numpy()
             row = np.concatenate(
                 [np.full((B, 1), step), (step * dt)[:, None], s_n.numpy(), est.reshape(B, -1),
                  truth.reshape(B, -1), visible, stale, s_p.numpy(), mu_p, a, cmd, att[:, None]],
@@ -308,7 +309,7 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataF
             )  # fmt: skip
             live = np.flatnonzero(alive & (step <= lengths))
             data[live, step - 1] = row[live]
-            mode[live, step - 1] = np.where(mm[live], "mean", "closest")
+            mode[live, step - 1] = mode_names[used[live]]
             for b in live:
                 recs[b].rows = step
                 if step in pov_steps:
@@ -360,7 +361,7 @@ def _pov(agent: Agent, b: int, image: torch.Tensor, K: int) -> dict:
         "believed": agent.believed_pixels()[b].numpy().copy(),
         "intended": intended.numpy().copy(),
         "attended": int(agent.attended[b]),
-        "mode": "mean" if bool(agent.mode_mean[b]) else "closest",
+        "mode": agent.mode_names()[b],
     }
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from . import camera as C
 from .plumbing.checks import integer, is_real, number
+from .reference import SIM_DT_PER_STEP
 
 _COLORS = {
     "red": (1.0, 0.0, 0.0),
@@ -182,7 +183,7 @@ class SceneConfig:
 class Timing:
     """How agent steps map to simulated time and the camera controller (decisions 3 and 10; docs/model.md, Timing)."""
 
-    sim_dt_per_step: float = 0.0867
+    sim_dt_per_step: float = SIM_DT_PER_STEP
     """Simulated seconds per agent step (observed in the logs; thesis-nominal 0.05)."""
     sensor_period_steps: int = 2
     """Image and proprioception refresh every this many agent steps (logs: 2; idealised: 1)."""
@@ -267,10 +268,7 @@ class World:
                 pb.GEOM_SPHERE, radius=b.radius, rgbaColor=[*b.color, 1.0], physicsClientId=self._cid
             )
             self._bodies.append(pb.createMultiBody(0, -1, vs, basePosition=b.position, physicsClientId=self._cid))
-        self._palette = np.full((len(self._bodies) + 1, 3), scene.background, dtype=np.float32)
-        for i, b in enumerate(scene.balls):
-            self._palette[i] = b.color  # segmentation id i -> colour; id -1 (background) -> last row
-        # the same colours as a channel-first lookup table indexed by pybullet's segmentation value + 1
+        # the balls' colours as a channel-first lookup table indexed by pybullet's segmentation value + 1
         self._lut = np.full((3, max(self._bodies) + 2), scene.background, dtype=np.float32)
         for body, b in zip(self._bodies, scene.balls):
             self._lut[:, body + 1] = b.color

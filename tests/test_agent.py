@@ -10,6 +10,7 @@ import pytest
 import torch
 from torch import nn
 
+from aifpaper import intentions
 from aifpaper.agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
 from aifpaper.vae import decoder_vjp
 
@@ -163,7 +164,7 @@ def test_two_steps_equal_hand_reference_for_a_batch_of_configurations():
             np.testing.assert_allclose(cmd[b], cmd_ref, rtol=1e-5, atol=1e-5)
             pred_ref = (Wd.astype(np.float64) @ mu_old[4:] + bd).reshape(3, H, W)
             np.testing.assert_allclose(agent.pred[b].numpy(), pred_ref, rtol=1e-5, atol=1e-5)
-            assert bool(agent.mode_mean[b]) == bool(means[t])
+            assert agent.mode_names()[b] == ("mean" if means[t] else "closest")
             assert int(agent.attended[b]) == (int(np.argmax(mu_old[:2])) if js[t] is None else js[t])
     assert float(agent.a[2].abs().max()) == pytest.approx(0.05)  # the clip was active in case 2
 
@@ -184,10 +185,10 @@ def test_three_objects_follow_the_same_reference():
         state, cmd_ref = ref_step(state, s_n[0], s_p[0], img[0], p, mean_mode, j, focus, Wd, bd)
         np.testing.assert_allclose(agent.mu[0].numpy(), np.stack(state[:2]), rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(cmd[0].numpy(), cmd_ref, rtol=1e-5, atol=1e-5)
-        assert int(agent.attended[0]) == j and bool(agent.mode_mean[0]) == bool(mean_mode)
+        assert int(agent.attended[0]) == j and agent.mode_names()[0] == ("mean" if mean_mode else "closest")
         s_p = cmd.numpy()
     assert agent.h.shape == (1, 3, 14) and agent.believed_pixels().shape == (1, 3, 2)
-    assert agent.attended.dtype == torch.long and agent.mode_mean.dtype == torch.bool
+    assert agent.attended.dtype == torch.long and agent.mode.dtype == torch.long
     u_v = 16 * (state[0][5:11].reshape(3, 2) + 1)
     np.testing.assert_allclose(agent.believed_pixels()[0].numpy(), u_v, rtol=1e-5, atol=1e-4)
 
@@ -331,9 +332,18 @@ def test_mode_schedules():
     assert means(ModeSchedule.ratio(2), 10) == [3, 5, 7, 9]
     assert means(ModeSchedule.toggle(5), 30) == [6, 7, 8, 9, 10, 16, 17, 18, 19, 20, 26, 27, 28, 29, 30]
     assert means(ModeSchedule(), 12) == [6, 7, 8, 9, 10]  # default: the committed toggle-5
-    mask = ModeSchedule.toggle(5).is_mean(torch.arange(1, 13))
-    assert mask.dtype == torch.bool and mask.tolist() == [False] * 5 + [True] * 5 + [False] * 2
-    assert ModeSchedule.ratio(5).is_mean([5, 6, 7]).tolist() == [False, True, False]
+    closest, mean = intentions.index("closest"), intentions.index("mean")
+    idx = ModeSchedule.toggle(5).index(torch.arange(1, 13))
+    assert idx.dtype == torch.long and idx.tolist() == [closest] * 5 + [mean] * 5 + [closest] * 2
+    assert ModeSchedule.ratio(5).index([5, 6, 7]).tolist() == [closest, mean, closest]
+    # the pair reversed: mean by default, closest every fifth step
+    assert ModeSchedule(kind="ratio", n=5, pair=("mean", "closest")).index([5, 6, 7]).tolist() == [mean, closest, mean]
+
+
+def test_schedule_labels():
+    assert [ModeSchedule.fixed("mean").label, ModeSchedule.ratio(7).label, ModeSchedule.toggle(5).label] == [
+        "fixed-mean", "ratio-7", "toggle-5"]  # fmt: skip
+    assert ModeSchedule(kind="toggle", block=3, pair=("mean", "closest")).label == "toggle-3-mean/closest"
 
 
 def test_agent_uses_the_scheduled_mode_at_each_step():
@@ -345,7 +355,7 @@ def test_agent_uses_the_scheduled_mode_at_each_step():
     used = []
     for inp in seq[1:]:
         agent.step(*inp)
-        used.append(agent.mode_mean.tolist())
+        used.append([m == "mean" for m in agent.mode_names()])
     used = np.array(used)  # (step, agent)
     assert np.flatnonzero(used[:, 0]).tolist() == [5, 6, 7, 8, 9]  # steps 6-10
     assert np.flatnonzero(used[:, 1]).tolist() == [5, 10]  # steps 6, 11
@@ -475,14 +485,18 @@ def test_agent_params_validation(field, value, text):
 def test_schedule_validation():
     with pytest.raises(ValueError, match="kind"):
         ModeSchedule(kind="sometimes")
-    with pytest.raises(ValueError, match="mode"):
+    with pytest.raises(ValueError) as err:
         ModeSchedule.fixed("nearest")
+    assert str(err.value) == "ModeSchedule.mode = 'nearest' is not one of the intention modes ['closest', 'mean']"
+    with pytest.raises(ValueError) as err:
+        ModeSchedule(kind="ratio", pair=("closest", "median"))
+    assert str(err.value) == "ModeSchedule.pair[1] = 'median' is not one of the intention modes ['closest', 'mean']"
     with pytest.raises(ValueError, match=r"n = 0"):
         ModeSchedule.ratio(0)
     with pytest.raises(ValueError, match=r"block = 2.5"):
         ModeSchedule.toggle(2.5)
     with pytest.raises(ValueError, match="1-based"):
-        ModeSchedule().is_mean(0)
+        ModeSchedule().index(0)
     with pytest.raises(ValueError, match="kind"):
         Attention(kind="random")
     with pytest.raises(ValueError, match="period = 0"):

@@ -187,7 +187,7 @@ def test_train_out_into_data_never_touches_the_shipped_bundles(tmp_path, tiny_bu
         folder = V.bundle(out)
         assert f"saved the bundle {folder}" in capsys.readouterr().out
         card = V.verify(folder)
-        assert set(card) >= set(V.read_card()) - set(analysis.CARRIED_CARD_FIELDS)
+        assert set(card) >= set(V.read_card()) - set(V.CARRIED_CARD_FIELDS)
         focus = V.load_focus(folder)
         assert len(focus) == 2 and not torch.equal(focus[0], focus[1])
         V.load_vae(folder, expect_arch="compact", expect_latent=6)
@@ -221,7 +221,7 @@ def test_full_profile_writes_a_complete_card_then_replaces_the_bundle(tmp_path, 
     fake_full_training(monkeypatch)
     vae, history, card = analysis.vae_for_profile(profiles.PROFILES["full"], bundle=copy)
     assert set(card) == set(shipped)  # the same fields as the shipped card
-    assert all(card[k] == shipped[k] for k in analysis.CARRIED_CARD_FIELDS)
+    assert all(card[k] == shipped[k] for k in V.CARRIED_CARD_FIELDS)
     assert card["dataset"]["train"]["n_frames"] == 200 and card["epochs_run"] == 1
     assert set(card["mean_intention"]) == set(shipped["mean_intention"]) == {"focus_0", "focus_1"}
     assert set(card["mean_intention"]["focus_0"]) == set(shipped["mean_intention"]["focus_0"])

@@ -2,7 +2,7 @@
 
 import pandas as pd
 
-from aifpaper import factors
+from aifpaper.analysis import factors
 
 
 def _claims(*verdicts):

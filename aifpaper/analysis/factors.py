@@ -15,10 +15,10 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-from . import analysis, calibration, reference
-from .plumbing.profiles import Profile
-from .sweep import run_sweep
-from .trial import presets
+from .. import analysis, calibration, reference
+from ..plumbing.profiles import Profile
+from ..sweep import run_sweep
+from ..trial import presets
 
 CONDITIONS = ("ideal", "ideal+vae", "ideal+focus", "ideal+async", "thesis")
 """The factor analysis's conditions, from ideal to thesis (aifpaper.conditions)."""

@@ -1,0 +1,194 @@
+"""Chapter 5.3 and Appendix B.1: the intention modes (Table 5.1) and the mean-mode ratio m."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from .. import reference
+from ..agent import ModeSchedule
+from ..trial import INVISIBLE, VISIBLE
+from .claims import KEY_RTOL, SeedStats, at, comparison, summary_row
+from .runs import AUTHOR, THESIS_METRICS, UNITS, metrics_frame
+
+TABLE_5_1 = THESIS_METRICS
+"""The rows of thesis Table 5.1, in order."""
+
+
+TABLE_5_1_LABELS = {"reach_error": "Reach error", "reach_time": "Reach time", "reach_stability": "Reach stability",
+                    "perception_error": "Perception error (red)", "perception_error_other": "Perception error (blue)",
+                    "perception_stability": "Perception stability (red)",
+                    "perception_stability_other": "Perception stability (blue)", "opm": "OPM"}  # fmt: skip
+"""Our metric -> its row label in thesis Table 5.1 (red is the target, blue the other ball)."""
+
+
+TABLE_5_1_RUNS = (("mean", "visible"), ("mean", "invisible"), ("closest", "visible"), ("closest", "invisible"))
+"""The (mode, scenario) columns of thesis Table 5.1, in the thesis's order."""
+
+
+TABLE_5_1_SCENES = {"visible": VISIBLE, "invisible": INVISIBLE}
+"""Scenario of Table 5.1 -> its scene (both balls in view / blue leaves the view); runs are told apart by it."""
+
+
+def table_5_1_run(spec: Mapping) -> tuple[str, str]:
+    """(mode, scenario) of a Table 5.1 trial, read from its spec (log.attrs["spec"] or TrialSpec.to_dict()).
+
+    mode: the fixed intention mode ("mean" / "closest"); scenario: the TABLE_5_1_SCENES entry whose ball
+    positions the spec's scene has. Raises ValueError for any other trial.
+    """
+    modes = spec["modes"]
+    if modes["kind"] != "fixed":
+        raise ValueError(f"Table 5.1 compares exclusive modes, but the trial's modes are {modes!r}")
+    pos = np.array([b["position"] for b in spec["scene"]["balls"]], dtype=float)
+    for scenario, scene in TABLE_5_1_SCENES.items():
+        ref = np.array([b.position for b in scene.balls], dtype=float)
+        if pos.shape == ref.shape and np.allclose(pos, ref):
+            return modes["mode"], scenario
+    raise ValueError(f"ball positions {pos.tolist()} are none of the Table 5.1 scenes {list(TABLE_5_1_SCENES)}")
+
+
+def table_5_1(runs: Mapping[str, Sequence[pd.DataFrame]]) -> pd.DataFrame:
+    """Thesis Table 5.1 reproduced: per exclusive-mode run and metric, ours over seeds (mean, sd with
+    ddof = 1, n = seeds with the metric defined) under the author's and the vector definitions, beside the
+    thesis value and the original log's values. Each run's mode and scenario come from its logs' spec."""
+    ref = reference.table_5_1()
+    rows = []
+    for logs in runs.values():
+        mode, vis = table_5_1_run(logs[0].attrs["spec"])
+        df = metrics_frame(logs)
+        r = ref[(ref["mode"] == mode) & (ref["scenario"] == vis)]
+        for key in TABLE_5_1:
+            author = [a for a, o in AUTHOR.items() if o == key][0]
+            rr = r[r.metric == author]
+            o, v = pd.to_numeric(df[key], errors="coerce"), pd.to_numeric(df[f"{key}_vector"], errors="coerce")
+            so, sv = SeedStats.of(o), SeedStats.of(v)
+            rows.append({"run": f"{mode}, {vis}", "mode": mode, "scenario": vis, "metric": key, "unit": UNITS[key],
+                         "ours_mean": so.mean, "ours_sd": so.sd, "n": so.n, "defined": f"{so.n}/{len(o)}",
+                         "thesis": rr.thesis.iloc[0] if len(rr) else np.nan,
+                         "original_log": rr.value.iloc[0] if len(rr) else np.nan, "ours_vector_mean": sv.mean,
+                         "ours_vector_sd": sv.sd, "n_vector": sv.n,
+                         "original_vector": rr.vector_L2.iloc[0] if len(rr) else np.nan})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def _mean_sd_thesis(mean: float, sd: float, thesis: float) -> str:
+    """One cell of the thesis layout: "ours mean ± sd (thesis value)"; n/a where a number is missing."""
+    ours = "n/a" if not np.isfinite(mean) else f"{mean:.3g}" if not np.isfinite(sd) else f"{mean:.3g} ± {sd:.2g}"
+    return f"{ours} ({thesis:g})" if np.isfinite(thesis) else f"{ours} (n/a)"
+
+
+def table_5_1_thesis_layout(t51: pd.DataFrame) -> pd.DataFrame:
+    """Table 5.1 (the output of table_5_1) laid out as printed in the thesis: one row per metric (thesis order
+    and labels), one column per run (mean visible, mean invisible, closest visible, closest invisible), each
+    cell "ours mean ± sd (thesis value)" under the author's metric definitions; runs we did not run are n/a."""
+    rows = []
+    for key in TABLE_5_1:
+        row = {"metric": f"{TABLE_5_1_LABELS[key]} ({UNITS[key]})"}
+        for mode, vis in TABLE_5_1_RUNS:
+            r = t51[(t51["run"] == f"{mode}, {vis}") & (t51["metric"] == key)]
+            thesis = float(r["thesis"].iloc[0]) if len(r) and pd.notna(r["thesis"].iloc[0]) else np.nan
+            mean, sd = (float(r["ours_mean"].iloc[0]), float(r["ours_sd"].iloc[0])) if len(r) else (np.nan, np.nan)
+            row[f"{mode}, {vis}"] = _mean_sd_thesis(mean, sd, thesis)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+MODE_CLAIMS = (
+    ("closest mode drifts off the target", "reach_error", "closest", "mean", ("visible", "invisible"), False),
+    ("mean mode keeps a more stable reach", "reach_stability", "closest", "mean", ("visible", "invisible"), False),
+    ("mean mode forgets the unseen ball, closest keeps it", "perception_error_other", "mean", "closest",
+     ("invisible",), False),
+    ("mean mode forgets the unseen ball, closest keeps it (vector definition)", "perception_error_other", "mean",
+     "closest", ("invisible",), True),
+    ("closest mode has the higher object permanence", "opm", "closest", "mean", ("invisible",), False),
+)  # fmt: skip
+"""§5.3's claims on Table 5.1: (claim, metric, mode with the larger value, mode with the smaller, scenarios,
+vector definition)."""
+
+
+def _t51_stats(t51: pd.DataFrame, run: str, metric: str, vector: bool) -> tuple[SeedStats, float]:
+    """Our SeedStats of one Table 5.1 cell and the thesis's value (the printed one, else the original log's;
+    for the vector definition the original log's)."""
+    r = t51[(t51["run"] == run) & (t51["metric"] == metric)]
+    if r.empty:
+        return SeedStats(np.nan, np.nan, 0), np.nan
+    r = r.iloc[0]
+    p, n = ("ours_vector_", "n_vector") if vector else ("ours_", "n")
+    thesis = r["original_vector"] if vector else r["thesis"] if pd.notna(r["thesis"]) else r["original_log"]
+    return SeedStats(float(r[p + "mean"]), float(r[p + "sd"]), int(r[n])), float(thesis)
+
+
+def claims_modes(t51: pd.DataFrame) -> pd.DataFrame:
+    """§5.3 on Table 5.1 (the output of table_5_1: per run mean, sd and n over seeds): mean mode reaches stably
+    but forgets the unseen ball; closest keeps it but drifts. One comparison row per claim and scenario."""
+    rows = []
+    for claim, metric, hi, lo, scenarios, vector in MODE_CLAIMS:
+        for vis in scenarios:
+            a, ta = _t51_stats(t51, f"{hi}, {vis}", metric, vector)
+            b, tb = _t51_stats(t51, f"{lo}, {vis}", metric, vector)
+            rows.append(comparison(f"{claim} ({vis})", metric + ("_vector" if vector else ""), UNITS[metric],
+                                   (f"{hi}, {vis}", a), (f"{lo}, {vis}", b), ta - tb))  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+RATIOS = {0.1: 10, 0.1429: 7, 0.2: 5, 0.25: 4, 0.5: 2}
+"""Appendix B.1: mean-mode ratio m -> 'mean every N-th step' (ModeSchedule.ratio(N))."""
+
+
+BEST_RATIO = 0.2
+"""Appendix B.1's choice of the mean-mode ratio m (the mean intention every fifth step)."""
+
+
+RATIO_CLAIMS = (("opm", "higher"), ("perception_error", "lower"))
+"""What makes m = BEST_RATIO the best compromise: (metric, better when)."""
+
+
+def mode_ratio_cells() -> list[dict]:
+    """The Appendix B.1 sweep as run_sweep cells."""
+    return [{"modes": ModeSchedule.ratio(n)} for n in RATIOS.values()]
+
+
+def ratio_of(labels) -> np.ndarray:
+    """The mean-mode ratio m of each sweep label of a mode_ratio_cells() schedule (run_sweep's `modes`
+    column), NaN for any other label."""
+    m = {ModeSchedule.ratio(n).label: m for m, n in RATIOS.items()}
+    return np.array([m.get(label, np.nan) for label in labels], dtype=float)
+
+
+def mode_ratio_reference() -> pd.DataFrame:
+    """The original single runs of Appendix B.1, one row per m, our metric names as columns."""
+    r = reference.mode_ratios()
+    r = r[r.run != "change_50_clean"]
+    wide = r.pivot_table(index="m", columns="metric", values="value", aggfunc="first").rename(columns=AUTHOR)
+    return wide.reset_index()
+
+
+def _at_stats(df: pd.DataFrame, col: str, key: float, metric: str) -> SeedStats:
+    d = df[at(df[col], key)] if col in df else df.iloc[:0]
+    return SeedStats.of(d[metric] if metric in d else [])
+
+
+def _ref_at(ref: pd.DataFrame, col: str, key: float, metric: str) -> float:
+    r = ref[at(ref[col], key)]
+    return float(r[metric].iloc[0]) if len(r) and metric in r else np.nan
+
+
+def claims_ratios(df: pd.DataFrame) -> pd.DataFrame:
+    """Appendix B.1: is m = 0.2 the best compromise? One row per metric of RATIO_CLAIMS and other ratio m of
+    RATIOS (m = 0.2 against it, over seeds; df: one row per (m, seed)), then one row combining them."""
+    ref = mode_ratio_reference()
+    best = f"m = {BEST_RATIO:g}"
+    rows = []
+    for metric, better in RATIO_CLAIMS:
+        for m in RATIOS:
+            if np.isclose(m, BEST_RATIO, rtol=KEY_RTOL):
+                continue
+            s_best, s_m = _at_stats(df, "m", BEST_RATIO, metric), _at_stats(df, "m", m, metric)
+            t = _ref_at(ref, "m", BEST_RATIO, metric) - _ref_at(ref, "m", m, metric)
+            pair = ((best, s_best), (f"m = {m:g}", s_m))
+            hi, lo = pair if better == "higher" else pair[::-1]
+            rows.append(comparison(f"{best} has a {better} {metric.replace('_', ' ')} than m = {m:g}", metric,
+                                   UNITS[metric], hi, lo, t if better == "higher" else -t))  # fmt: skip
+    return pd.DataFrame([*rows, summary_row("20 % mean is the best compromise", rows)])

@@ -1,0 +1,105 @@
+"""Visual intentions: the latent state the intention "object i is centred" pulls the belief toward.
+
+An intention mode is a function of the current visual belief z (B, L) and the K focus sets that returns one
+visual intention per object, (B, K, L). The thesis has two (docs/model.md, The agent step):
+
+- closest (Eq. 3.15): the member of focus set i nearest to z;
+- mean (Eq. 3.14): the mean of focus set i, whatever z is.
+
+MODES is the registry. A schedule (agent.ModeSchedule) names its modes, the agent turns the names into
+indices into MODES once, and every step selects each agent's intention by its (B,) index; the logs keep the
+names. A new mode is one `register` call (docs/extending.md).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+
+@dataclass(frozen=True)
+class FocusSets:
+    """The K focus sets of an agent as tensors (built once, read every step)."""
+
+    sets: tuple[Tensor, ...]
+    """Focus set i, (N_i, L) latent vectors of frames with object i centred (latent units)."""
+    padded: Tensor
+    """All K sets as one (K, N_max, L) tensor, shorter sets padded with inf (never the closest)."""
+    columns: tuple[Tensor, ...]
+    """padded split by latent: L tensors (K, N_max), so distances are summed latent by latent, in order."""
+    mean: Tensor
+    """(K, L): the mean of each set (Eq. 3.14)."""
+
+    @classmethod
+    def of(cls, sets: Sequence[Tensor]) -> FocusSets:
+        K, L = len(sets), sets[0].shape[1]
+        padded = torch.full((K, max(len(c) for c in sets), L), math.inf, device=sets[0].device)
+        for i, c in enumerate(sets):
+            padded[i, : len(c)] = c
+        columns = padded.permute(2, 0, 1).contiguous().unbind(0)
+        return cls(tuple(sets), padded, columns, torch.stack([c.mean(0) for c in sets]))
+
+
+IntentionMode = Callable[[Tensor, FocusSets], Tensor]
+"""(z (B, L), focus) -> visual intentions (B, K, L)."""
+
+
+def closest(z: Tensor, focus: FocusSets) -> Tensor:
+    """Eq. 3.15: for each object i, the member of focus set i nearest to z (squared Euclidean distance)."""
+    K = focus.padded.shape[0]
+    d2 = torch.zeros(z.shape[0], K, focus.padded.shape[1], device=z.device)  # (B, K, N_max)
+    for z_l, c_l in zip(z.T[:, :, None, None], focus.columns):  # summed latent by latent, in order
+        d2 += (z_l - c_l) ** 2
+    return focus.padded[torch.arange(K, device=z.device), d2.argmin(2)]
+
+
+def mean(z: Tensor, focus: FocusSets) -> Tensor:
+    """Eq. 3.14: the mean of focus set i for each object i, the same for every belief."""
+    return focus.mean.expand(z.shape[0], *focus.mean.shape)
+
+
+MODES: dict[str, IntentionMode] = {"closest": closest, "mean": mean}
+"""The intention modes by name; a mode's index is its position (the order of registration)."""
+
+
+def register(name: str, fn: IntentionMode) -> None:
+    """Add the intention mode `name`; its index is len(MODES) before the call. Names are never replaced, so
+    indices stay valid for every agent already built."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"an intention mode needs a non-empty string name, got {name!r}")
+    if name in MODES:
+        raise ValueError(f"intention mode {name!r} is already registered; registered: {', '.join(MODES)}")
+    if not callable(fn):
+        raise ValueError(f"intention mode {name!r}: expected a function (z, focus) -> (B, K, L), got {fn!r}")
+    MODES[name] = fn
+
+
+def index(name: str) -> int:
+    """The index of the registered mode `name`."""
+    if name not in MODES:
+        raise ValueError(f"intention mode {name!r} is not registered; registered: {', '.join(MODES)}")
+    return list(MODES).index(name)
+
+
+def names() -> list[str]:
+    """The registered mode names, by index."""
+    return list(MODES)
+
+
+def visual(z: Tensor, focus: FocusSets, mode: Tensor) -> Tensor:
+    """Each agent's visual intentions (B, K, L) under its mode index mode (B,): every mode used by some
+    agent is computed for all of them, then each agent takes its own (an exact selection)."""
+    h = None
+    for i, fn in enumerate(MODES.values()):
+        use = mode == i
+        if not bool(use.any()):
+            continue
+        h_i = fn(z, focus)
+        h = h_i if h is None else torch.where(use[:, None, None], h_i, h)
+    if h is None:
+        raise ValueError(f"mode indices {sorted(set(mode.tolist()))} are outside the registry ({len(MODES)} modes)")
+    return h

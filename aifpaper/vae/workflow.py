@@ -1,0 +1,149 @@
+"""One training workflow: collect -> train -> held-out errors -> card -> focus sets -> bundle (train_and_save)."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+
+def mean_intentions(vae, focus) -> dict:
+    """The mean-mode visual intention of each object decoded as an image, and where it puts every object.
+
+    Returns {"images": (K, 3, H, W), "pixels": (K, K, 2)}: pixels[i, k] is object k's position (px) in the
+    intention "object i is centred".
+    """
+    import torch
+
+    from ..camera import latent_to_pixels
+
+    K = len(focus)
+    means = torch.stack([torch.as_tensor(f, dtype=torch.float32).mean(0) for f in focus])
+    with torch.no_grad():
+        images = vae.decode(means).clamp(0, 1).numpy()
+    return {"images": images, "pixels": latent_to_pixels(means[:, : 2 * K].reshape(K, K, 2)).numpy()}
+
+
+HELD_OUT = {"n_frames": 2000, "seed": 12345}
+"""The freshly rendered held-out frames every VAE is evaluated on (never used in training)."""
+
+
+CARRIED_CARD_FIELDS = ("description", "experiments", "experiments_protocol", "prior_variance_comparison")
+"""Card fields a retraining of the shipped recipe keeps from the shipped card: they say why the recipe was
+chosen (the experiments behind it), not what one training run measured."""
+
+
+def _colour_centroid(image: np.ndarray, channel: int, margin: float = 0.3) -> list | None:
+    """[u, v, n] of the pixels of an image (3, H, W) in [0, 1] whose `channel` exceeds both others by more
+    than `margin`: their mean position (px, pixel i covering [i, i + 1)) and count; None when there are none."""
+    others = np.delete(image, channel, axis=0).max(0)
+    rows, cols = np.nonzero(image[channel] - others > margin)
+    if len(rows) == 0:
+        return None
+    return [round(float(cols.mean()) + 0.5, 1), round(float(rows.mean()) + 0.5, 1), int(len(rows))]
+
+
+def _decoder_vjp_ms(vae, repeats: int = 100) -> float:
+    """Median wall time of one decoder forward + VJP (vae.decoder_vjp) at batch 1 on one torch thread, ms."""
+    import time
+
+    import torch
+
+    from .model import decoder_vjp
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        z, image = torch.zeros(1, vae.latent_dim), torch.zeros(1, 3, vae.config.image_size, vae.config.image_size)
+        decoder_vjp(vae.decoder, z, image)  # warm-up
+        secs = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            decoder_vjp(vae.decoder, z, image)
+            secs.append(time.perf_counter() - t0)
+    finally:
+        torch.set_num_threads(threads)
+    return 1000 * float(np.median(secs))
+
+
+def training_card(model, history: Mapping, frames, data_cfg, description: str, carry: Mapping | None = None):
+    """The model card of one training run of `model` on `frames` (collected by DatasetConfig `data_cfg`), and
+    its focus sets: (card, focus sets, radii px) for vae.save_vae(..., focus=..., focus_card={"radius_px"}).
+
+    The card has the fields of the shipped one: dataset (train, split, held-out configs), epochs planned and
+    run, stopped_early, wall_time_s (s), machine, torch, validation (coordinate errors on the HELD_OUT frames,
+    px, and whether they meet the bar mean <= 1 px, p95 <= 2 px per ball), final_split_val (the last epoch's
+    row of the history), decoder_vjp_ms_batch1_1thread (ms), mean_intention (per focus set: column means, the
+    pixel position of every object in latent units -> px, and the decoded balls' colour centroids [u, v, n]);
+    `carry` adds fields kept from another card (CARRIED_CARD_FIELDS for a retraining of the shipped recipe).
+    """
+    import platform
+
+    import torch
+
+    from .. import vae as V
+    from ..dataset import DatasetConfig, collect
+
+    cfg = model.config
+    held_cfg = DatasetConfig(**HELD_OUT)
+    per = V.coordinate_errors(model, collect(held_cfg, progress=False))["per_ball"]
+    sets, radii = V.build_focus_sets(model, frames)
+    mi = mean_intentions(model, sets)
+    colours = {"red": 0, "green": 1, "blue": 2}
+    balls = [b for b in data_cfg.balls if b in colours]
+    vf = cfg.val_fraction
+    card = {
+        "description": description,
+        "dataset": {
+            "train": dataclasses.asdict(data_cfg) | {"n_frames": len(frames)},
+            "train_split": f"{100 * (1 - vf):g}% / {100 * vf:g}% by seed {cfg.seed}",
+            "held_out": dataclasses.asdict(held_cfg),
+        },
+        "epochs_planned": cfg.epochs,
+        "epochs_run": len(history["epochs"]),
+        "stopped_early": bool(history.get("stopped_early", False)),
+        "wall_time_s": history["wall_s"],
+        "machine": f"{platform.machine()}, torch.set_num_threads({torch.get_num_threads()}), CPU",
+        "torch": torch.__version__,
+        "validation": {
+            "frames": f"held-out DatasetConfig(n_frames={held_cfg.n_frames}, seed={held_cfg.seed}), visible balls only",
+            "per_ball": per,
+            "units": "pixels, |latent_to_pixels(encoder mean) - true clipped projection|",
+            "bar": "mean <= 1.0 px and p95 <= 2.0 px per ball",
+            "meets_bar": all(p["n"] > 0 and p["mean"] <= 1.0 and p["p95"] <= 2.0 for p in per),
+        },
+        "final_split_val": history["epochs"][-1],
+        "decoder_vjp_ms_batch1_1thread": _decoder_vjp_ms(model),
+        "mean_intention": {
+            f"focus_{k}": {
+                "column_mean": torch.as_tensor(s).mean(0).tolist(),
+                "latent_px": mi["pixels"][k].tolist(),
+                **{f"decoded_{b}_centroid_u_v_npx": _colour_centroid(mi["images"][k], colours[b]) for b in balls},
+            }
+            for k, s in enumerate(sets)
+        },
+    }
+    return card | dict(carry or {}), sets, radii
+
+
+def train_and_save(cfg, data_cfg, out: str | Path, description: str, carry: Mapping | None = None,
+                   progress: bool = True, history_epochs=()):  # fmt: skip
+    """Train the VAE config `cfg` on the frames of DatasetConfig `data_cfg` and write the whole bundle `out`
+    (weights, training_card, history, focus sets) at once: (model, history, card as written).
+
+    The target is checked before any frame is rendered (vae.files.check_target: never data/ or another
+    model's folder), so a bad `out` fails in seconds, not after hours of training. history_epochs: epochs
+    whose reconstructions the history keeps (notebook 02's figure). carry: card fields kept from another card.
+    """
+    from .. import dataset
+    from .. import vae as V  # through the package, where tests replace collect and train
+
+    out = V.bundle(out)
+    V.files.check_target(out)
+    frames = dataset.collect(data_cfg, progress=progress)
+    model, history = V.train(cfg, frames, progress=progress, history_epochs=history_epochs)
+    card, sets, radii = training_card(model, history, frames, data_cfg, description, carry)
+    written = V.save_vae(model, out, card, history=history, focus=sets, focus_card={"radius_px": radii})
+    return model, history, written

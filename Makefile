@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: reproduce test unit notebooks nbval lint venv clean lock
+.PHONY: reproduce book test unit notebooks nbval lint venv clean lock
 
 $(STAMP): environment.lock pyproject.toml
 	rm -rf $(VENV)
@@ -21,12 +21,18 @@ venv: $(STAMP)
 
 reproduce: $(STAMP)
 	$(BIN)/aifpaper reproduce --profile $(PROFILE)
+	$(BIN)/python -m aifpaper.book --profile $(PROFILE)
+
+book: $(STAMP)
+	$(BIN)/python -m aifpaper.book --profile $(PROFILE)
 
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/pytest -q tests
 	$(BIN)/aifpaper reproduce --profile smoke
+	$(BIN)/python -m aifpaper.book --profile smoke --out build/book-smoke
+	AIFPAPER_BOOK=build/book-smoke $(BIN)/pytest -q -p no:cacheprovider tests/test_book.py -k real_book
 	AIFPAPER_PROFILE=smoke $(BIN)/pytest -q -p no:cacheprovider --nbval-lax notebooks
 
 lock:

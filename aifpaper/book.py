@@ -23,6 +23,7 @@ from pathlib import Path
 import nbformat
 import pandas as pd
 
+from .analysis.claims import VERDICTS
 from .plumbing import paths, profiles
 
 THUMBNAILS = {
@@ -41,8 +42,6 @@ shows the first PNG it wrote."""
 CLAIM_COLUMNS = ("condition", "claim", "metric", "unit", "ours_effect", "thesis_effect", "verdict")
 """The columns a claims table (figures/claims_*.csv) must have to appear in "What reproduces"."""
 
-VERDICTS = ("reproduced", "direction only", "not reproduced")
-"""The verdicts of aifpaper.analysis's claim checks, best first (the order of the tallies)."""
 
 # The chapters' own template: JupyterLab's look without its scripts (require.js, MathJax and mermaid all come
 # from CDNs; the notebooks hold no math, widgets or diagrams for them to render).
@@ -68,7 +67,7 @@ th { background: #eef0f4; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; }
 .verdict { font-weight: 600; white-space: nowrap; }
 .v-reproduced { background: #dff3e0; } .v-not-reproduced { background: #fbe0e0; }
-.v-direction-only { background: #fdf3d6; }
+.v-direction-only { background: #fdf3d6; } .v-undecided { background: #e8e8e8; }
 .book-nav { font-family: system-ui, sans-serif; padding: 0.6rem 1rem; background: #eef0f4;
             border-bottom: 1px solid #ccd; display: flex; gap: 1.5rem; flex-wrap: wrap; }
 .book-nav a { color: #1a5fb4; text-decoration: none; }
@@ -396,7 +395,9 @@ below is one of its notebooks, executed in the profile <code>{html.escape(profil
 <h2 id="reproduces">What reproduces</h2>
 <p>Each claim of the thesis, checked with numbers: the thesis's effect (the difference it reports), ours under
 each condition (<code>thesis</code>: the calibrated perception of the original; <code>ideal</code>: the sharp
-model) and the verdict.</p>{claims_text}
+model) and the verdict on our seeds: <em>reproduced</em> when our effect goes the thesis's way by more than the
+seed spread, <em>direction only</em> when it goes its way within the spread, <em>not reproduced</em> when it does
+not go its way, <em>undecided</em> with too few seeds.</p>{claims_text}
 <h2 id="figures">Figures and the notebooks that wrote them</h2>
 <table class="figure-map"><thead><tr><th>file</th><th>notebook</th></tr></thead><tbody>{map_rows}</tbody></table>
 </body></html>

@@ -68,6 +68,9 @@ td.num { text-align: right; font-variant-numeric: tabular-nums; }
 .verdict { font-weight: 600; white-space: nowrap; }
 .v-reproduced { background: #dff3e0; } .v-not-reproduced { background: #fbe0e0; }
 .v-direction-only { background: #fdf3d6; } .v-undecided { background: #e8e8e8; }
+"""
+
+_NAV_CSS = """
 .book-nav { font-family: system-ui, sans-serif; padding: 0.6rem 1rem; background: #eef0f4;
             border-bottom: 1px solid #ccd; display: flex; gap: 1.5rem; flex-wrap: wrap; }
 .book-nav a { color: #1a5fb4; text-decoration: none; }
@@ -332,7 +335,7 @@ def chapter_page(exporter, ch: Chapter, prev: Chapter | None, nxt: Chapter | Non
     nav = f'<nav class="book-nav"><a href="index.html">Index of the book</a>{back}{on}</nav>'
     soup.body.insert(0, BeautifulSoup(nav, "html.parser"))
     style = soup.new_tag("style")
-    style.string = _CSS[_CSS.index(".book-nav") :]
+    style.string = _NAV_CSS
     soup.head.append(style)
     return str(soup)
 
@@ -382,7 +385,7 @@ def index_page(
     )
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><meta name="viewport" content="width=device-width, initial-scale=1">
-<title>aifpaper: the executed book</title><style>{_CSS}</style></head><body>
+<title>aifpaper: the executed book</title><style>{_CSS}{_NAV_CSS}</style></head><body>
 <h1>Goal-directed visual attention using a deep active inference model: the executed book</h1>
 <p>Tin Mišić's MSc thesis <em>Goal-directed visual attention using a deep active inference model</em> builds an
 agent that moves a pan/tilt camera to look at a red or a blue ball, depending on its internal needs: it perceives

@@ -263,9 +263,10 @@ def chromium():
     pw.stop()
 
 
-def check_in_browser(browser, site: Path, screenshot: Path) -> dict[str, float]:
+def check_in_browser(browser, site: Path, screenshot: Path) -> dict[str, tuple[float, int]]:
     """Open every page of the book: no console error, no request leaving the folder, every image drawn,
-    every relative link resolving to a file (and its #anchor); the landing page's screenshot. Seconds per page."""
+    every relative link resolving to a file (and its #anchor); the landing page's screenshot. Per page: the
+    seconds it took to load and its number of images."""
     site = site.resolve()
     context = browser.new_context(viewport={"width": 1280, "height": 900})
     outside: list[str] = []
@@ -280,13 +281,14 @@ def check_in_browser(browser, site: Path, screenshot: Path) -> dict[str, float]:
     page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
     page.on("pageerror", lambda e: errors.append(str(e)))
     seconds = {}
+    ids: dict[Path, set[str]] = {}
     for path in pages(site):
         t0 = time.perf_counter()
         page.goto(path.as_uri(), wait_until="load")
-        seconds[path.name] = time.perf_counter() - t0
         assert errors == [] and outside == [], (path.name, errors, outside)
         imgs = page.evaluate("[...document.images].map(i => [i.alt, i.complete, i.naturalWidth])")
-        assert imgs and all(done and width > 0 for _, done, width in imgs), (path.name, imgs)
+        assert all(alt and done and width > 0 for alt, done, width in imgs), (path.name, imgs)
+        seconds[path.name] = (time.perf_counter() - t0, len(imgs))
         hrefs = page.evaluate("[...document.querySelectorAll('a[href]')].map(a => a.getAttribute('href'))")
         for href in hrefs:
             if EXTERNAL.match(href):
@@ -296,8 +298,10 @@ def check_in_browser(browser, site: Path, screenshot: Path) -> dict[str, float]:
             target = (path.parent / unquote(parts.path)).resolve() if parts.path else path
             assert target.is_file() and target.is_relative_to(site), (path.name, href)
             if parts.fragment and target.suffix == ".html":
-                ids = Tags(target.read_text()).ids  # a browser tries the fragment as written, then decoded
-                assert {parts.fragment, unquote(parts.fragment)} & ids, (path.name, href)
+                if target not in ids:
+                    ids[target] = Tags(target.read_text()).ids
+                # a browser tries the fragment as written, then percent-decoded
+                assert {parts.fragment, unquote(parts.fragment)} & ids[target], (path.name, href)
         if path.name == "index.html":
             page.screenshot(path=str(screenshot), full_page=True)
     context.close()
@@ -305,8 +309,8 @@ def check_in_browser(browser, site: Path, screenshot: Path) -> dict[str, float]:
 
 
 def test_fake_book_in_chromium(chromium, fake_book, tmp_path):
-    seconds = check_in_browser(chromium, fake_book, tmp_path / "landing.png")
-    assert set(seconds) == {"01_alpha.html", "02_beta.html", "index.html"}
+    seen = check_in_browser(chromium, fake_book, tmp_path / "landing.png")
+    assert {name: n for name, (_, n) in seen.items()} == {"01_alpha.html": 1, "02_beta.html": 1, "index.html": 2}
     with Image.open(tmp_path / "landing.png") as im:
         assert im.width == 1280 and im.height >= 900
 
@@ -317,7 +321,8 @@ def test_real_book_in_chromium(chromium):
         pytest.skip(f"${BOOK_ENV} names no built book (make test sets it after building the smoke book)")
     site = Path(os.environ[BOOK_ENV])
     assert (site / "index.html").is_file(), f"no book in {site}: python -m aifpaper.book builds it"
-    seconds = check_in_browser(chromium, site, site / "landing.png")
+    seen = check_in_browser(chromium, site, site / "landing.png")
     index = (site / "index.html").read_text()
-    assert all(f'href="{name}"' in index for name in seconds if name != "index.html")
-    print(f"\n{len(seconds)} pages in {sum(seconds.values()):.1f} s; screenshot {site / 'landing.png'}")
+    assert all(f'href="{name}"' in index for name in seen if name != "index.html")
+    seconds, images = (sum(x) for x in zip(*seen.values(), strict=True))
+    print(f"\n{len(seen)} pages, {images} images in {seconds:.1f} s; screenshot {site / 'landing.png'}")

@@ -12,10 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-def _check_k(k: int):
-    if not (isinstance(k, int | np.integer) and k >= 1):
-        raise ValueError(f"number of objects K = {k!r} is outside the valid range: integer >= 1")
+from .plumbing.checks import index, integer, number, reals
 
 
 @dataclass(frozen=True)
@@ -26,10 +23,7 @@ class ConstantNeeds:
     """Need per object, unitless in [0, 1]."""
 
     def __post_init__(self):
-        vals = tuple(float(v) for v in self.values)
-        if not vals or not all(math.isfinite(v) and 0.0 <= v <= 1.0 for v in vals):
-            raise ValueError(f"ConstantNeeds.values = {self.values!r}: each must be in [0, 1]")
-        object.__setattr__(self, "values", vals)
+        object.__setattr__(self, "values", reals("ConstantNeeds", "values", self.values, lo=0.0, hi=1.0))
 
     @property
     def k(self) -> int:
@@ -51,11 +45,9 @@ class SwitchingNeeds:
     """Object attended in the first phase."""
 
     def __post_init__(self):
-        _check_k(self.k)
-        if not (isinstance(self.period, int | np.integer) and self.period >= 1):
-            raise ValueError(f"SwitchingNeeds.period = {self.period!r} is outside the valid range: integer >= 1")
-        if not 0 <= self.first < self.k:
-            raise ValueError(f"SwitchingNeeds.first = {self.first!r} is outside the valid range [0, {self.k - 1}]")
+        integer("SwitchingNeeds", "k", self.k, 1)
+        integer("SwitchingNeeds", "period", self.period, 1)
+        index("SwitchingNeeds", "first", self.first, self.k)
 
     def attended(self, step: int) -> int:
         """Object of the phase containing 1-based `step` (phases [1, P], [P+1, 2P], ...)."""
@@ -88,11 +80,10 @@ class SinusoidNeeds:
     """Image centre (u, v), px."""
 
     def __post_init__(self):
-        _check_k(self.k)
-        if not (math.isfinite(self.reward_scale_px) and self.reward_scale_px > 0):
-            raise ValueError(f"SinusoidNeeds.reward_scale_px = {self.reward_scale_px!r}: valid (0, inf)")
-        if not (math.isfinite(self.noise_var) and self.noise_var >= 0):
-            raise ValueError(f"SinusoidNeeds.noise_var = {self.noise_var!r}: valid [0, inf)")
+        integer("SinusoidNeeds", "k", self.k, 1)
+        integer("SinusoidNeeds", "seed", self.seed, 0)
+        number("SinusoidNeeds", "reward_scale_px", self.reward_scale_px, 0.0, lo_open=True, unit=" px")
+        number("SinusoidNeeds", "noise_var", self.noise_var, 0.0)
         rng = np.random.default_rng(self.seed)
         object.__setattr__(self, "_p", np.abs(rng.standard_normal((self.k, 3))))
 

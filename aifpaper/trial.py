@@ -22,6 +22,7 @@ from . import condition as conditions
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
 from .needs import ConstantNeeds, SinusoidNeeds, SwitchingNeeds
 from .plumbing.cache import jsonable
+from .plumbing.checks import index, integer
 from .plumbing.progress import bar
 from .world import SceneConfig, Timing, World
 
@@ -70,8 +71,7 @@ class TrialSpec:
             raise ValueError(
                 f"TrialSpec.condition = {self.condition!r} is not one of {', '.join(conditions.conditions)}"
             )
-        if not (isinstance(self.length, int | np.integer) and self.length >= 1):
-            raise ValueError(f"TrialSpec.length = {self.length!r} is outside the valid range: integer >= 1 steps")
+        integer("TrialSpec", "length", self.length, 1, unit=" steps")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) or not 0 <= self.seed < SEED_END:
             raise ValueError(f"TrialSpec.seed = {self.seed!r} is outside the valid range: integer in [0, 2^63 - 1]")
         object.__setattr__(self, "seed", int(self.seed))  # numpy integers become plain ints (logs, cache keys)
@@ -79,10 +79,11 @@ class TrialSpec:
         nk = self.needs.k
         if nk != K:
             raise ValueError(f"TrialSpec.needs has {nk} objects but the scene has K = {K} balls")
-        if not 0 <= self.target < K:
-            raise ValueError(f"TrialSpec.target = {self.target!r} is outside the valid range [0, {K - 1}]")
-        if self.other is not None and (not 0 <= self.other < K or self.other == self.target):
-            raise ValueError(f"TrialSpec.other = {self.other!r} must be another object index in [0, {K - 1}]")
+        index("TrialSpec", "target", self.target, K)
+        if self.other is not None:
+            index("TrialSpec", "other", self.other, K)
+            if self.other == self.target:
+                raise ValueError(f"TrialSpec.other = {self.other!r} is the target: the other object must differ")
         if self.attention.kind == "timer" and self.attention.first >= K:
             raise ValueError(f"TrialSpec.attention.first = {self.attention.first} >= K = {K}")
 
@@ -173,28 +174,22 @@ class _Recorder:
     pov: dict = field(default_factory=dict)
 
 
+def _layout(K: int) -> dict[str, list[str]]:
+    """The log's columns in order, grouped by the quantity that fills them each step (run_trials' `row`)."""
+    per = lambda fmt: [fmt.format(k=k) for k in range(K)]  # noqa: E731
+    return {
+        "step": ["step"], "t": ["t"], "needs": per("need_{k}"),
+        "est": [c for k in range(K) for c in (f"est_u_{k}", f"est_v_{k}")],
+        "true": [c for k in range(K) for c in (f"true_u_{k}", f"true_v_{k}")],
+        "visible": per("visible_{k}"), "prop_stale": ["prop_stale"], "sensed": ["pitch", "yaw"],
+        "mu_p": ["mu_pitch", "mu_yaw"], "a": ["a_pitch", "a_yaw"], "cmd": ["cmd_pitch", "cmd_yaw"],
+        "attended": ["attended"], "mode": ["mode"],
+    }  # fmt: skip
+
+
 def _columns(K: int) -> list[str]:
-    cols = ["step", "t"]
-    cols += [f"need_{k}" for k in range(K)]
-    for k in range(K):
-        cols += [f"est_u_{k}", f"est_v_{k}"]
-    for k in range(K):
-        cols += [f"true_u_{k}", f"true_v_{k}"]
-    cols += [f"visible_{k}" for k in range(K)]
-    cols += ["prop_stale"]
-    cols += [
-        "pitch",
-        "yaw",
-        "mu_pitch",
-        "mu_yaw",
-        "a_pitch",
-        "a_yaw",
-        "cmd_pitch",
-        "cmd_yaw",
-        "attended",
-        "mode",
-    ]
-    return cols
+    """The log's columns, in order."""
+    return [c for cols in _layout(K).values() for c in cols]
 
 
 def run_trials(
@@ -272,8 +267,10 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataF
     agent = Agent(vae, focus, [s.params for s in specs], [s.modes for s in specs],
                   [s.attention for s in specs], [s.seed for s in specs], cam=cam)  # fmt: skip
     T = max(s.length for s in specs)
-    B, cols = len(specs), _columns(K)
-    data = np.full((B, T, len(cols) - 1), np.nan)  # all but "mode"
+    B, layout = len(specs), _layout(K)
+    numeric = [g for g in layout if g != "mode"]  # every group but the mode names, in log order
+    cols = [c for g in numeric for c in layout[g]]
+    data = np.full((B, T, len(cols)), np.nan)
     mode = np.empty((B, T), dtype=object)
     mode_names = np.array(intentions.names(), dtype=object)
     recs = [_Recorder(s) for s in specs]
@@ -302,11 +299,10 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataF
             mu_p = agent.mu[:, 0, K : K + 2].numpy()
             a = agent.a.numpy()
             att, used = agent.attended.numpy(), agent.mode.numpy()
-            row = np.concatenate(
-                [np.full((B, 1), step), (step * dt)[:, None], s_n.numpy(), est.reshape(B, -1),
-                 truth.reshape(B, -1), visible, stale, s_p.numpy(), mu_p, a, cmd, att[:, None]],
-                axis=1,
-            )  # fmt: skip
+            now = {"step": np.full((B, 1), step), "t": (step * dt)[:, None], "needs": s_n.numpy(),
+                   "est": est.reshape(B, -1), "true": truth.reshape(B, -1), "visible": visible, "prop_stale": stale,
+                   "sensed": s_p.numpy(), "mu_p": mu_p, "a": a, "cmd": cmd, "attended": att[:, None]}  # fmt: skip
+            row = np.concatenate([now[g].reshape(B, len(layout[g])) for g in numeric], axis=1)
             live = np.flatnonzero(alive & (step <= lengths))
             data[live, step - 1] = row[live]
             mode[live, step - 1] = mode_names[used[live]]
@@ -321,7 +317,7 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataF
             w.close()
     logs = []
     for b, r in enumerate(recs):
-        df = pd.DataFrame(data[b, : r.rows], columns=cols[:-1])
+        df = pd.DataFrame(data[b, : r.rows], columns=cols)
         for c in ["step", "attended"]:
             df[c] = df[c].astype(int)
         for k in range(K):

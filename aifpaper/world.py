@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import camera as C
-from .plumbing.checks import integer, is_real, number
+from .plumbing.checks import choice, integer, is_real, number, reals
 from .reference import SIM_DT_PER_STEP
 
 _COLORS = {
@@ -79,24 +79,16 @@ class Ball:
     """Turning point of the triangle wave, world units (thesis: 1.5)."""
 
     def __post_init__(self):
-        object.__setattr__(self, "position", _finite(f"Ball({self.name}).position", self.position))
-        object.__setattr__(self, "velocity", _finite(f"Ball({self.name}).velocity", self.velocity))
-        if len(self.position) != 3:
-            raise ValueError(f"Ball({self.name}).position = {self.position!r} must be (x, y, z)")
+        object.__setattr__(self, "position", reals(f"Ball({self.name})", "position", self.position, 3))
+        object.__setattr__(self, "velocity", reals(f"Ball({self.name})", "velocity", self.velocity, 2))
         if self.color is None:
             if self.name not in _COLORS:
                 raise ValueError(f"Ball({self.name}).color is needed: the name is not one of {sorted(_COLORS)}")
             object.__setattr__(self, "color", _COLORS[self.name])
-        col = _finite(f"Ball({self.name}).color", self.color)
-        if len(col) != 3 or not all(0.0 <= c <= 1.0 for c in col):
-            raise ValueError(f"Ball({self.name}).color = {self.color!r} must be three values in [0, 1]")
-        object.__setattr__(self, "color", col)
-        if not (math.isfinite(self.radius) and self.radius > 0):
-            raise ValueError(f"Ball({self.name}).radius = {self.radius!r} is outside the valid range (0, inf)")
-        if self.motion not in MOTIONS:
-            raise ValueError(f"Ball({self.name}).motion = {self.motion!r}; valid: {MOTIONS}")
-        if not (math.isfinite(self.bounce_y) and self.bounce_y > 0):
-            raise ValueError(f"Ball({self.name}).bounce_y = {self.bounce_y!r} is outside the valid range (0, inf)")
+        object.__setattr__(self, "color", reals(f"Ball({self.name})", "color", self.color, 3, 0.0, 1.0))
+        number(f"Ball({self.name})", "radius", self.radius, 0.0, lo_open=True, unit=" world units")
+        choice(f"Ball({self.name})", "motion", self.motion, MOTIONS)
+        number(f"Ball({self.name})", "bounce_y", self.bounce_y, 0.0, lo_open=True, unit=" world units")
 
 
 @dataclass(frozen=True)

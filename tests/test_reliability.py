@@ -3,6 +3,7 @@ test_validation.py; notebook hygiene: test_notebooks.py; checkpoint checks: test
 
 import dataclasses
 import json
+import re
 
 import numpy as np
 import pandas as pd
@@ -56,8 +57,12 @@ def test_divergence_names_step_quantity_and_params(tiny_vae, tiny_focus):
     bad = dataclasses.replace(BASE, params=AgentParams(pi_vis=1e30, alpha=0.0))
     with pytest.raises(DivergenceError) as err:
         run_trials([bad], tiny_vae, tiny_focus, progress=False)
-    msg = str(err.value)
-    assert "step" in msg and ("mu" in msg or "prediction" in msg or " a " in msg) and "pi_vis=1e+30" in msg
+    # the whole message: which agent, the step (seen once it diverges), the quantity, its seed and parameters
+    pattern = (
+        rf"agent 0 diverged at step [1-9][0-9]*: non-finite (prediction|mu|a) \(seed 0, {re.escape(repr(bad.params))}\)"
+    )
+    assert re.fullmatch(pattern, str(err.value)), str(err.value)
+    assert "pi_vis=1e+30" in repr(bad.params)
 
 
 def test_diverged_cell_is_journaled(tiny_vae, tiny_focus, tmp_path, monkeypatch):

@@ -17,6 +17,7 @@ from aifpaper import cli, sweep
 from aifpaper.agent import AgentParams, Attention, ModeSchedule
 from aifpaper.camera import CameraConfig
 from aifpaper.dataset import DatasetConfig
+from aifpaper.needs import ConstantNeeds, SinusoidNeeds, SwitchingNeeds
 from aifpaper.trial import presets, with_seeds
 from aifpaper.vae import VAEConfig
 from aifpaper.world import Ball, SceneConfig, Timing
@@ -155,7 +156,8 @@ WRITABLE = "(valid: a file in an existing folder that accepts new files)"
 BUNDLE = "(valid: a VAE bundle folder written by `aifpaper train --out FOLDER`, e.g. data/ideal, or its model.pt)"
 CLI_MESSAGES = [
     # --length 0 once ran the preset's 400 steps; the seeds once failed without naming the field
-    (["trial", "focus_moving", "--length", "0"], "TrialSpec.length = 0 is outside the valid range: integer >= 1 steps"),
+    (["trial", "focus_moving", "--length", "0"],
+     "TrialSpec.length = 0 is outside the valid range: an integer >= 1 steps"),
     (["trial", "focus_moving", "--seed", "-5"], f"TrialSpec.seed = -5 {SEED_RANGE}"),
     (["trial", "focus_moving", "--seed", str(2**64)], f"TrialSpec.seed = {2**64} {SEED_RANGE}"),
     (["trial", "focus_moving", "--set", "alpha=abc"],
@@ -261,3 +263,36 @@ def test_cli_trial_out_to_a_pipe_is_written_in_place(tmp_path, capsys):
 def test_positions_and_colours_are_not_parsed_from_strings(make, field):
     with pytest.raises(ValueError, match=re.escape(field)):
         make()
+
+
+MESSAGES = [
+    (lambda: AgentParams(alpha=1.5), "AgentParams.alpha = 1.5 is outside the valid range [0.0, 1.0]"),
+    (lambda: AgentParams(k=0.0), "AgentParams.k = 0.0 is outside the valid range (0.0, inf)"),
+    (lambda: AgentParams(pi_vis="0.1"), "AgentParams.pi_vis = '0.1' is a str, not a number; valid range [0.0, inf)"),
+    (lambda: ModeSchedule.ratio(0), "ModeSchedule.n = 0 is outside the valid range: an integer >= 1"),
+    (lambda: Ball("red", (4, 0)),
+     "Ball(red).position = (4, 0) is outside the valid range: 3 finite numbers in [-inf, inf]"),
+    (lambda: Ball("red", (4, 0, 1), color=(1, 0, 2)),
+     "Ball(red).color = (1, 0, 2) is outside the valid range: 3 finite numbers in [0.0, 1.0]"),
+    (lambda: Ball("red", (4, 0, 1), radius=-1),
+     "Ball(red).radius = -1 is outside the valid range (0.0, inf) world units"),
+    (lambda: Ball("red", (4, 0, 1), motion="spiral"),
+     "Ball(red).motion = 'spiral' is not one of ['static', 'triangle', 'random']"),
+    (lambda: ConstantNeeds((1.0, 1.5)),
+     "ConstantNeeds.values = (1.0, 1.5) is outside the valid range: one or more finite numbers in [0.0, 1.0]"),
+    (lambda: SwitchingNeeds(k=2, first=2), "SwitchingNeeds.first = 2 is outside the valid range: an integer in [0, 1]"),
+    (lambda: SwitchingNeeds(period=0), "SwitchingNeeds.period = 0 is outside the valid range: an integer >= 1"),
+    (lambda: SinusoidNeeds(reward_scale_px=0.0),
+     "SinusoidNeeds.reward_scale_px = 0.0 is outside the valid range (0.0, inf) px"),
+    (lambda: dataclasses.replace(presets["focus_moving"], target=2),
+     "TrialSpec.target = 2 is outside the valid range: an integer in [0, 1]"),
+    (lambda: dataclasses.replace(presets["focus_moving"], other=0),
+     "TrialSpec.other = 0 is the target: the other object must differ"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("make, message", MESSAGES, ids=[m.split(" = ")[0] for _, m in MESSAGES])
+def test_messages_in_full(make, message):
+    with pytest.raises(ValueError) as err:
+        make()
+    assert str(err.value) == message

@@ -10,6 +10,17 @@ import pandas as pd
 from .. import metrics
 from ..metrics import REACH_PX, phases
 
+UNSEEN_PX = 5.0
+"""§5.1's permanence bar: the belief about the ball that left the view stays within this radial distance
+of its truth, px, for UNSEEN_WINDOW steps."""
+
+UNSEEN_WINDOW = 50
+"""Steps after the other ball leaves the view over which UNSEEN_PX is checked."""
+
+MAX_REACH_STEPS = 250
+"""§5.1's focus bar: the target is within REACH_PX of the centre by this step, so that it is held for at least
+the last 50 steps of a 300-step static trial."""
+
 
 def steps_to_reach(log: pd.DataFrame, k: int, start: int = 0, end: int | None = None) -> int | None:
     """Steps after row `start` until object k is first within REACH_PX of the centre (None if never)."""
@@ -18,10 +29,10 @@ def steps_to_reach(log: pd.DataFrame, k: int, start: int = 0, end: int | None = 
     return int(hit[0]) if len(hit) else None
 
 
-def focus_checks(logs: Sequence[pd.DataFrame], unseen_window: int = 50) -> pd.DataFrame:
+def focus_checks(logs: Sequence[pd.DataFrame], unseen_window: int = UNSEEN_WINDOW) -> pd.DataFrame:
     """The §5.1 behaviour checks per seed: reach time, final error, and the unseen ball's belief.
 
-    unseen_ok: the belief about the other ball stays within 5 px (radial difference) of the truth for
+    unseen_ok: the belief about the other ball stays within UNSEEN_PX (radial difference) of the truth for
     `unseen_window` steps after it leaves the view (None when it never leaves).
     """
     rows = []
@@ -32,7 +43,11 @@ def focus_checks(logs: Sequence[pd.DataFrame], unseen_window: int = 50) -> pd.Da
         first = metrics.time_out_of_view(log, o) if o is not None else None
         if first is not None:
             gap = np.abs(metrics.radial(log, o, "true") - metrics.radial(log, o, "est"))[first : first + unseen_window]
-            row |= {"other_leaves_at": first, "unseen_max_err_px": float(gap.max()), "unseen_ok": bool(gap.max() <= 5)}
+            row |= {
+                "other_leaves_at": first,
+                "unseen_max_err_px": float(gap.max()),
+                "unseen_ok": bool(gap.max() <= UNSEEN_PX),
+            }
         moving = logs[0].attrs["spec"]["scene"]["balls"][t]["motion"] != "static"
         if moving and row["reach_steps"] is not None:
             row["mean_px_after_reach"] = float(r_t[row["reach_steps"] :].mean())

@@ -32,6 +32,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -59,25 +60,47 @@ def _median_time(fn: Callable[[], object], repeats: int, warmup: int = 1) -> flo
     return statistics.median(times)
 
 
-class _Cfg:
-    """Sizes of one bench run: full, quick (< 1 min) or tiny (the test's, a few seconds)."""
+@dataclass(frozen=True)
+class Sizes:
+    """Sizes of one bench run."""
 
-    def __init__(self, quick: bool, tiny: bool):
-        q = quick or tiny
-        self.repeats = 3 if tiny else 5 if quick else 7
-        self.matmul_n = 512 if tiny else 1024 if quick else 2048
-        self.agent_steps = 3 if tiny else 20 if quick else 60  # steps per timing of one batch
-        self.seq_agents = 4 if tiny else 16 if q else 64  # distinct agents of the one-at-a-time baseline
-        self.resnet_steps = 1 if tiny else 3 if quick else 10
-        lengths = {1: 4, 8: 4} if tiny else {1: 100, 8: 50, 64: 20, 256: 10} if quick else {1: 300, 8: 200}
-        self.trial_lengths = lengths if q else lengths | {64: 200, 256: 100}  # steps per trial, per batch size
-        self.trial_repeats = 1 if tiny else 2 if quick else 3
-        self.renders = 20 if tiny else 200 if quick else 1000
-        self.collect_frames = 20 if tiny else 200 if quick else 1000
-        # per architecture: (batch, optimizer steps per timing, warm-up calls, repeats)
-        self.train = {"compact": (8, 1, 0, 1) if tiny else (64, 1, 1, 2) if quick else (64, 3, 1, 5),
-                      "resnet": (4, 1, 0, 1) if tiny else (8, 1, 0, 1) if quick else (64, 1, 1, 3)}  # fmt: skip
-        self.vjp_batches = (64,) if tiny else (256, 1024)  # the first is reported: the agent's largest batch
+    repeats: int
+    """Timings per measurement (the median is reported)."""
+    matmul_n: int
+    """Square matrix size of the matmul peak measurement."""
+    agent_steps: int
+    """Agent steps per timing of one batch."""
+    seq_agents: int
+    """Distinct agents of the one-at-a-time baseline."""
+    resnet_steps: int
+    """Agent steps per timing with the thesis ResNet VAE."""
+    trial_lengths: dict[int, int]
+    """Steps per trial, per batch size B, of the run_trials timing."""
+    trial_repeats: int
+    """Timings of each run_trials batch."""
+    renders: int
+    """World renders timed."""
+    collect_frames: int
+    """Frames of the dataset collection timing."""
+    train: dict[str, tuple[int, int, int, int]]
+    """Per architecture: (batch, optimizer steps per timing, warm-up calls, repeats)."""
+    vjp_batches: tuple[int, ...]
+    """Batches of the decoder VJP timing; the first is reported (the agent's largest batch)."""
+
+
+SIZES = {
+    "tiny": Sizes(repeats=3, matmul_n=512, agent_steps=3, seq_agents=4, resnet_steps=1, trial_lengths={1: 4, 8: 4},
+                  trial_repeats=1, renders=20, collect_frames=20,
+                  train={"compact": (8, 1, 0, 1), "resnet": (4, 1, 0, 1)}, vjp_batches=(64,)),
+    "quick": Sizes(repeats=5, matmul_n=1024, agent_steps=20, seq_agents=16, resnet_steps=3,
+                   trial_lengths={1: 100, 8: 50, 64: 20, 256: 10}, trial_repeats=2, renders=200, collect_frames=200,
+                   train={"compact": (64, 1, 1, 2), "resnet": (8, 1, 0, 1)}, vjp_batches=(256, 1024)),
+    "full": Sizes(repeats=7, matmul_n=2048, agent_steps=60, seq_agents=64, resnet_steps=10,
+                  trial_lengths={1: 300, 8: 200, 64: 200, 256: 100}, trial_repeats=3, renders=1000,
+                  collect_frames=1000, train={"compact": (64, 3, 1, 5), "resnet": (64, 1, 1, 3)},
+                  vjp_batches=(256, 1024)),
+}  # fmt: skip
+"""The bench's sizes: full, quick (under a minute) and tiny (the test's, a few seconds)."""
 
 
 # -- models ------------------------------------------------------------------------------------------------
@@ -294,7 +317,7 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
     quick: under a minute in all. reproduce: also time `aifpaper reproduce --profile default`.
     _tiny: a few seconds, for the test only (numbers meaningless).
     """
-    cfg = _Cfg(quick, _tiny)
+    cfg = SIZES["tiny" if _tiny else "quick" if quick else "full"]
     threads_before = torch.get_num_threads()
     machine = {"cpu_count": os.cpu_count(), "torch": torch.__version__, "python": platform.python_version(),
                "processor": platform.processor() or platform.machine()}  # fmt: skip

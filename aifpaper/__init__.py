@@ -7,7 +7,7 @@ logs = ap.run_trials([ap.presets["focus_static_invisible_red"]], vae=ap.load_vae
 
 __version__ = "0.1.0"
 
-from . import calibration, camera, metrics, needs, reference, stability  # noqa: E402
+from . import calibration, camera, intentions, metrics, needs, reference, stability  # noqa: E402
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule  # noqa: E402
 from .camera import CameraConfig  # noqa: E402
 from .condition import conditions  # noqa: E402
@@ -21,6 +21,6 @@ from .world import Ball, SceneConfig, Timing, World  # noqa: E402
 __all__ = [
     "Agent", "AgentParams", "Attention", "Ball", "CameraConfig", "DatasetConfig", "DivergenceError",
     "ModeSchedule", "SceneConfig", "Timing", "TrialSpec", "VAE", "VAEConfig", "World", "calibration", "camera",
-    "collect", "conditions", "load_focus", "load_vae", "metrics", "needs", "paths", "presets", "profiles",
+    "collect", "conditions", "intentions", "load_focus", "load_vae", "metrics", "needs", "paths", "presets", "profiles",
     "reference", "run_sweep", "run_trials", "stability", "with_seeds",
 ]  # fmt: skip

@@ -1,16 +1,17 @@
 """The closed loop with the shipped VAEs: the §5.1 focus behaviour under both conditions.
 
 Unit tests elsewhere use an untrained VAE; this one runs the shipped models end to end (world -> agent ->
-camera) and checks notebook 03's bars: the target is reached (within REACH_PX of the image centre) by
-MAX_REACH_STEPS and is still within REACH_PX at the last step.
+camera) and checks notebook 03's bars on the median over seeds: the target is reached (within REACH_PX of the
+image centre) within MAX_REACH_STEPS steps and ends at most FINAL_PX from the centre.
 """
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 import aifpaper as ap
-from aifpaper.analysis.focus import MAX_REACH_STEPS, REACH_PX, focus_checks
+from aifpaper.analysis.focus import FINAL_PX, MAX_REACH_STEPS, focus_checks
 
 PRESETS = ("focus_static_visible_red", "focus_static_invisible_red")
 SEEDS = (0, 1)
@@ -26,11 +27,11 @@ def checks():
 
 @pytest.mark.parametrize("condition", ["thesis", "ideal"])
 @pytest.mark.parametrize("name", PRESETS)
-@pytest.mark.parametrize("seed", SEEDS)
-def test_the_target_is_reached_and_held(checks, condition, name, seed):
-    row = checks[(condition, name, seed)]
-    assert row["reach_steps"] is not None and row["reach_steps"] <= MAX_REACH_STEPS, row.to_dict()
-    assert row["final_px"] <= REACH_PX, row.to_dict()
+def test_the_target_is_reached_and_held(checks, condition, name):
+    rows = [checks[(condition, name, s)] for s in SEEDS]
+    assert all(r["reach_steps"] is not None for r in rows), rows  # every seed reaches the target
+    assert np.median([r["reach_steps"] for r in rows]) <= MAX_REACH_STEPS, rows
+    assert np.median([r["final_px"] for r in rows]) <= FINAL_PX, rows
 
 
 def test_the_invisible_scene_loses_the_other_ball_from_view(checks):

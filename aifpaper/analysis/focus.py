@@ -10,16 +10,22 @@ import pandas as pd
 from .. import metrics
 from ..metrics import REACH_PX, phases
 
+# Notebook 03's bars, each on the median over seeds (the thesis states no numbers; these are ours)
+MAX_REACH_STEPS = 200
+"""The target is reached (within REACH_PX of the image centre) within this many steps."""
+
+FINAL_PX = 2.5
+"""The target's distance from the centre at the last step is at most this, px."""
+
 UNSEEN_PX = 5.0
-"""§5.1's permanence bar: the belief about the ball that left the view stays within this radial distance
-of its truth, px, for UNSEEN_WINDOW steps."""
+"""The belief about the ball that left the view stays within this radial distance of its truth, px, for
+UNSEEN_WINDOW steps."""
 
 UNSEEN_WINDOW = 50
 """Steps after the other ball leaves the view over which UNSEEN_PX is checked."""
 
-MAX_REACH_STEPS = 250
-"""§5.1's focus bar: the target is within REACH_PX of the centre by this step, so that it is held for at least
-the last 50 steps of a 300-step static trial."""
+PURSUIT_PX = 4.0
+"""A moving target's mean distance from the centre after its first reach is at most this, px."""
 
 
 def steps_to_reach(log: pd.DataFrame, k: int, start: int = 0, end: int | None = None) -> int | None:

@@ -12,6 +12,11 @@ Three single-factor conditions (``ideal+vae``, ``ideal+focus``, ``ideal+async``)
 ``thesis`` each, for the factor analysis of notebook 08. Only mechanistic statistics of the original logs
 (relaxation rates, focus-set statistics, stall fractions) choose any of these settings, never a claim's
 outcome.
+
+Two more perceive scenes of three balls with the K = 3 model (data/three/, aifpaper.objects): ``ideal3`` as
+``ideal``, and ``ideal3+async`` with the one ingredient of ``thesis`` that carries over to K = 3 unchanged,
+the stale proprioception (there is no calibrated K = 3 decoder, and the original's focus sets exist for two
+balls only).
 """
 
 from __future__ import annotations
@@ -27,9 +32,9 @@ import torch
 from . import reference
 from .plumbing import paths
 
-VAES = {"ideal": paths.data("ideal"), "calibrated": paths.data("calibrated")}
-"""The two shipped models, by name: each a bundle folder (model.pt, card.json with every member's SHA-256,
-focus_<k>.csv, ...; aifpaper.vae.files), checked as a whole on every load."""
+VAES = {"ideal": paths.data("ideal"), "calibrated": paths.data("calibrated"), "three": paths.data("three")}
+"""The shipped models, by name (three: the K = 3 model): each a bundle folder (model.pt, card.json with every
+member's SHA-256, focus_<k>.csv, ...; aifpaper.vae.files), checked as a whole on every load."""
 
 
 @dataclass(frozen=True)
@@ -41,8 +46,9 @@ class Condition:
     description: str
     """One line for listings."""
     vae: str = "ideal"
-    """Shipped model: "ideal" (sharp heatmap decoder) or "calibrated" (decoder retrained under coordinate
-    noise so that its per-step visual relaxation rate matches the original's)."""
+    """Shipped model: "ideal" (sharp heatmap decoder), "calibrated" (decoder retrained under coordinate
+    noise so that its per-step visual relaxation rate matches the original's) or "three" (the ideal recipe
+    for three balls)."""
     focus: str = "own"
     """Focus sets: "own" (encoder means of centred frames, shipped beside the model) or "original" (the
     original focus sets' coordinate columns, free latents by the rule of `original_focus`)."""
@@ -71,6 +77,10 @@ conditions: Mapping[str, Condition] = _Conditions(
         Condition("ideal+vae", "ideal, but with the calibrated VAE (and its own focus sets)", vae="calibrated"),
         Condition("ideal+focus", "ideal, but with original-statistics focus sets", focus="original"),
         Condition("ideal+async", "ideal, but with stale proprioception", stale_prop=True),
+        Condition("ideal3", "three balls: the K = 3 model (data/three/), its own focus sets, synchronous sensors",
+                  vae="three"),
+        Condition("ideal3+async", "ideal3, but with stale proprioception (as in thesis, unchanged for K = 3)",
+                  vae="three", stale_prop=True),
     )
 )  # fmt: skip
 """Every condition by name; its repr lists them with a one-line description each."""

@@ -1,8 +1,10 @@
 """Training frames for the VAE (thesis §4.1.2).
 
-Both balls are placed at random pixel positions that cover the view plus margins (projections spanning the
-clip range [-10, 42] px), under random camera orientations, then back-projected onto the plane x = depth.
-Some frames therefore have a ball (or both) out of view, and some have them overlapping. A collection is
+Every ball is placed at a random pixel position that covers the view plus margins (projections spanning the
+clip range [-10, 42] px), under random camera orientations, then back-projected onto the plane x = depth and
+kept inside the walls by its own radius. Each ball is out of view in some frames, and each ball k >= 1 is
+sometimes drawn onto an earlier one, so that every ball takes part in overlaps (K = 2: ball 1 onto ball 0,
+as before). A collection is
 cached in one compressed file under build/datasets/, keyed by a hash of its config and of the package's
 source files (aifpaper.plumbing.cache.source_hash); the file holds the config and a SHA-256 of every array, checked
 on every load, and a damaged or mismatched cache file is removed and rendered again with a warning.
@@ -24,7 +26,7 @@ import numpy as np
 from . import camera as C
 from .plumbing import atomic, paths
 from .plumbing import cache as caches
-from .plumbing.checks import integer, number
+from .plumbing.checks import integer, number, reals
 from .plumbing.progress import bar
 from .world import Ball, SceneConfig, World
 
@@ -38,13 +40,17 @@ class DatasetConfig:
     seed: int = 0
     """Seed of every random draw."""
     balls: tuple[str, ...] = ("red", "blue")
-    """Ball names in object-index order (their colours follow the names)."""
+    """Ball names in object-index order (their colours follow the names, aifpaper.colors)."""
+    radii: tuple[float, ...] | None = None
+    """Ball radii in object-index order, world units; None: 0.5 each (thesis). The walls keep every ball
+    this far inside."""
     depth_x: float = 4.0
     """World x of the balls' plane, world units (thesis: 4)."""
     p_in_view: float = 0.8
     """Probability that a ball's centre is drawn inside the image; otherwise in the margin band."""
     p_overlap: float = 0.05
-    """Probability that ball 1 is drawn within `overlap_px` of ball 0 (occlusions)."""
+    """Probability that ball k >= 1 is drawn within `overlap_px` of an earlier ball (occlusions): of ball 0 for
+    k = 1, of one of balls 0 ... k-1 drawn uniformly for k >= 2."""
     overlap_px: float = 5.0
     """Radius of the overlap draw, pixels."""
     pitch_range_deg: tuple[float, float] = (-20.0, 20.0)
@@ -56,6 +62,10 @@ class DatasetConfig:
         integer("DatasetConfig", "n_frames", self.n_frames, 1)
         if len(self.balls) < 1 or len(set(self.balls)) != len(self.balls):
             raise ValueError(f"DatasetConfig.balls = {self.balls!r} must be one or more distinct names")
+        if self.radii is not None:
+            object.__setattr__(self, "radii", reals("DatasetConfig", "radii", self.radii, len(self.balls), lo=0.0))
+            if min(self.radii) <= 0:
+                raise ValueError(f"DatasetConfig.radii = {self.radii!r}: every radius must be > 0 world units")
         for name in ("p_in_view", "p_overlap"):
             number("DatasetConfig", name, getattr(self, name), 0.0, 1.0)
         number("DatasetConfig", "depth_x", self.depth_x, 0.6, lo_open=True, unit=" world units")
@@ -173,9 +183,9 @@ def collect(
 def _render(cfg: DatasetConfig, cam: C.CameraConfig, progress: bool) -> FrameSet:
     rng = np.random.default_rng(cfg.seed)
     K = len(cfg.balls)
-    scene = SceneConfig(tuple(Ball(n, (cfg.depth_x, 0.0, 1.0)) for n in cfg.balls))
-    lo_y, hi_y = scene.walls_y[0] + 0.5, scene.walls_y[1] - 0.5
-    lo_z, hi_z = scene.walls_z[0] + 0.5, scene.walls_z[1] - 0.5
+    radii = cfg.radii or (0.5,) * K
+    scene = SceneConfig(tuple(Ball(n, (cfg.depth_x, 0.0, 1.0), radius=r) for n, r in zip(cfg.balls, radii)))
+    (wy0, wy1), (wz0, wz1) = scene.walls_y, scene.walls_z
     N, H, W = cfg.n_frames, cam.height, cam.width
     out = FrameSet(
         np.empty((N, 3, H, W), np.uint8),
@@ -188,16 +198,17 @@ def _render(cfg: DatasetConfig, cam: C.CameraConfig, progress: bool) -> FrameSet
         for n in bar(range(N), progress, desc="collect frames"):
             pitch, yaw = rng.uniform(*cfg.pitch_range_deg), rng.uniform(*cfg.yaw_range_deg)
             pos = np.empty((K, 3))
-            for k in range(K):
+            for k, r_k in enumerate(radii):
                 while True:
-                    if k == 1 and rng.random() < cfg.p_overlap:
-                        u0, v0 = C.project(pos[0], pitch, yaw, cam)
+                    if k >= 1 and rng.random() < cfg.p_overlap:
+                        j = 0 if k == 1 else int(rng.integers(k))  # K = 2 draws exactly what it always drew
+                        u0, v0 = C.project(pos[j], pitch, yaw, cam)
                         r, a = cfg.overlap_px * math.sqrt(rng.random()), rng.uniform(0, 2 * math.pi)
                         u, v = u0 + r * math.cos(a), v0 + r * math.sin(a)
                     else:
                         u, v = _draw_pixel(rng, cfg, cam)
                     p = _backproject(u, v, pitch, yaw, cfg.depth_x, cam)
-                    if p is not None and lo_y <= p[1] <= hi_y and lo_z <= p[2] <= hi_z:
+                    if p is not None and wy0 + r_k <= p[1] <= wy1 - r_k and wz0 + r_k <= p[2] <= wz1 - r_k:
                         pos[k] = p
                         break
             world.set_positions(pos)
@@ -266,17 +277,26 @@ def load_frames(path: Path, cfg: DatasetConfig | None = None) -> FrameSet:
 
 
 def summary(frames: FrameSet, overlap_px: float = 4.8) -> dict:
-    """Fractions of frames with each ball out of view, both out of view, and the balls overlapping.
+    """Fractions of frames with each ball out of view, with any / all out of view, and with balls overlapping.
 
-    Overlap: both visible and their centres closer than `overlap_px` (about two apparent radii, 2.4 px).
+    Overlap: two visible balls whose centres are closer than `overlap_px` (about two apparent radii, 2.4 px).
+    "overlapping" counts frames with any overlapping pair, "overlapping_per_ball" the frames in which ball k
+    overlaps another.
     """
     out = ~frames.visible
-    both_vis = frames.visible.all(1) if frames.visible.shape[1] > 1 else frames.visible[:, 0]
-    d = np.linalg.norm(frames.proj[:, 0] - frames.proj[:, -1], axis=1)
+    K = frames.visible.shape[1]
+    per = np.zeros((len(frames), K), dtype=bool)
+    for i in range(K):
+        for j in range(i + 1, K):
+            d = np.linalg.norm(frames.proj[:, i] - frames.proj[:, j], axis=1)
+            both = frames.visible[:, i] & frames.visible[:, j] & (d < overlap_px)
+            per[:, i] |= both
+            per[:, j] |= both
     return {
         "frames": len(frames),
         "out_of_view": out.mean(0).round(4).tolist(),
         "any_out_of_view": float(out.any(1).mean()),
         "all_out_of_view": float(out.all(1).mean()),
-        "overlapping": float((both_vis & (d < overlap_px)).mean()) if frames.visible.shape[1] > 1 else 0.0,
+        "overlapping": float(per.any(1).mean()),
+        "overlapping_per_ball": per.mean(0).round(4).tolist(),
     }

@@ -148,12 +148,14 @@ def _check_definition(definition: str) -> None:
         raise ValueError(f"unknown definition {definition!r}; valid: {', '.join(DEFINITIONS)}")
 
 
-def _check_log(log: pd.DataFrame, target: int, other: int | None) -> None:
+def _check_log(log: pd.DataFrame, target: int, other: int | None, others: Sequence[int] = ()) -> None:
     if len(log) == 0:
         raise ValueError("log is empty (0 rows)")
     if other is not None and other == target:
         raise ValueError(f"target and other must differ, both are {target}")
-    objects = [target] if other is None else [target, other]
+    if target in others:
+        raise ValueError(f"others = {list(others)} contains the target {target}: every other object must differ")
+    objects = [target, *others] if other is None else [target, other, *others]
     needed = [c for k in objects for which in ("true", "est") for c in _columns(k, which)]
     missing = [c for c in needed if c not in log.columns]
     if missing:
@@ -168,6 +170,7 @@ def summarize(
     center: Point = CENTER,
     reach_radius_px: float = REACH_PX,
     perception_radius_px: float = 1.0,
+    others: Sequence[int] = (),
 ) -> dict:
     """Thesis metrics of one log, over all of its rows (dropping rows is the loader's job).
 
@@ -178,16 +181,27 @@ def summarize(
     1/e, 1/px; inf if any e is 0) and angle_std_other (std of the angle between the true and the believed
     direction from the centre, rad).
     r is the true distance from the centre; e is |r - rho| ("original") or ||true - est|| ("vector").
+    others: more non-target objects (K > 2), each scored like `other` under its own names, the four
+    other-object fields with the suffix _<k> (`other_keys`): perception_error_other_2, opm_2, ...
     Undefined values (never reached, other is None, ...) are None; the rest are python int / float.
     """
     _check_definition(definition)
-    _check_log(log, target, other)
+    others = [int(k) for k in others]
+    _check_log(log, target, other, others)
     out = _target_metrics(log, target, definition, center, reach_radius_px, perception_radius_px)
     if other is None:
         out.update(dict.fromkeys(KEYS[5:]))
     else:
         out.update(_other_metrics(log, other, definition, center, perception_radius_px))
+    for k in others:
+        fields = _other_metrics(log, k, definition, center, perception_radius_px)
+        out.update({f"{key}_{k}": value for key, value in fields.items()})
     return out
+
+
+def other_keys(k: int) -> tuple[str, ...]:
+    """The names of object k's other-object fields in summarize(..., others=[k]): KEYS[5:] with suffix _k."""
+    return tuple(f"{key}_{k}" for key in KEYS[5:])
 
 
 def author_summary(log: pd.DataFrame) -> list:
@@ -225,7 +239,8 @@ def summarize_many(
         row.update(summarize(log, **kwargs))
         rows.append(row)
     df = pd.DataFrame(rows, columns=None if rows else list(KEYS))
-    df[list(KEYS)] = df[list(KEYS)].astype(np.float64)  # None -> NaN, also in all-None columns
+    numeric = list(KEYS) + [c for c in df.columns if c not in KEYS and c.rsplit("_", 1)[0] in KEYS[5:]]
+    df[numeric] = df[numeric].astype(np.float64)  # None -> NaN, also in all-None columns
     return df
 
 

@@ -23,7 +23,7 @@ from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 from PIL import Image
 
-from aifpaper import metrics, reference
+from aifpaper import colors, metrics, reference
 from aifpaper.camera import DEFAULT as CAMERA
 from aifpaper.plumbing import atomic
 
@@ -39,9 +39,10 @@ def _backend_is_set() -> bool:
 if not _backend_is_set():
     matplotlib.use("Agg")  # headless by default; notebooks keep their inline backend
 
-OBJECT_COLORS: tuple[str, ...] = ("red", "blue", "green", "orange", "purple", "brown")
-"""Colour of object k (k = 0 red, 1 blue as in the thesis; more objects cycle through the rest)."""
-OBJECT_NAMES: tuple[str, ...] = ("red", "blue", "green", "orange", "purple", "brown")
+OBJECT_COLORS: tuple[str, ...] = colors.NAMES
+"""Colour of object k, the world's (aifpaper.colors: 0 red, 1 blue as in the thesis, then green, yellow, magenta,
+cyan; more objects cycle)."""
+OBJECT_NAMES: tuple[str, ...] = colors.NAMES
 """Display name of object k."""
 REFERENCE_COLOR = "0.55"  # gray of the original log's curves
 IMAGE_SIZE = CAMERA.width  # px, width and height of the camera image

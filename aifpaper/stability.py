@@ -29,13 +29,14 @@ def visual_gain(params, lam: float) -> float:
 
 
 def preset_gains(lam: float, names: Sequence[str] | None = None):
-    """One row per preset: alpha, pi_vis, dt and the per-step visual gain for the coordinate gain `lam`."""
+    """One row per preset (default: the thesis's, those with an original log): alpha, pi_vis, dt and the
+    per-step visual gain for the coordinate gain `lam`."""
     import pandas as pd
 
     from .trial import presets
 
     rows = []
-    for name in names or list(presets):
+    for name in names or [n for n, spec in presets.items() if spec.reference is not None]:
         p = presets[name].params
         rows.append({"preset": name, "alpha": p.alpha, "pi_vis": p.pi_vis, "dt": p.dt, "gain": visual_gain(p, lam)})
     return pd.DataFrame(rows)

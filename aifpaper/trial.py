@@ -87,6 +87,13 @@ class TrialSpec:
         if self.attention.kind == "timer" and self.attention.first >= K:
             raise ValueError(f"TrialSpec.attention.first = {self.attention.first} >= K = {K}")
 
+    @property
+    def others(self) -> tuple[int, ...]:
+        """Every object but the target, in index order: the non-target objects whose perception and
+        permanence the metrics score when K > 2 (metrics.summarize(..., others=spec.others)); `other` stays
+        the one object of the thesis metrics."""
+        return tuple(k for k in range(len(self.scene.balls)) if k != self.target)
+
     def to_dict(self) -> dict:
         """A JSON-friendly description (for log attrs and cache keys)."""
         return jsonable(dataclasses.asdict(self)) | {"needs_kind": type(self.needs).__name__}
@@ -103,6 +110,11 @@ MOVING_EX5 = SceneConfig.triangle(red_y=0.363, blue_y=-0.363, red_vy=0.2)
 
 BLUE = ConstantNeeds((0.0, 1.0))
 MOVING_PARAMS = AgentParams(alpha=0.1, beta=0.07)
+
+# beyond the thesis: three balls in view, red and blue 6.7 px up-left and up-right of the centre (14 deg of
+# pitch and of yaw), green 4.8 px below it, 9.5 px or more apart; the K = 3 model of data/three/ (aifpaper.objects)
+THREE = SceneConfig.static(red=(4, 1, 2), blue=(4, -1, 2), green=(4, 0, 0))
+THREE_PERIOD = 150  # steps per phase of the attention cycle: a 10 px saccade and settling, with room to spare
 
 
 def _presets() -> dict[str, TrialSpec]:
@@ -147,6 +159,11 @@ def _presets() -> dict[str, TrialSpec]:
             reference=f"{ex6}change_{label}",
         )
     add("precision_baseline", INVISIBLE, length=400, reference="ex8-precisions/alpha/alpha0.5")
+    for k, ball in enumerate(THREE.names):  # beyond the thesis (no original log): aifpaper.objects
+        add(f"three_focus_{ball}", THREE, length=305, needs=ConstantNeeds(tuple(float(i == k) for i in range(3))),
+            target=k, other=(k + 1) % 3, condition="ideal3")  # fmt: skip
+    add("three_cycle", THREE, length=3 * THREE_PERIOD - 1, modes=closest, needs=ConstantNeeds((1.0, 0.0, 0.0)),
+        attention=Attention.timer(THREE_PERIOD), condition="ideal3")  # fmt: skip
     return P
 
 

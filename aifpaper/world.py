@@ -17,15 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import camera as C
+from . import colors
 from .plumbing.checks import choice, integer, is_real, number, reals
 from .reference import SIM_DT_PER_STEP
 
-_COLORS = {
-    "red": (1.0, 0.0, 0.0),
-    "blue": (0.0, 0.0, 1.0),
-    "green": (0.0, 1.0, 0.0),
-    "yellow": (1.0, 1.0, 0.0),
-}
+_COLORS = colors.RGB  # one table with the plots (aifpaper.colors)
 MOTIONS = ("static", "triangle", "random")
 
 
@@ -68,7 +64,8 @@ class Ball:
     position: tuple[float, float, float]
     """Initial centre (x, y, z), world units."""
     color: tuple[float, float, float] | None = None
-    """Flat RGB colour in [0, 1]; None takes the colour named by `name` (red, blue, green, yellow)."""
+    """Flat RGB colour in [0, 1]; None takes the colour named by `name` (aifpaper.colors: red, blue, green,
+    yellow, magenta, cyan)."""
     radius: float = 0.5
     """Radius, world units (thesis: 0.5)."""
     motion: str = "static"
@@ -114,9 +111,11 @@ class SceneConfig:
         names = [b.name for b in self.balls]
         if len(set(names)) != len(names):
             raise ValueError(f"SceneConfig.balls: two balls share a name: {names}")
-        colors = [b.color for b in self.balls]
-        if len(set(colors)) != len(colors):
-            raise ValueError(f"SceneConfig.balls: two balls share a colour: {dict(zip(names, colors))}")
+        rgbs = [b.color for b in self.balls]
+        if len(set(rgbs)) != len(rgbs):
+            raise ValueError(
+                f"SceneConfig.balls: two balls share a colour: {dict(zip(names, rgbs))}; valid: a colour per ball"
+            )
         if not 0.0 <= self.background <= 1.0:
             raise ValueError(f"SceneConfig.background = {self.background!r} is outside the valid range [0, 1]")
         for axis, (lo, hi) in (("walls_y", self.walls_y), ("walls_z", self.walls_z)):

@@ -14,7 +14,8 @@ from aifpaper.world import SceneConfig, Timing, World
 
 
 def test_registry_lists_every_condition_with_a_description():
-    assert {"thesis", "ideal", "ideal+vae", "ideal+focus", "ideal+async"} == set(ap.conditions)
+    thesis_k2 = {"thesis", "ideal", "ideal+vae", "ideal+focus", "ideal+async"}
+    assert thesis_k2 | {"ideal3", "ideal3+async"} == set(ap.conditions)  # and two for three balls (aifpaper.objects)
     text = repr(ap.conditions)
     assert all(name in text and c.description in text for name, c in ap.conditions.items())
     t, i = ap.conditions["thesis"], ap.conditions["ideal"]

@@ -87,7 +87,7 @@ def training_card(model, history: Mapping, frames, data_cfg, description: str, c
     from ..dataset import DatasetConfig, collect
 
     cfg = model.config
-    held_cfg = DatasetConfig(**HELD_OUT)
+    held_cfg = DatasetConfig(**HELD_OUT, balls=data_cfg.balls, radii=data_cfg.radii)  # the model's own balls
     per = V.coordinate_errors(model, collect(held_cfg, progress=False))["per_ball"]
     sets, radii = V.build_focus_sets(model, frames)
     mi = mean_intentions(model, sets)

@@ -1,0 +1,163 @@
+"""K objects end to end (aifpaper.objects): one colour table for world and plots, a dataset that covers every
+ball, metrics of several other objects, the K = 3 presets and conditions, and K = 4 from frames to a trial."""
+
+import dataclasses
+import hashlib
+
+import matplotlib.colors
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+import aifpaper as ap
+from aifpaper import colors, condition, dataset, metrics, objects, plots
+from aifpaper import vae as V
+from aifpaper.env import AIFPolicy, CameraEnv
+from aifpaper.world import _COLORS, Ball, SceneConfig, World
+
+
+def test_one_colour_table_for_world_and_plots():
+    assert plots.OBJECT_COLORS == plots.OBJECT_NAMES == colors.NAMES
+    assert _COLORS == colors.RGB and len(colors.NAMES) == len(set(colors.OBJECTS))
+    for name, rgb in colors.OBJECTS:
+        assert matplotlib.colors.to_rgb(name) == pytest.approx(rgb, abs=1e-12)  # the plot draws what the world renders
+        assert plots.color(name) == name
+    assert plots.OBJECT_COLORS[:2] == ("red", "blue")  # the thesis's two balls keep their colours
+
+
+def test_every_colour_survives_the_uint8_round_trip():
+    balls = tuple(Ball(n, (4, y, 1)) for n, y in zip(colors.NAMES, np.linspace(-2.5, 2.5, len(colors.NAMES))))
+    with World(SceneConfig(balls)) as w:
+        image = w.render()
+    seen = {tuple(image[:, v, u].tolist()) for v in range(32) for u in range(32)}
+    assert seen == {tuple(np.float32(rgb).tolist()) for rgb in (*colors.RGB.values(), (0.8,) * 3)}
+    back = np.round(image * 255).astype(np.uint8).astype(np.float32) / 255
+    np.testing.assert_array_equal(back, image)
+
+
+def test_collect_covers_every_ball():
+    frames = dataset.collect(objects.dataset_config(3, n_frames=3000), cache=False, progress=False)
+    s = dataset.summary(frames)
+    assert all(0.10 < f < 0.20 for f in s["out_of_view"])  # 1 - p_in_view, less the draws the walls reject
+    assert all(f > 0.1 for f in s["overlapping_per_ball"])
+    d = np.linalg.norm(frames.proj[:, :, None] - frames.proj[:, None], axis=-1)
+    vis = frames.visible[:, :, None] & frames.visible[:, None]
+    near = (vis & (d < 2.0)).mean(0)  # the overlap draws put a ball within 5 px of an earlier one
+    assert near[2, 0] > 0.01 and near[2, 1] > 0.01 and near[1, 0] > 0.01  # ball 2 drawn onto 0 and onto 1
+
+
+def test_collect_keeps_each_ball_inside_the_walls_by_its_own_radius():
+    cfg = dataset.DatasetConfig(n_frames=1500, balls=("red", "blue"), radii=(0.5, 2.0), yaw_range_deg=(-60, 60))
+    frames = dataset.collect(cfg, cache=False, progress=False)
+    scene = SceneConfig((Ball("red", (4, 0, 1)),))  # the default walls
+    (wy0, wy1), (wz0, wz1) = scene.walls_y, scene.walls_z
+    for k, r in enumerate(cfg.radii):
+        y, z = frames.positions[:, k, 1], frames.positions[:, k, 2]
+        assert y.min() >= wy0 + r - 1e-6 and y.max() <= wy1 - r + 1e-6
+        assert z.min() >= wz0 + r - 1e-6 and z.max() <= wz1 - r + 1e-6
+    assert np.abs(frames.positions[:, 0, 1]).max() > wy1 - 2.0  # the small ball goes where the large one cannot
+    with pytest.raises(ValueError, match=r"^DatasetConfig.radii = \(0.5,\) is outside the valid range: 2 finite"):
+        dataset.DatasetConfig(radii=(0.5,))
+
+
+def test_two_ball_collection_draws_what_it_always_drew():
+    # the first 64 frames of the shipped model's training set, as rendered before K > 2 was covered
+    frames = dataset.collect(dataset.DatasetConfig(n_frames=64), cache=False, progress=False)
+    h = hashlib.sha256(frames.images.tobytes() + frames.positions.tobytes()).hexdigest()[:16]
+    assert h == TWO_BALL_FRAMES_SHA
+
+
+TWO_BALL_FRAMES_SHA = "c3ff7fdf27c1d05a"  # computed with the collection code before this change
+
+
+def _log(K: int, T: int = 20, seed: int = 0) -> pd.DataFrame:
+    rng = np.random.default_rng(seed)
+    cols = {}
+    for k in range(K):
+        for which in ("true", "est"):
+            for axis in "uv":
+                cols[f"{which}_{axis}_{k}"] = 16 + 8 * rng.standard_normal(T)
+    return pd.DataFrame(cols)
+
+
+def test_metrics_score_every_other_object():
+    log = _log(4)
+    out = metrics.summarize(log, target=2, other=0, others=[0, 1, 3], definition="vector")
+    base = metrics.summarize(log, target=2, other=0, definition="vector")
+    assert {k: out[k] for k in metrics.KEYS} == base  # the thesis fields are unchanged
+    for k in (0, 1, 3):
+        alone = metrics.summarize(log, target=2, other=k, definition="vector")
+        assert [out[key] for key in metrics.other_keys(k)] == [alone[key] for key in metrics.KEYS[5:]]
+    assert metrics.other_keys(3) == ("perception_error_other_3", "perception_stability_other_3", "opm_3",
+                                     "angle_std_other_3")  # fmt: skip
+    assert list(metrics.summarize(log)) == list(metrics.KEYS)  # without others: the K = 2 fields only
+    df = metrics.summarize_many([log, _log(4, seed=1)], others=[1, 3], target=2, other=0)
+    assert df["opm_3"].dtype == np.float64 and len(df) == 2
+    with pytest.raises(ValueError, match=r"^others = \[1, 2\] contains the target 2: every other object must differ$"):
+        metrics.summarize(log, target=2, other=0, others=[1, 2])
+    with pytest.raises(ValueError, match=r"^log lacks column\(s\) true_u_5, true_v_5, est_u_5, est_v_5$"):
+        metrics.summarize(log, target=2, other=0, others=[5])
+
+
+def test_three_ball_presets_and_conditions():
+    names = ("red", "blue", "green")
+    for k, n in enumerate(names):
+        spec = ap.presets[f"three_focus_{n}"]
+        assert spec.scene.names == names and spec.target == k and spec.condition == "ideal3"
+        assert spec.needs(1).tolist() == [float(i == k) for i in range(3)]
+        assert spec.others == tuple(i for i in range(3) if i != k)
+    cycle = ap.presets["three_cycle"]
+    phases = [cycle.attention.timer_index(s, 3) for s in (1, 149, 150, 299, 300, 449)]
+    assert phases == [0, 0, 1, 1, 2, 2] and cycle.length == 449  # the last row still attends green
+    assert (condition.get("ideal3").vae, condition.get("ideal3").stale_prop) == ("three", False)
+    assert (condition.get("ideal3+async").vae, condition.get("ideal3+async").stale_prop) == ("three", True)
+    # the thesis condition's stale proprioception carries over to K = 3 unchanged
+    ps = {condition.stale_p(dataclasses.replace(cycle, condition="ideal3+async", seed=s)) for s in range(20)}
+    assert ps <= set(condition.stall_fractions()) and len(ps) > 1
+    assert condition.stale_p(cycle) == 0.0
+
+
+def test_the_shipped_three_ball_model():
+    card = V.read_card(objects.BUNDLES[3])
+    assert card["config"]["n_objects"] == 3 and card["latent_dim"] == 8
+    assert card["dataset"]["train"]["balls"] == ["red", "blue", "green"]
+    assert card["dataset"]["held_out"]["balls"] == ["red", "blue", "green"]
+    assert [p["mean"] < 1.0 for p in card["validation"]["per_ball"]] == [True] * 3
+    spec = dataclasses.replace(ap.presets["three_focus_green"], length=12)
+    (log,) = ap.run_trials([spec], progress=False)  # the condition brings the K = 3 model
+    assert [c for c in log.columns if c.startswith("est_u")] == ["est_u_0", "est_u_1", "est_u_2"]
+
+
+@pytest.fixture(scope="module")
+def four_balls():
+    """A K = 4 model trained for one epoch on 200 frames, and its focus sets."""
+    frames = dataset.collect(objects.dataset_config(4, n_frames=200), cache=False, progress=False)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        vae, history = V.train(objects.recipe(4, epochs=1), frames, progress=False, history_epochs=())
+    finally:
+        torch.set_num_threads(threads)
+    sets, _ = V.build_focus_sets(vae, frames)
+    return vae, sets, history
+
+
+def test_four_balls_end_to_end(four_balls):
+    vae, focus, history = four_balls
+    assert vae.latent_dim == 10 and len(focus) == 4 and len(history["epochs"][0]["val_err_mean"]) == 4
+    scene = SceneConfig.static(red=(4, 1, 2), blue=(4, -1, 2), green=(4, 1, 0), yellow=(4, -1, 0))
+    spec = ap.TrialSpec("four_focus_yellow", scene, length=25, needs=ap.needs.ConstantNeeds((0, 0, 0, 1)),
+                        target=3, other=0, condition="ideal")  # fmt: skip
+    (log,) = ap.run_trials([spec], vae=vae, focus=focus, progress=False)
+    assert len(log) == 25 and {f"true_u_{k}" for k in range(4)} <= set(log.columns)
+    out = metrics.summarize(log, target=3, other=0, others=spec.others)
+    assert all(key in out for k in (0, 1, 2) for key in metrics.other_keys(k))
+    env = CameraEnv(spec)
+    policy = AIFPolicy(env, vae=vae, focus=focus)
+    obs, info = env.reset(seed=0)
+    assert obs["needs"].shape == (4,)
+    for _ in range(spec.length):
+        obs, _, _, truncated, info = env.step(policy(obs, info))
+    assert truncated
+    pd.testing.assert_frame_equal(policy.log(), log, check_exact=True)

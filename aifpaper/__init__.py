@@ -12,6 +12,7 @@ from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule 
 from .camera import CameraConfig  # noqa: E402
 from .condition import conditions  # noqa: E402
 from .dataset import DatasetConfig, collect  # noqa: E402
+from .env import AIFPolicy  # noqa: E402
 from .plumbing import paths, profiles  # noqa: E402
 from .sweep import run_sweep  # noqa: E402
 from .trial import TrialSpec, presets, run_trials, with_seeds  # noqa: E402
@@ -19,7 +20,7 @@ from .vae import VAE, VAEConfig, load_focus, load_vae  # noqa: E402
 from .world import Ball, SceneConfig, Timing, World  # noqa: E402
 
 __all__ = [
-    "Agent", "AgentParams", "Attention", "Ball", "CameraConfig", "DatasetConfig", "DivergenceError",
+    "AIFPolicy", "Agent", "AgentParams", "Attention", "Ball", "CameraConfig", "DatasetConfig", "DivergenceError",
     "ModeSchedule", "SceneConfig", "Timing", "TrialSpec", "VAE", "VAEConfig", "World", "calibration", "camera",
     "collect", "conditions", "intentions", "load_focus", "load_vae", "metrics", "needs", "paths", "presets", "profiles",
     "reference", "run_sweep", "run_trials", "stability", "with_seeds",

@@ -1010,3 +1010,35 @@ def stability(
     fig.suptitle(title or "Stability of the belief update: below 1 (dashed) stable, above 2 (dotted) divergent")
     fig.tight_layout()
     return _finish(fig, save)
+
+
+# -----------------------------------------------------------------------------
+# beyond the thesis: K objects and other agents (notebooks 09 and 10)
+
+
+def target_distance(
+    logs_by_label: Mapping[str, Sequence[pd.DataFrame]],
+    max_steps: int | None = None,
+    title: str | None = None,
+    save=None,
+) -> Figure:
+    """Distance of each log's target (attrs "target") from the image centre over the steps: one panel per
+    label, one line per log (seed) in the target's colour, the reach radius dotted and, given `max_steps`,
+    that step dashed (the bar: reached by then)."""
+    n = len(logs_by_label)
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.6), sharey=True, squeeze=False)
+    for ax, (label, logs) in zip(axes[0], logs_by_label.items()):
+        for log in logs:
+            t = int(log.attrs["target"])
+            ax.plot(_steps(log), metrics.radial(log, t, "true"), color=color(t), lw=1.0, alpha=0.7)
+        ax.axhline(REACH_RADIUS_PX, color="k", lw=0.8, ls=":", label=f"reach radius {REACH_RADIUS_PX} px")
+        if max_steps is not None:
+            ax.axvline(max_steps, color="0.4", lw=0.8, ls="--", label=f"step {max_steps}")
+        ax.set_title(f"{label} ({len(logs)} seeds)")
+        ax.set_xlabel("step")
+        ax.set_ylim(bottom=0)
+    axes[0, 0].set_ylabel("target's distance from centre (px)")
+    axes[0, 0].legend(loc="upper right")
+    fig.suptitle(title or "distance of the target from the image centre")
+    fig.tight_layout()
+    return _finish(fig, save)

@@ -69,8 +69,8 @@ def train(K: int, out: str | Path, n_frames: int = N_FRAMES, epochs: int = 6, pr
         torch.set_num_threads(threads)
 
 
-BUNDLES = {3: paths.data("three")}
-"""The shipped K-object bundles by K (K = 2 is data/ideal/)."""
+BUNDLES = {3: paths.data("three"), 4: paths.data("four")}
+"""The shipped K-object bundles by K (K = 2 is data/ideal/): train(3, BUNDLES[3]) and train(4, BUNDLES[4])."""
 
 
 # -- notebook 09: the K-object models, focus, the attention cycle, mean vs closest, growing K ----------------
@@ -130,14 +130,14 @@ def error_table(errors_by_K: Mapping[int, Mapping]) -> pd.DataFrame:
 
 
 def coverage_table(frames) -> pd.DataFrame:
-    """Per ball of a frame set: the fractions of frames with it out of view and overlapping another ball."""
+    """Per ball of a frame set: its frames, and the fractions of them with the ball out of view and overlapping
+    another ball."""
     from .dataset import summary
 
     s = summary(frames)
     K = frames.visible.shape[1]
-    return pd.DataFrame(
-        {"ball": ball_names(K), "out_of_view": s["out_of_view"], "overlapping": s["overlapping_per_ball"]}
-    )
+    return pd.DataFrame({"ball": ball_names(K), "frames": len(frames), "out_of_view": s["out_of_view"],
+                         "overlapping": s["overlapping_per_ball"]})  # fmt: skip
 
 
 def _trial_row(log: pd.DataFrame) -> dict:
@@ -271,3 +271,166 @@ def growing_table(logs_by_K: Mapping[int, Sequence[pd.DataFrame]], errors: pd.Da
                      "others_error_px": float(t["others_error_px"].mean()), "others_opm": float(t["others_opm"].mean()),
                      "agent_steps_per_s": float(speed[K])})  # fmt: skip
     return pd.DataFrame(rows)
+
+
+def run_modes(profile) -> pd.DataFrame:
+    """Mean vs closest for K = 2 (the thesis presets modes_<layout>_<mode>, ideal) and K = 3 (mode_specs,
+    ideal3), the profile's seeds: trial_table's rows with K, layout and mode columns."""
+    from .analysis import run_presets
+    from .trial import run_trials
+
+    names = [f"modes_{v}_{m}" for v in ("visible", "invisible") for m in ("mean", "closest")]
+    two = run_presets(names, profile, n_seeds=profile.seeds, condition="ideal")
+    specs = mode_specs(profile, seeds=profile.seeds)
+    three: dict[str, list] = {}
+    for spec, log in zip(specs, run_trials(specs, progress=False)):
+        three.setdefault(spec.name, []).append(log)
+    out = pd.concat([trial_table(two).assign(K=2), trial_table(three).assign(K=3)], ignore_index=True)
+    parts = out["trial"].str.split("_")
+    return out.assign(layout=parts.str[-2], mode=parts.str[-1])
+
+
+MODE_CLAIMS = (
+    ("mean holds the target without drift: reach error larger under closest", "reach_error_px", "closest", "mean"),
+    ("closest keeps the unattended balls: their final perception error larger under mean", "others_error_px",
+     "mean", "closest"),
+    ("closest keeps the unattended balls: their OPM larger under closest", "others_opm", "closest", "mean"),
+)  # fmt: skip
+"""Thesis §5.3's findings as claims (text, metric, the mode it says is larger, the other mode)."""
+
+
+def mode_claims(table: pd.DataFrame) -> pd.DataFrame:
+    """Each MODE_CLAIMS row decided (analysis.claims.verdict) per K and layout: the two modes' means over
+    seeds and the verdict."""
+    from .analysis.claims import SeedStats, verdict
+
+    rows = []
+    for (K, layout), g in table.groupby(["K", "layout"], sort=False):
+        for text, metric, larger, smaller in MODE_CLAIMS:
+            a = SeedStats.of(g.loc[g["mode"] == larger, metric])
+            b = SeedStats.of(g.loc[g["mode"] == smaller, metric])
+            rows.append({"K": K, "layout": layout, "claim": text, "metric": metric, f"{larger}_mean": a.mean,
+                         f"{smaller}_mean": b.mean, "verdict": verdict(a, b)})  # fmt: skip
+    cols = ["K", "layout", "claim", "metric", "mean_mean", "closest_mean", "verdict"]
+    return pd.DataFrame(rows)[cols]
+
+
+# -- notebook 09's text, from its tables -------------------------------------------------------------------
+def _px(x: float, digits: int = 2) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _join(items: Sequence[str]) -> str:
+    items = list(items)
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def model_text(errors: pd.DataFrame, coverage: pd.DataFrame, card: Mapping) -> str:
+    """The K = 3 model in words: its training, held-out errors per ball (errors, K = 3 rows) and coverage."""
+    e = errors[errors["K"] == 3]
+    per = [f"{r.ball} {_px(r.mean_px)} / {_px(r.p95_px)} px" for r in e.itertuples()]
+    cov = _join([f"{r.ball} {100 * r.out_of_view:.1f} % / {100 * r.overlapping:.1f} %" for r in coverage.itertuples()])
+    n = int(card["dataset"]["train"]["n_frames"])
+    return (
+        f"The K = 3 model (data/three/) is the ideal recipe with three objects (latent size "
+        f"{card['latent_dim']}: six coordinate latents and two free ones), trained for {card['epochs_run']} epochs on "
+        f"{n:,} frames in {card['wall_time_s'] / 60:.1f} minutes ({card['machine']}). On the held-out frames with "
+        f"the ball in view ({int(e['frames'].min()):,} to {int(e['frames'].max()):,} per ball) its coordinate "
+        f"latents are within (mean / p95) "
+        f"{_join(per)} of the true projections: "
+        f"{'every ball within' if (e['mean_px'] <= 1).all() and (e['p95_px'] <= 2).all() else 'not every ball within'}"
+        f" the bar of the shipped models (mean <= 1 px, p95 <= 2 px). In the first {int(coverage['frames'].iloc[0]):,} "
+        f"training frames each ball is out of view / overlapping another ball in {cov} of them: every ball is "
+        f"seen leaving the view and being occluded."
+    )
+
+
+def focus_text(checks: pd.DataFrame, reach_steps: int = REACH_STEPS) -> str:
+    """The focus check per condition and ball in words (focus_checks' table)."""
+    out = []
+    for cond, g in checks.groupby("condition", sort=False):
+        parts = [f"{r.ball} in {r.reached} of {r.seeds} seeds (median step {_px(r.median_reach_step, 0)})"
+                 for r in g.itertuples()]  # fmt: skip
+        need = math.ceil(SEED_FRACTION * int(g["seeds"].max()))
+        verdict = ("meets the bar for every ball" if g["ok"].all() else
+                   f"falls short for {_join(list(g.loc[~g['ok'], 'ball']))}")  # fmt: skip
+        out.append(f"- `{cond}`: reached within {metrics.REACH_PX} px of the centre within {reach_steps} steps by "
+                   f"{_join(parts)}; it {verdict} (at least {need} of {int(g['seeds'].max())} seeds).")  # fmt: skip
+    return "\n".join(out)
+
+
+def cycle_text(cycle: pd.DataFrame) -> str:
+    """The attention cycle in words (cycle_table's table)."""
+    phases = []
+    for (i, ball), g in cycle.groupby(["phase", "attended"], sort=False):
+        reached = g["reached_after"].notna().sum()
+        others = [c for c in cycle.columns if c.startswith("err_") and c != f"err_{ball}_px"]
+        err = g[others].to_numpy()
+        phases.append(
+            f"phase {i + 1} ({ball}, from step {int(g['start_step'].iloc[0])}): turned toward it in "
+            f"{int(g['turned'].sum())} of {len(g)} seeds and reached it in {reached} (median "
+            f"{_px(g['reached_after'].median(), 0)} steps into the phase); the unattended balls' perception error, "
+            f"averaged over the phase, was at most {_px(err.max())} px (mean over seeds and balls {_px(err.mean())} px)"
+        )
+    ok = bool(cycle["turned"].all()) and bool(cycle["reached_after"].notna().all())
+    head = ("The cycle turns toward every ball in its phase and reaches it, in every seed:" if ok else
+            "The cycle does **not** turn toward and reach every ball in every phase and seed:")  # fmt: skip
+    return head + "\n\n" + "\n".join(f"- {p}." for p in phases)
+
+
+def modes_text(claims: pd.DataFrame, table: pd.DataFrame, mean_pixels: np.ndarray) -> str:
+    """Mean vs closest with two and three balls in words (mode_claims' and run_modes' tables; mean_pixels:
+    vae.mean_intentions(...)["pixels"] of the K = 3 model, (K, K, 2) px)."""
+    lines = []
+    for (K, layout), g in claims.groupby(["K", "layout"], sort=False):
+        parts = [f"{r.claim.split(': ')[1]}: {_px(r.mean_mean)} (mean) vs {_px(r.closest_mean)} (closest), "
+                 f"{r.verdict}" for r in g.itertuples()]  # fmt: skip
+        lines.append(f"- K = {K}, {layout}: " + "; ".join(parts) + ".")
+    two, three = (claims[claims["K"] == K].set_index(["layout", "claim"])["verdict"] for K in (2, 3))
+    same = int((two == three.reindex(two.index)).sum())
+    lines.append(f"\nWith three balls {same} of the {len(two)} verdicts are the same as with two.")
+    hidden = [float(np.linalg.norm(mean_pixels[0, k] - mean_pixels[0, 0])) for k in (1, 2)]
+    return (
+        "\n".join(lines) + "\n\n"
+        f"The mean-mode intention for red puts blue {_px(hidden[0])} px and green {_px(hidden[1])} px from red "
+        "itself: as in the thesis's Fig. 5.15 with two balls, the mean of the centred frames hides every "
+        "unattended ball behind the target, so mean mode explains away balls that leave the view."
+    )
+
+
+def growing_text(table: pd.DataFrame, reach_steps: int = REACH_STEPS) -> str:
+    """What changes as K grows (growing_table's table), and the first bar that breaks."""
+    t = table.set_index("K")
+    Ks = list(t.index)
+    row = lambda col, d=2: " -> ".join(_px(t.loc[K, col], d) for K in Ks)  # noqa: E731
+    bars = {
+        "coordinate error (p95 of the worst ball <= 2 px)": t["coord_error_worst_p95_px"] <= 2.0,
+        f"reach (at least {100 * SEED_FRACTION:.0f} % of the trials within {reach_steps} steps)":
+            t["reached_share"] >= SEED_FRACTION,
+        "final reach error <= 1.5 px (median)": t["median_reach_error_px"] <= metrics.REACH_PX,
+    }  # fmt: skip
+    broken = [(next(K for K in Ks if not ok[K]), name) for name, ok in bars.items() if not ok.all()]
+    first = (f"The first bar to break is the {min(broken)[1]}, at K = {min(broken)[0]}." if broken else
+             f"No bar breaks up to K = {Ks[-1]}.")  # fmt: skip
+    # the timings are left out: one run on a shared machine, in batches of K x seeds trials
+    worse = {
+        "held-out coordinate error": t["coord_error_mean_px"],
+        "worst ball's p95": t["coord_error_worst_p95_px"],
+        "median reach step": t["median_reach_step"],
+        "median final reach error": t["median_reach_error_px"],
+        "unattended balls' perception error": t["others_error_px"],
+        "unattended balls' OPM": -t["others_opm"],
+    }
+    change = {name: (v.iloc[-1] - v.iloc[0]) / abs(v.iloc[0]) for name, v in worse.items()}
+    name, rel = max(change.items(), key=lambda kv: kv[1])
+    first += (f" What grows worse the most from K = {Ks[0]} to K = {Ks[-1]} is the {name}, by {100 * rel:.0f} %."
+              if rel > 0 else f" Nothing grows worse from K = {Ks[0]} to K = {Ks[-1]}.")  # fmt: skip
+    Kw = _join([str(K) for K in Ks])
+    return (
+        f"For K = {Kw} (in that order): held-out coordinate error (mean over balls) {row('coord_error_mean_px')} "
+        f"px, worst ball's p95 {row('coord_error_worst_p95_px')} px; trials reaching within {reach_steps} steps "
+        f"{row('reached_share')} (share), median reach step {row('median_reach_step', 0)}, median final reach "
+        f"error {row('median_reach_error_px')} px; the unattended balls' final perception error "
+        f"{row('others_error_px')} px and OPM {row('others_opm', 1)} 1/px; {row('agent_steps_per_s', 0)} "
+        f"agent-steps/s (one run on a shared machine, batches of K x seeds trials: not a measure of K alone). {first}"
+    )

@@ -1034,7 +1034,7 @@ def target_distance(
         ax.axhline(REACH_RADIUS_PX, color="k", lw=0.8, ls=":", label=f"reach radius {REACH_RADIUS_PX} px")
         if max_steps is not None:
             ax.axvline(max_steps, color="0.4", lw=0.8, ls="--", label=f"step {max_steps}")
-        ax.set_title(f"{label} ({len(logs)} seeds)")
+        ax.set_title(f"{label} ({len(logs)} seed{'' if len(logs) == 1 else 's'})")
         ax.set_xlabel("step")
         ax.set_ylim(bottom=0)
     axes[0, 0].set_ylabel("target's distance from centre (px)")

@@ -118,12 +118,17 @@ def test_three_ball_presets_and_conditions():
     assert condition.stale_p(cycle) == 0.0
 
 
-def test_the_shipped_three_ball_model():
-    card = V.read_card(objects.BUNDLES[3])
-    assert card["config"]["n_objects"] == 3 and card["latent_dim"] == 8
-    assert card["dataset"]["train"]["balls"] == ["red", "blue", "green"]
-    assert card["dataset"]["held_out"]["balls"] == ["red", "blue", "green"]
-    assert [p["mean"] < 1.0 for p in card["validation"]["per_ball"]] == [True] * 3
+@pytest.mark.parametrize("K", [3, 4])
+def test_the_shipped_k_ball_models(K):
+    card = V.read_card(objects.BUNDLES[K])
+    assert card["config"] == {**card["config"], **dataclasses.asdict(objects.recipe(K))}
+    assert card["latent_dim"] == 2 * K + 2 and card["dataset"]["train"]["n_frames"] == objects.N_FRAMES
+    assert card["dataset"]["train"]["balls"] == card["dataset"]["held_out"]["balls"] == list(objects.ball_names(K))
+    assert card["validation"]["meets_bar"] and len(card["validation"]["per_ball"]) == K
+    assert len(ap.load_focus(objects.BUNDLES[K])) == K
+
+
+def test_the_three_ball_presets_run_with_their_conditions_model():
     spec = dataclasses.replace(ap.presets["three_focus_green"], length=12)
     (log,) = ap.run_trials([spec], progress=False)  # the condition brings the K = 3 model
     assert [c for c in log.columns if c.startswith("est_u")] == ["est_u_0", "est_u_1", "est_u_2"]

@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: reproduce book test unit notebooks nbval lint venv clean lock
+.PHONY: reproduce book test unit notebooks nbval lint venv clean lock lab hooks
 
 $(STAMP): environment.lock pyproject.toml
 	rm -rf $(VENV)
@@ -15,9 +15,21 @@ $(STAMP): environment.lock pyproject.toml
 	$(BIN)/python -m pip install --quiet -r environment.lock
 	$(BIN)/python -m pip install --quiet --no-deps -e .
 	$(BIN)/python -m ipykernel install --sys-prefix --name python3 > /dev/null
+	@$(MAKE) --no-print-directory hooks
 	touch $(STAMP)
 
 venv: $(STAMP)
+
+# git's clean filter for the notebooks (.gitattributes) lives in .git/config, which no clone carries, so the
+# targets that run notebooks install it; a no-op when it is there already or outside a git checkout.
+NBSTRIP := $(BIN)/python -I aifpaper/plumbing/nbstrip.py
+hooks:
+	@if git rev-parse --git-dir > /dev/null 2>&1 && [ "$$(git config --get filter.nbstrip.clean)" != "$(NBSTRIP)" ]; \
+	then git config filter.nbstrip.clean "$(NBSTRIP)" && echo "git: notebooks are stored stripped (filter.nbstrip)"; fi
+
+lab: $(STAMP) hooks
+	AIFPAPER_PROFILE=$(PROFILE) $(BIN)/jupyter lab --notebook-dir=notebooks \
+	  --FileContentsManager.post_save_hook=aifpaper.plumbing.nbstrip.post_save
 
 reproduce: $(STAMP)
 	$(BIN)/aifpaper reproduce --profile $(PROFILE)
@@ -26,7 +38,7 @@ reproduce: $(STAMP)
 book: $(STAMP)
 	$(BIN)/python -m aifpaper.book --profile $(PROFILE)
 
-test: $(STAMP)
+test: $(STAMP) hooks
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/pytest -q tests

@@ -1,0 +1,85 @@
+"""Git's clean filter for the notebooks: what git stores is the notebook as committed, whatever the lab saved.
+
+`strip(text)` removes outputs and execution counts, keeps only the `tags` of each cell's metadata and
+replaces the notebook's metadata by the committed kernelspec (python3) and language, then writes the JSON
+the way nbformat writes it (indent 1, keys sorted, non-ASCII as is, sources as lists of lines, a final
+newline), so a committed notebook passes through unchanged. `.gitattributes` names the filter for
+notebooks/*.ipynb; `make` installs it into .git/config as
+
+    git config filter.nbstrip.clean ".venv/bin/python -I aifpaper/plumbing/nbstrip.py"
+
+(run as a script, it imports nothing but the standard library, so git pays milliseconds per notebook, not the
+package's import of torch). `python -m aifpaper.plumbing.nbstrip` does the same: notebook on stdin, stripped
+notebook on stdout.
+
+The filter alone does not keep `git status` quiet: git reports a file whose size differs from the one it
+recorded as modified without running the filter (`git diff` runs it and shows nothing). `post_save`, the
+Jupyter server's post-save hook under `make lab`, therefore lets git record the saved file again when its
+stripped form is what git already holds.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+KERNELSPEC = {"display_name": "Python 3", "language": "python", "name": "python3"}
+LANGUAGE_INFO = {"name": "python"}
+CELL_METADATA = ("tags",)
+"""The only cell metadata kept: tags (papermill's `parameters`, nbval's); the lab's scroll, collapse and
+execution-timing metadata go."""
+
+
+def _lines(source: str | list[str]) -> list[str]:
+    return source.splitlines(keepends=True) if isinstance(source, str) else source
+
+
+def strip(text: str) -> str:
+    """The committed form of a notebook's JSON text. Text that is not a notebook (a file in the middle of a
+    merge conflict, say) comes back unchanged, so that the filter never loses what git was given."""
+    try:
+        nb = json.loads(text)
+        nb["metadata"] = {"kernelspec": dict(KERNELSPEC), "language_info": dict(LANGUAGE_INFO)}
+        for cell in nb["cells"]:
+            cell["metadata"] = {k: v for k, v in cell.get("metadata", {}).items() if k in CELL_METADATA}
+            cell["source"] = _lines(cell.get("source", []))
+            if cell.get("cell_type") == "code":
+                cell["outputs"] = []
+                cell["execution_count"] = None
+    except (ValueError, KeyError, TypeError, AttributeError):
+        return text
+    return json.dumps(nb, indent=1, sort_keys=True, ensure_ascii=False) + "\n"
+
+
+def post_save(model: dict, os_path: str, **_) -> None:
+    """Jupyter server post-save hook (`--FileContentsManager.post_save_hook`): after a tracked notebook is saved
+    whose stripped form equals git's index, `git add` it, which stores nothing new but records the file's new
+    size and time, so that `git status` stays clean. A notebook with real changes is left alone; failures
+    (no git, not a checkout, a busy index) are ignored, never raised into the save."""
+    if model.get("type") != "notebook":
+        return
+    path = Path(os_path)
+
+    def git(*args: str) -> bool:
+        run = subprocess.run(["git", *args, "--", path.name], cwd=path.parent, capture_output=True, timeout=30)
+        return run.returncode == 0
+
+    try:
+        if git("ls-files", "--error-unmatch") and git("diff", "--quiet"):
+            git("add")
+    except (OSError, subprocess.SubprocessError):
+        pass
+
+
+def main() -> int:
+    """Read a notebook on stdin, write its stripped form on stdout (UTF-8; bytes that are not UTF-8 pass
+    through as they came)."""
+    text = sys.stdin.buffer.read().decode("utf-8", "surrogateescape")
+    sys.stdout.buffer.write(strip(text).encode("utf-8", "surrogateescape"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

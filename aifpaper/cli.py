@@ -35,8 +35,9 @@ def _reproduce(args) -> int:
     """Run the notebooks in order; build/reproduce-<profile>.json (per-notebook status and seconds) is
     written only when every notebook has run, and each executed copy gets its name only once complete."""
     import papermill as pm
+    from traitlets.config import Config
 
-    from .plumbing import atomic, journal
+    from .plumbing import atomic, journal, progress
 
     nbs = sorted(paths.notebooks().glob("[0-9][0-9]_*.ipynb"))
     if args.only:
@@ -49,7 +50,7 @@ def _reproduce(args) -> int:
     summary.unlink(missing_ok=True)  # a run that never reaches the end leaves no summary behind
     jpath = paths.build(f"journal-{args.profile}.jsonl")
     jpath.unlink(missing_ok=True)
-    os.environ.update(AIFPAPER_PROFILE=args.profile, AIFPAPER_JOURNAL=str(jpath))
+    os.environ.update({"AIFPAPER_PROFILE": args.profile, "AIFPAPER_JOURNAL": str(jpath), progress.ENV: "0"})
     if args.profile != "smoke":  # the committed figures are the reproduce run's, never a run by hand
         os.environ[paths.FIGURES_ENV] = str(paths.committed_figures())
     status: dict[str, dict] = {}
@@ -60,10 +61,14 @@ def _reproduce(args) -> int:
         partial = out / f".partial-{nb.name}"  # papermill saves after every cell; the copy is renamed at the end
         row: dict = {"status": "ok"}
         try:
-            pm.execute_notebook(
-                str(nb), str(partial), parameters={"profile": args.profile}, kernel_name="python3",
-                progress_bar=False, cwd=str(nb.parent), log_output=False,
-            )  # fmt: skip
+            # the kernel talks over Unix sockets in a private folder, not over TCP on localhost, so it does not
+            # warn on stderr of "running over TCP without encryption"
+            with tempfile.TemporaryDirectory(prefix="aifpaper-kernel-") as sockets:
+                ipc = Config({"KernelManager": {"transport": "ipc", "ip": os.path.join(sockets, "kernel")}})
+                pm.execute_notebook(
+                    str(nb), str(partial), parameters={"profile": args.profile}, kernel_name="python3",
+                    progress_bar=False, cwd=str(nb.parent), log_output=False, config=ipc,
+                )  # fmt: skip
         except pm.PapermillExecutionError as err:
             row = {"status": "failed", "error": f"{err.ename}: {err.evalue}"}
             journal.note("notebook-failed", notebook=nb.name, error=row["error"])
@@ -264,45 +269,62 @@ def _list(args) -> int:
     return 0
 
 
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """`--help` gives each option's default, except where there is none to give (None, a flag's False) or the
+    help text already says it."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.default is False or "default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
+
+
 def parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    p = argparse.ArgumentParser(prog="aifpaper", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="aifpaper", description=__doc__.splitlines()[0], formatter_class=_Help)
     p.add_argument("--version", action="version", version=f"aifpaper {__version__}")
     sub = p.add_subparsers(dest="cmd", required=True)
-    sub.add_parser("list", help="the presets and conditions").set_defaults(fn=_list)
-    r = sub.add_parser("reproduce", help="run every notebook in order with papermill")
-    r.add_argument("--profile", default="default", choices=["smoke", "default", "full"])
-    r.add_argument("--only", nargs="*", help="notebook number prefixes, e.g. 03 04")
+
+    def add(name: str, text: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=text, description=text, formatter_class=_Help)
+
+    add("list", "the presets and conditions").set_defaults(fn=_list)
+    r = add("reproduce", "run every notebook in order with papermill")
+    r.add_argument(
+        "--profile",
+        default="default",
+        choices=["smoke", "default", "full"],
+        help="smoke: make test's; full retrains the VAE",
+    )
+    r.add_argument("--only", nargs="*", help="notebook number prefixes, e.g. 03 04 (none: every notebook)")
     r.set_defaults(fn=_reproduce)
-    c = sub.add_parser("collect", help="render (or load from build/) the VAE training frames")
-    c.add_argument("--frames", type=int, default=47_000)
-    c.add_argument("--seed", type=int, default=0)
+    c = add("collect", "render (or load from build/) the VAE training frames")
+    c.add_argument("--frames", type=int, default=47_000, help="number of frames")
+    c.add_argument("--seed", type=int, default=0, help="seed of the ball layouts and camera poses")
     c.set_defaults(fn=_collect)
-    t = sub.add_parser("train", help="train a VAE (the shipped recipe unless options say otherwise)")
-    t.add_argument("--arch", choices=["compact", "resnet"], help="default: the shipped model's recipe")
-    t.add_argument("--epochs", type=int)
-    t.add_argument("--batch-size", type=int)
-    t.add_argument("--prior-var-coord", type=float, help="thesis: 1.0")
+    t = add("train", "train a VAE (the shipped recipe unless options say otherwise)")
+    t.add_argument("--arch", choices=["compact", "resnet"], help="none: the shipped model's recipe")
+    t.add_argument("--epochs", type=int, help="none: the recipe's")
+    t.add_argument("--batch-size", type=int, help="none: the recipe's")
+    t.add_argument("--prior-var-coord", type=float, help="prior variance of the coordinate latents (thesis: 1.0)")
     t.add_argument("--thesis", action="store_true", help="the thesis network and training (about a day on a CPU)")
     t.add_argument("--calibrated", action="store_true", help="the thesis-calibrated model into data/calibrated/")
-    t.add_argument("--frames", type=int, default=47_000)
-    t.add_argument("--out", default=str(paths.build("vae", "vae.pt")))
+    t.add_argument("--frames", type=int, default=47_000, help="training frames")
+    t.add_argument("--out", default=str(paths.build("vae", "vae.pt")), help="the bundle (folder, or its model.pt)")
     t.set_defaults(fn=_train)
-    tr = sub.add_parser("trial", help="run one preset trial and print its metrics")
-    tr.add_argument("preset")
-    tr.add_argument("--seed", type=int, help="integer in [0, 2^63 - 1] (default: the preset's)")
-    tr.add_argument("--length", type=int, help="agent steps, >= 1 (default: the preset's)")
+    tr = add("trial", "run one preset trial and print its metrics")
+    tr.add_argument("preset", help="a preset name (aifpaper list)")
+    tr.add_argument("--seed", type=int, help="integer in [0, 2^63 - 1] (none: the preset's)")
+    tr.add_argument("--length", type=int, help="agent steps, >= 1 (none: the preset's)")
     tr.add_argument("--out", help="write the log as CSV (into an existing folder)")
     tr.add_argument("--set", action="append", metavar="NAME=VALUE", help="change a parameter, e.g. alpha=0.3")
-    tr.add_argument(
-        "--condition", default="thesis", help="thesis (default), ideal, ideal+vae, ideal+focus, ideal+async"
-    )
+    tr.add_argument("--condition", default="thesis", help="thesis, ideal, ideal+vae, ideal+focus, ideal+async")
     tr.add_argument(
         "--vae", help="a VAE bundle folder (or its model.pt) instead of the condition's model, focus sets too"
     )
     tr.set_defaults(fn=_trial)
-    b = sub.add_parser("bench", help="benchmarks (ratios measured in one run)")
+    b = add("bench", "benchmarks (ratios measured in one run)")
     b.add_argument("--quick", action="store_true", help="a run under a minute")
     b.add_argument("--json", help="write the results as JSON to this path (into an existing folder)")
     b.add_argument("--reproduce", action="store_true", help="also time `make reproduce` (default profile)")

@@ -2,13 +2,16 @@
 
 Every function takes data (logs, arrays, tidy DataFrames), draws with matplotlib and returns the Figure; those
 that accept ``save=path`` also write a PNG there (parent folders created, written atomically: a temporary file
-in the same folder, then a rename: plumbing.atomic). Logs are the package's DataFrames (one row per step, columns
-``step, t, est_u_<k>, est_v_<k>, true_u_<k>, true_v_<k>, attended, ...``; see ``aifpaper.trial`` and
-``aifpaper.reference``). Pixel coordinates: origin at the image's top-left corner, u right,
-v down, pixel i covering [i, i + 1). Objects are coloured by ``OBJECT_COLORS`` (0 red, 1 blue).
+in the same folder, then a rename: plumbing.atomic), plus a PDF beside it in the committed figures/. One style
+file, ``aifpaper/aifpaper.mplstyle``, holds what all figures share; importing this module applies it. Logs are
+the package's DataFrames (one row per step, columns ``step, t, est_u_<k>, est_v_<k>, true_u_<k>, true_v_<k>,
+attended, ...``; see ``aifpaper.trial`` and ``aifpaper.reference``). Pixel coordinates: origin at the image's
+top-left corner, u right, v down, pixel i covering [i, i + 1). Objects are coloured by ``OBJECT_COLORS`` (0 red,
+1 blue).
 
 This module reads logs and arrays only; it imports none of the model (aifpaper.metrics, aifpaper.plumbing.atomic for
-safe writes, and aifpaper.reference for the author's figures).
+safe writes, aifpaper.plumbing.paths for the committed figures folder, and aifpaper.reference for the author's
+figures).
 """
 
 import os
@@ -25,7 +28,7 @@ from PIL import Image
 
 from aifpaper import colors, metrics, reference
 from aifpaper.camera import DEFAULT as CAMERA
-from aifpaper.plumbing import atomic
+from aifpaper.plumbing import atomic, paths
 
 
 def _backend_is_set() -> bool:
@@ -39,6 +42,10 @@ def _backend_is_set() -> bool:
 if not _backend_is_set():
     matplotlib.use("Agg")  # headless by default; notebooks keep their inline backend
 
+STYLE = Path(__file__).with_name("aifpaper.mplstyle")
+"""The matplotlib style of every figure (legend size, resolution and bounding box of saved files)."""
+plt.style.use(STYLE)
+
 OBJECT_COLORS: tuple[str, ...] = colors.NAMES
 """Colour of object k, the world's (aifpaper.colors: 0 red, 1 blue as in the thesis, then green, yellow, magenta,
 cyan; more objects cycle)."""
@@ -50,7 +57,6 @@ CENTER = metrics.CENTER  # (u, v) image centre, px
 REACH_RADIUS_PX = metrics.REACH_PX  # target reached when its true radial distance is <= this, px
 OUT_OF_VIEW_PX = 16.0  # an object is out of view when its true radial distance is >= this, px
 CLIP_PX = CAMERA.clip_px  # projections are clipped to this range on both axes, px
-DPI = 120
 
 
 # -----------------------------------------------------------------------------
@@ -69,9 +75,16 @@ def name(k: int) -> str:
     return OBJECT_NAMES[k] if k < len(OBJECT_NAMES) else f"object {k}"
 
 
-def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = DPI) -> Path:
-    """Write fig as a PNG to path atomically (temp file in the same folder, then a rename); return path."""
-    return atomic.write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight"))
+def save_figure(fig: Figure, path: str | os.PathLike, dpi: float | None = None) -> Path:
+    """Write fig as a PNG to path atomically (temp file in the same folder, then a rename); return path.
+    `dpi` (dots per inch): None for the style's 120. Into the committed figures/ folder (`aifpaper reproduce`)
+    also `<stem>.pdf`, without a date, so that the same figure always gives the same bytes."""
+    path = Path(path)
+    atomic.write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))
+    if path.parent.resolve() == paths.committed_figures().resolve():
+        pdf = {"format": "pdf", "metadata": {"CreationDate": None}}
+        atomic.write(path.with_suffix(".pdf"), lambda tmp: fig.savefig(tmp, **pdf))
+    return path
 
 
 def _finish(fig: Figure, save) -> Figure:
@@ -85,7 +98,7 @@ def _single(fig: Figure, ax, xlabel: str, ylabel: str, title: str, save) -> Figu
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
-    ax.legend(fontsize="small")
+    ax.legend()
     fig.tight_layout()
     return _finish(fig, save)
 
@@ -206,7 +219,7 @@ def positions(
     ax_r.set_ylabel("distance from centre (px)")
     ax_r.set_xlabel("step")
     ax_r.set_ylim(bottom=0)
-    ax_r.legend(fontsize="small", loc="upper right", ncol=2)
+    ax_r.legend(loc="upper right", ncol=2)
     ax_r.set_title(title if title is not None else str(log.attrs.get("name", "positions")))
     if len(axes) > 1:
         ax_uv = axes[1]
@@ -227,7 +240,7 @@ def positions(
         ax_uv.set_xlabel("step")
         ax_uv.set_ylabel("pixel coordinate (px)")
         ax_uv.set_title("u (right) and v (down) coordinates")
-        ax_uv.legend(fontsize="small", loc="upper right", ncol=3)
+        ax_uv.legend(loc="upper right", ncol=3)
         ax_r.set_xlabel("step")
     fig.tight_layout()
     return _finish(fig, save)
@@ -273,7 +286,7 @@ def permanence(
     ax.set_ylabel("perception error (px)")
     ax.set_ylim(bottom=0)
     ax.set_title(title if title is not None else f"Permanence of belief over the {name(other)} object")
-    ax.legend(fontsize="small")
+    ax.legend()
     fig.tight_layout()
     return _finish(fig, save)
 
@@ -396,7 +409,7 @@ def compare(
     ax.set_ylabel(f"{name(k)} ${sym}_{k}$, distance from centre (px)")
     ax.set_ylim(bottom=0)
     ax.set_title(title if title is not None else f"{name(k)}: ours vs original")
-    ax.legend(fontsize="small")
+    ax.legend()
     fig.tight_layout()
     return _finish(fig, save)
 
@@ -862,7 +875,7 @@ def training_history(history: Mapping[str, Sequence[float]], title: str | None =
             ax_l.plot(*_xy(key), color=c, label=key.replace("_", " "))
     if ax_l.lines:
         ax_l.set_yscale("log")
-        ax_l.legend(fontsize="small")
+        ax_l.legend()
     ax_l.set_xlabel("epoch")
     ax_l.set_ylabel("loss (per image)")
     ax_l.set_title("losses")
@@ -880,7 +893,7 @@ def training_history(history: Mapping[str, Sequence[float]], title: str | None =
     ax_e.set_ylabel("coordinate error (px)")
     ax_e.set_ylim(bottom=0)
     ax_e.set_title("validation coordinate error")
-    ax_e.legend(fontsize="small")
+    ax_e.legend()
     fig.suptitle(title or "VAE training history")
     fig.tight_layout()
     return _finish(fig, save)
@@ -938,7 +951,7 @@ def error_hist(
     ax_h.set_xlabel("coordinate error (px)")
     ax_h.set_ylabel("frames")
     ax_h.set_title("error histogram")
-    ax_h.legend(fontsize="small")
+    ax_h.legend()
     if positions is not None:
         ax_s = axes[0, 1]
         for nm, e in errs.items():
@@ -951,7 +964,7 @@ def error_hist(
         ax_s.set_xlabel("true distance from centre (px)")
         ax_s.set_ylabel("coordinate error (px)")
         ax_s.set_title("error vs position")
-        ax_s.legend(fontsize="small")
+        ax_s.legend()
     fig.suptitle(title or "encoder coordinate errors")
     fig.tight_layout()
     return _finish(fig, save)
@@ -1006,7 +1019,7 @@ def stability(
     axes[0].set_xlabel(f"α ($\\pi_{{vis}}$ = {pi:g})")
     axes[1].set_xlabel(f"$\\pi_{{vis}}$ (α = {alpha:g})")
     axes[0].set_ylabel("per-step visual gain (1)")
-    axes[0].legend(fontsize="small", title="model (dots: the presets)")
+    axes[0].legend(title="model (dots: the presets)")
     fig.suptitle(title or "Stability of the belief update: below 1 (dashed) stable, above 2 (dotted) divergent")
     fig.tight_layout()
     return _finish(fig, save)

@@ -347,3 +347,27 @@ def test_save_table_writes_csv_and_markdown_atomically(tmp_path):
     pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "t.csv"), df)
     assert (tmp_path / "t.md").read_text() == plots.markdown_table(df)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.csv", "t.md"]  # no temp files left
+
+
+def test_committed_figures_get_a_pdf_with_the_same_bytes_on_every_save(tmp_path, monkeypatch):
+    committed = tmp_path / "figures"
+    monkeypatch.setattr(plots.paths, "committed_figures", lambda: committed)
+    log = synthetic_log()
+    fig = plots.positions(log, title="pdf")
+    plots.save_figure(fig, tmp_path / "by_hand" / "a.png")
+    assert sorted(p.name for p in (tmp_path / "by_hand").iterdir()) == ["a.png"]  # a run by hand: the PNG only
+    plots.save_figure(fig, committed / "a.png")
+    first = (committed / "a.pdf").read_bytes()
+    assert_png(committed / "a.png")
+    assert first.startswith(b"%PDF") and b"CreationDate" not in first  # a date would change on every run
+    plots.save_figure(plots.positions(log, title="pdf"), committed / "a.png")  # a new figure, as a rerun draws it
+    assert (committed / "a.pdf").read_bytes() == first
+    assert sorted(p.name for p in committed.iterdir()) == ["a.pdf", "a.png"]
+
+
+def test_the_style_file_is_applied():
+    import matplotlib
+
+    style = matplotlib.rc_params_from_file(plots.STYLE, use_default_template=False)
+    assert {"legend.fontsize", "savefig.dpi", "savefig.bbox"} <= set(style)
+    assert all(matplotlib.rcParams[k] == v for k, v in style.items())

@@ -33,17 +33,17 @@ lab: $(STAMP) hooks
 
 reproduce: $(STAMP)
 	$(BIN)/aifpaper reproduce --profile $(PROFILE)
-	$(BIN)/python -m aifpaper.book --profile $(PROFILE)
+	$(BIN)/aifpaper book --profile $(PROFILE)
 
 book: $(STAMP)
-	$(BIN)/python -m aifpaper.book --profile $(PROFILE)
+	$(BIN)/aifpaper book --profile $(PROFILE)
 
 test: $(STAMP) hooks
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/pytest -q tests
 	$(BIN)/aifpaper reproduce --profile smoke
-	$(BIN)/python -m aifpaper.book --profile smoke --out build/book-smoke
+	$(BIN)/aifpaper book --profile smoke --out build/book-smoke
 	AIFPAPER_BOOK=build/book-smoke $(BIN)/pytest -q -p no:cacheprovider tests/test_book.py -k real_book
 	AIFPAPER_PROFILE=smoke $(BIN)/pytest -q -p no:cacheprovider --nbval-lax notebooks
 

@@ -256,6 +256,13 @@ def _bench(args) -> int:
     return 0
 
 
+def _book(args) -> int:
+    from .plumbing import book
+
+    print(f"book ({args.profile}): {book.build(args.profile, out=args.out)}")
+    return 0
+
+
 def _list(args) -> int:
     from .condition import conditions
     from .trial import presets
@@ -290,6 +297,10 @@ def parser() -> argparse.ArgumentParser:
         return sub.add_parser(name, help=text, description=text, formatter_class=_Help)
 
     add("list", "the presets and conditions").set_defaults(fn=_list)
+    bk = add("book", "build the static HTML book of the executed notebooks (after `aifpaper reproduce`)")
+    bk.add_argument("--profile", default="default", help="whose executed notebooks: smoke, default or full")
+    bk.add_argument("--out", type=Path, help="the book's folder (default build/book/, smoke: build/book-smoke/)")
+    bk.set_defaults(fn=_book)
     r = add("reproduce", "run every notebook in order with papermill")
     r.add_argument(
         "--profile",

@@ -1,6 +1,6 @@
-"""Tests of aifpaper.book: the static HTML book of the executed notebooks, built from a tiny fake build folder,
-checked as files (pages, claims table, figure map, no external asset, alt text) and in headless Chromium
-(no console error, every image drawn, every relative link resolving).
+"""Tests of aifpaper.plumbing.book (`aifpaper book`): the static HTML book of the executed notebooks, built
+from a tiny fake build folder, checked as files (pages, claims table, figure map, no external asset, alt text)
+and in headless Chromium (no console error, every image drawn, every relative link resolving).
 
 A book already built (`make test` builds the smoke one after the smoke batch) is checked in Chromium when
 $AIFPAPER_BOOK names its folder; its landing page's screenshot goes to landing.png in that folder.
@@ -22,7 +22,8 @@ import pytest
 from nbformat import v4
 from PIL import Image
 
-from aifpaper import book
+from aifpaper import cli
+from aifpaper.plumbing import book
 
 ROOT = Path(__file__).resolve().parent.parent
 BOOK_ENV = "AIFPAPER_BOOK"
@@ -227,8 +228,8 @@ def test_missing_notebooks_is_one_clear_line(tmp_path, capsys, monkeypatch):
         book.build("default", root=tmp_path)
     assert str(err.value).endswith("run `make reproduce` first")
     monkeypatch.setattr(book, "folders", lambda profile, root=None: (folder, tmp_path / "figures"))
-    assert book.main(["--profile", "smoke"]) == 2
-    expect = f"aifpaper.book: error: no executed notebooks in {folder}: run `make reproduce PROFILE=smoke` first\n"
+    assert cli.main(["book", "--profile", "smoke"]) == 2
+    expect = f"aifpaper: error: no executed notebooks in {folder}: run `make reproduce PROFILE=smoke` first\n"
     assert capsys.readouterr().err == expect
     assert not (tmp_path / "build" / "book-smoke").exists()
 
@@ -320,7 +321,7 @@ def test_real_book_in_chromium(chromium):
     if not os.environ.get(BOOK_ENV):
         pytest.skip(f"${BOOK_ENV} names no built book (make test sets it after building the smoke book)")
     site = Path(os.environ[BOOK_ENV])
-    assert (site / "index.html").is_file(), f"no book in {site}: python -m aifpaper.book builds it"
+    assert (site / "index.html").is_file(), f"no book in {site}: aifpaper book builds it"
     seen = check_in_browser(chromium, site, site / "landing.png")
     index = (site / "index.html").read_text()
     assert all(f'href="{name}"' in index for name in seen if name != "index.html")

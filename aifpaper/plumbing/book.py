@@ -9,22 +9,20 @@ opened anywhere.
 
 from __future__ import annotations
 
-import argparse
 import ast
 import functools
 import html
 import importlib
 import re
 import shutil
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import nbformat
 import pandas as pd
 
-from .analysis.claims import VERDICTS
-from .plumbing import paths, profiles
+from ..analysis.claims import VERDICTS
+from . import paths, profiles
 
 THUMBNAILS = {
     "01_simulation_and_dataset": "fig4_1_world.png",
@@ -435,22 +433,3 @@ def build(profile: str = "default", root: Path | None = None, out: Path | None =
     shutil.rmtree(out, ignore_errors=True)
     tmp.rename(out)
     return out / "index.html"
-
-
-def main(argv: list[str] | None = None) -> int:
-    """`python -m aifpaper.book --profile default`: build the book; a one-line error and exit 2 on failure."""
-    p = argparse.ArgumentParser(prog="python -m aifpaper.book", description=__doc__.splitlines()[0])
-    p.add_argument("--profile", default="default", help="whose executed notebooks: smoke, default (default), full")
-    p.add_argument("--out", type=Path, help="the book's folder (default build/book/, smoke: build/book-smoke/)")
-    args = p.parse_args(argv)
-    try:
-        index = build(args.profile, out=args.out)
-    except (OSError, ValueError) as err:
-        print(f"aifpaper.book: error: {' '.join(str(err).split())}", file=sys.stderr)
-        return 2
-    print(f"book ({args.profile}): {index}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -269,7 +269,14 @@ def _list(args) -> int:
 
     print("presets (aifpaper trial NAME):")
     for name, s in presets.items():
-        print(f"  {name:32s} {s.length:4d} steps, original log {s.reference}")
+        balls = s.scene.balls
+        moving = sorted({b.motion for b in balls} - {"static"})
+        att = "needs" if s.attention.kind == "needs" else f"timer every {s.attention.period} steps"
+        print(
+            f"  {name:32s} {s.length:4d} steps; {len(balls)} {'moving' if moving else 'static'} balls, target "
+            f"{balls[s.target].name}; modes {s.modes.label}; attention {att}; "
+            + (f"original log {s.reference}" if s.reference else "no original log (beyond the thesis)")
+        )
     print("conditions (--condition NAME):")
     for c in conditions.values():
         print(f"  {c.name:32s} {c.description}")

@@ -142,6 +142,10 @@ def test_cli_lists_presets_and_conditions_and_its_version(capsys):
     assert cli.main(["list"]) == 0
     out = capsys.readouterr().out
     assert all(name in out for name in ap.presets) and all(c.description in out for c in ap.conditions.values())
+    line = next(ln for ln in out.splitlines() if ln.split()[:1] == ["shift_static_visible"])
+    assert line.split(None, 1)[1] == ("300 steps; 2 static balls, target red; modes fixed-closest; attention timer "
+                                      "every 100 steps; original log ex2-attn_change_static/red_first")  # fmt: skip
+    assert "None" not in out
     with pytest.raises(SystemExit) as e:
         cli.main(["--version"])
     assert e.value.code == 0 and capsys.readouterr().out.strip() == f"aifpaper {ap.__version__}"

@@ -7,6 +7,7 @@ Every public name of the chapter modules is also available here, as `analysis.<n
 """
 
 from ..vae.workflow import mean_intentions  # noqa: E402
+from . import conclusions as conclusions
 from .chapter4 import history_frame, layer_table, traversal_images, vae_for_profile
 from .claims import (
     KEY_RTOL,

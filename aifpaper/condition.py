@@ -13,10 +13,12 @@ Three single-factor conditions (``ideal+vae``, ``ideal+focus``, ``ideal+async``)
 (relaxation rates, focus-set statistics, stall fractions) choose any of these settings, never a claim's
 outcome.
 
-Two more perceive scenes of three balls with the K = 3 model (data/three/, aifpaper.objects): ``ideal3`` as
-``ideal``, and ``ideal3+async`` with the one ingredient of ``thesis`` that carries over to K = 3 unchanged,
-the stale proprioception (there is no calibrated K = 3 decoder, and the original's focus sets exist for two
-balls only).
+Three more perceive scenes of three balls with the K = 3 model (data/three/, aifpaper.objects): ``ideal3`` as
+``ideal``; ``ideal3+async`` with the stale proprioception of ``thesis``, unchanged for K = 3; and ``thesis3``,
+the thesis condition's ingredients wherever they carry over: the calibrated K = 3 model (data/three-calibrated/:
+data/three/'s decoder retrained under the same coordinate noise as the calibrated model,
+objects.build_calibrated3) and stale proprioception. Its focus sets are the K = 3 model's own, since the
+original's focus sets exist for two balls only.
 """
 
 from __future__ import annotations
@@ -32,9 +34,15 @@ import torch
 from . import reference
 from .plumbing import paths
 
-VAES = {"ideal": paths.data("ideal"), "calibrated": paths.data("calibrated"), "three": paths.data("three")}
-"""The shipped models, by name (three: the K = 3 model): each a bundle folder (model.pt, card.json with every
-member's SHA-256, focus_<k>.csv, ...; aifpaper.vae.files), checked as a whole on every load."""
+VAES = {
+    "ideal": paths.data("ideal"),
+    "calibrated": paths.data("calibrated"),
+    "three": paths.data("three"),
+    "three-calibrated": paths.data("three-calibrated"),
+}
+"""The shipped models, by name (three: the K = 3 model; three-calibrated: its calibrated counterpart,
+objects.build_calibrated3): each a bundle folder (model.pt, card.json with every member's SHA-256,
+focus_<k>.csv, ...; aifpaper.vae.files), checked as a whole on every load."""
 
 
 @dataclass(frozen=True)
@@ -47,8 +55,9 @@ class Condition:
     """One line for listings."""
     vae: str = "ideal"
     """Shipped model: "ideal" (sharp heatmap decoder), "calibrated" (decoder retrained under coordinate
-    noise so that its per-step visual relaxation rate matches the original's) or "three" (the ideal recipe
-    for three balls)."""
+    noise so that its per-step visual relaxation rate matches the original's), "three" (the ideal recipe
+    for three balls) or "three-calibrated" (the K = 3 model's decoder retrained under the calibrated model's
+    noise)."""
     focus: str = "own"
     """Focus sets: "own" (encoder means of centred frames, shipped beside the model) or "original" (the
     original focus sets' coordinate columns, free latents by the rule of `original_focus`)."""
@@ -81,6 +90,8 @@ conditions: Mapping[str, Condition] = _Conditions(
                   vae="three"),
         Condition("ideal3+async", "ideal3, but with stale proprioception (as in thesis, unchanged for K = 3)",
                   vae="three", stale_prop=True),
+        Condition("thesis3", "three balls as thesis: calibrated K = 3 VAE, its own focus sets (the original's "
+                  "hold two balls), stale proprioception", vae="three-calibrated", stale_prop=True),
     )
 )  # fmt: skip
 """Every condition by name; its repr lists them with a one-line description each."""

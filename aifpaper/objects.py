@@ -71,6 +71,64 @@ def train(K: int, out: str | Path, n_frames: int = N_FRAMES, epochs: int = 6, pr
 
 BUNDLES = {3: paths.data("three"), 4: paths.data("four")}
 """The shipped K-object bundles by K (K = 2 is data/ideal/): train(3, BUNDLES[3]) and train(4, BUNDLES[4])."""
+CALIBRATED3 = paths.data("three-calibrated")
+"""The calibrated K = 3 bundle (build_calibrated3)."""
+
+
+def build_calibrated3(out: str | Path | None = None, progress: bool = True) -> dict:
+    """The calibrated model's recipe applied to K = 3: data/three/'s encoder, its decoder retrained under the
+    coordinate noise of data/calibrated/ (its card's recipe: sigma_px, epochs, frames, seed) on the first
+    frames of data/three/'s training set; writes the bundle (default CALIBRATED3, data/three/'s focus sets
+    beside it) and returns its card.
+
+    sigma_px is carried over, not calibrated again: the original's logs (the calibration target) hold two
+    balls only. The card compares the resulting per-step visual relaxation rate at the baseline preset with
+    the K = 2 target, and lists the per-step gain of every K = 3 preset at the decoder's lambda_max.
+    """
+    import torch
+
+    from . import vae as V
+    from .dataset import collect
+    from .stability import preset_gains, visual_gain
+    from .trial import presets
+
+    t0 = time.perf_counter()
+    out = CALIBRATED3 if out is None else out
+    two = V.read_card(paths.data("calibrated"))
+    recipe = V.calibrated.NoiseRecipe(**two["recipe"])
+    base, focus = V.load_vae(BUNDLES[3]), V.load_focus(BUNDLES[3])
+    cfg = dataset_config(3)
+    frames = collect(cfg, progress=progress).subset(slice(0, recipe.n_frames))
+    vae, hist = V.calibrated.retrain_decoder(base, frames, recipe, progress=progress)
+    gain = V.calibrated.coordinate_gain(vae, focus)
+    baseline = presets["precision_baseline"].params
+    stab = preset_gains(gain["lambda_max"], [n for n in presets if n.startswith("three_")])
+    card = {
+        "description": "the thesis-calibrated recipe for K = 3 balls: the K = 3 model's encoder, its decoder "
+        f"retrained under {recipe.sigma_px} px of coordinate-latent noise (the sigma of data/calibrated/, which "
+        "was calibrated on the original's two-ball logs; no three-ball log exists to calibrate against)",
+        "recipe": dataclasses.asdict(recipe),
+        "base_model": "data/three/model.pt (its encoder, unchanged)",
+        "dataset": {"train": dataclasses.asdict(cfg) | {"n_frames_used": recipe.n_frames}},
+        "calibration": {
+            "statistic": "per-step visual relaxation rate at the precision_baseline preset's parameters, "
+            "visual_gain(params, relax_jtj) as in condition.build_calibrated",
+            "sigma_px_from": "data/calibrated/card.json recipe",
+            "model_rate": visual_gain(baseline, gain["relax"]),
+            "target_rate_k2": two["calibration"]["target_rate"],
+            "model_rate_k2": two["calibration"]["model_rate"],
+            "relax_jtj": gain["relax"],
+            "lambda_max_jtj": gain["lambda_max"],
+            "preset_gains": stab.to_dict("records"),
+            "max_preset_gain": float(stab["gain"].max()),
+        },
+        "history": hist,
+        "wall_time_s": time.perf_counter() - t0,
+        "machine": f"CPU, {torch.get_num_threads()} torch threads",
+    }
+    selection = "data/three/'s focus sets, unchanged: encoder means of centred frames, and the encoder is the same"
+    focus_card = {"selection": selection, "radius_px": V.read_card(BUNDLES[3])["focus"]["radius_px"]}
+    return V.save_vae(vae, out, card, focus=focus, focus_card=focus_card)
 
 
 # -- notebook 09: the K-object models, focus, the attention cycle, mean vs closest, growing K ----------------
@@ -81,6 +139,9 @@ SEED_FRACTION = 0.8
 """Share of the seeds that must reach (4 of 5)."""
 FOCUS = ("three_focus_red", "three_focus_blue", "three_focus_green")
 """The three focus presets, by ball."""
+CONDITIONS = ("ideal3", "ideal3+async", "thesis3")
+"""The conditions of notebook 09's focus and cycle trials: the K = 3 model, plus stale proprioception, and the
+thesis condition's ingredients for K = 3 (the calibrated K = 3 decoder and stale proprioception)."""
 DEFINITION = "vector"
 """Perception errors beyond the thesis follow the thesis text, ||true - believed|| (metrics.DEFINITIONS)."""
 INVISIBLE = SceneConfig.static(red=(4, 2.5, 1), blue=(4, -2.5, 1.9), green=(4, -2.5, 0.1))
@@ -177,19 +238,20 @@ def focus_checks(table: pd.DataFrame, reach_steps: int = REACH_STEPS) -> pd.Data
 
 
 def cycle_table(logs: Sequence[pd.DataFrame], min_steps: int = 10) -> pd.DataFrame:
-    """One row per seed and attention phase of the cycle (phases shorter than `min_steps` left out): the
-    attended ball, its distance from the centre at the phase's start, smallest and end (px), steps into the
-    phase until it is reached (None: never), whether the camera turned toward it (closer at the end, or
-    reached), and each ball's mean perception error over the phase (err_<ball>_px, DEFINITION) and its OPM
-    over the phase (opm_<ball>, 1/px)."""
+    """One row per log (its condition and seed) and attention phase of the cycle (phases shorter than
+    `min_steps` left out): the attended ball, its distance from the centre at the phase's start, smallest and
+    end (px), steps into the phase until it is reached (None: never), whether the camera turned toward it
+    (closer at the end, or reached), and each ball's mean perception error over the phase (err_<ball>_px,
+    DEFINITION) and its OPM over the phase (opm_<ball>, 1/px)."""
     rows = []
     for log in logs:
         K = len(log.attrs["spec"]["scene"]["balls"])
         for i, (a, b, j) in enumerate(p for p in metrics.phases(log) if p[1] - p[0] >= min_steps):
             r = metrics.radial(log, j, "true")[a:b]
             hit = np.flatnonzero(r <= metrics.REACH_PX)
-            row = {"seed": log.attrs["seed"], "phase": i, "attended": colors.NAMES[j], "start_step": a + 1,
-                   "r_start_px": float(r[0]), "r_min_px": float(r.min()), "r_end_px": float(r[-1]),
+            row = {"condition": log.attrs["condition"], "seed": log.attrs["seed"], "phase": i,
+                   "attended": colors.NAMES[j], "start_step": a + 1, "r_start_px": float(r[0]),
+                   "r_min_px": float(r.min()), "r_end_px": float(r[-1]),
                    "reached_after": int(hit[0]) if hit.size else None,
                    "turned": bool(r[-1] < r[0] or hit.size > 0)}  # fmt: skip
             for k in range(K):
@@ -345,8 +407,9 @@ def model_text(errors: pd.DataFrame, coverage: pd.DataFrame, card: Mapping) -> s
     )
 
 
-def focus_text(checks: pd.DataFrame, reach_steps: int = REACH_STEPS) -> str:
-    """The focus check per condition and ball in words (focus_checks' table)."""
+def focus_text(checks: pd.DataFrame, table: pd.DataFrame | None = None, reach_steps: int = REACH_STEPS) -> str:
+    """The focus check per condition and ball in words (focus_checks' table) and, given trial_table's table,
+    each condition's final perception errors."""
     out = []
     for cond, g in checks.groupby("condition", sort=False):
         parts = [f"{r.ball} in {r.reached} of {r.seeds} seeds (median step {_px(r.median_reach_step, 0)})"
@@ -356,26 +419,59 @@ def focus_text(checks: pd.DataFrame, reach_steps: int = REACH_STEPS) -> str:
                    f"falls short for {_join(list(g.loc[~g['ok'], 'ball']))}")  # fmt: skip
         out.append(f"- `{cond}`: reached within {metrics.REACH_PX} px of the centre within {reach_steps} steps by "
                    f"{_join(parts)}; it {verdict} (at least {need} of {int(g['seeds'].max())} seeds).")  # fmt: skip
+        if table is not None:
+            t = table[table["condition"] == cond]
+            out[-1] = out[-1][:-1] + (
+                f"; final perception error of the target {_px(t['perception_error_px'].mean())} px and of the "
+                f"unattended balls {_px(t['others_error_px'].mean())} px (worst trial "
+                f"{_px(t['others_error_px'].max())} px), means over balls and seeds."
+            )
     return "\n".join(out)
 
 
+def calibrated_text(card: Mapping, base_card: Mapping) -> str:
+    """The calibrated K = 3 model in words (its card, and data/three/'s card as base_card)."""
+    cal, r = card["calibration"], card["recipe"]
+    rate, target = cal["model_rate"], cal["target_rate_k2"]
+    hist = card["history"]["epochs"]
+    return (
+        f"The `thesis3` condition perceives with the calibrated K = 3 model (data/three-calibrated/, "
+        f"objects.build_calibrated3): data/three/'s encoder and focus sets, its decoder retrained for {r['epochs']} "
+        f"epochs on {r['n_frames']:,} of its training frames under {r['sigma_px']} px of coordinate-latent noise, "
+        f"the sigma of the two-ball calibrated model ({card['wall_time_s']:.0f} s, final training MSE "
+        f"{hist[-1]['train_mse']:.4f}; data/three/ trained {base_card['wall_time_s'] / 60:.1f} minutes). The same "
+        f"noise makes a {'weaker' if rate < target else 'stronger'} decoder for three balls: its per-step visual "
+        f"relaxation rate at the baseline preset's parameters is {rate:.4f}, {100 * rate / target:.0f} % of the "
+        f"two-ball target {target:.4f} (the original's baseline logs; no three-ball log exists to calibrate "
+        f"against). Its largest coordinate gain lambda_max = {cal['lambda_max_jtj']:.1f} gives a per-step visual "
+        f"gain of at most {cal['max_preset_gain']:.3f} over the K = 3 presets, "
+        f"{'below' if cal['max_preset_gain'] < 1 else '**not** below'} the stability bound 1 (aifpaper.stability). "
+        "Its focus sets are the K = 3 model's own: the original's hold two balls."
+    )
+
+
 def cycle_text(cycle: pd.DataFrame) -> str:
-    """The attention cycle in words (cycle_table's table)."""
-    phases = []
-    for (i, ball), g in cycle.groupby(["phase", "attended"], sort=False):
-        reached = g["reached_after"].notna().sum()
-        others = [c for c in cycle.columns if c.startswith("err_") and c != f"err_{ball}_px"]
-        err = g[others].to_numpy()
-        phases.append(
-            f"phase {i + 1} ({ball}, from step {int(g['start_step'].iloc[0])}): turned toward it in "
-            f"{int(g['turned'].sum())} of {len(g)} seeds and reached it in {reached} (median "
-            f"{_px(g['reached_after'].median(), 0)} steps into the phase); the unattended balls' perception error, "
-            f"averaged over the phase, was at most {_px(err.max())} px (mean over seeds and balls {_px(err.mean())} px)"
-        )
-    ok = bool(cycle["turned"].all()) and bool(cycle["reached_after"].notna().all())
-    head = ("The cycle turns toward every ball in its phase and reaches it, in every seed:" if ok else
-            "The cycle does **not** turn toward and reach every ball in every phase and seed:")  # fmt: skip
-    return head + "\n\n" + "\n".join(f"- {p}." for p in phases)
+    """The attention cycle in words, per condition (cycle_table's table)."""
+    out = []
+    for cond, c in cycle.groupby("condition", sort=False):
+        phases = []
+        for (i, ball), g in c.groupby(["phase", "attended"], sort=False):
+            reached = g["reached_after"].notna().sum()
+            others = [col for col in c.columns if col.startswith("err_") and col != f"err_{ball}_px"]
+            err = g[others].to_numpy()
+            phases.append(
+                f"phase {i + 1} ({ball}, from step {int(g['start_step'].iloc[0])}): turned toward it in "
+                f"{int(g['turned'].sum())} of {len(g)} seeds and reached it in {reached} (median "
+                f"{_px(g['reached_after'].median(), 0)} steps into the phase); the unattended balls' perception "
+                f"error, averaged over the phase, was at most {_px(err.max())} px (mean over seeds and balls "
+                f"{_px(err.mean())} px)"
+            )
+        ok = bool(c["turned"].all()) and bool(c["reached_after"].notna().all())
+        head = (f"Under `{cond}` the cycle turns toward every ball in its phase and reaches it, in every seed:" if ok
+                else f"Under `{cond}` the cycle does **not** turn toward and reach every ball in every phase and "
+                "seed:")  # fmt: skip
+        out.append(head + "\n\n" + "\n".join(f"- {p}." for p in phases))
+    return "\n\n".join(out)
 
 
 def modes_text(claims: pd.DataFrame, table: pd.DataFrame, mean_pixels: np.ndarray) -> str:

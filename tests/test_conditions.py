@@ -15,7 +15,7 @@ from aifpaper.world import SceneConfig, Timing, World
 
 def test_registry_lists_every_condition_with_a_description():
     thesis_k2 = {"thesis", "ideal", "ideal+vae", "ideal+focus", "ideal+async"}
-    assert thesis_k2 | {"ideal3", "ideal3+async"} == set(ap.conditions)  # and two for three balls (aifpaper.objects)
+    assert thesis_k2 | {"ideal3", "ideal3+async", "thesis3"} == set(ap.conditions)  # three for three balls
     text = repr(ap.conditions)
     assert all(name in text and c.description in text for name, c in ap.conditions.items())
     t, i = ap.conditions["thesis"], ap.conditions["ideal"]
@@ -104,6 +104,31 @@ def test_calibrated_rate_in_the_original_baseline_range_and_every_preset_stable(
     assert (gains["gain"] < 1).all(), gains
     ideal = V.calibrated.coordinate_gain(*condition.load("ideal"))
     assert stability.visual_gain(base, ideal["lambda_max"]) > 1  # why the ideal model oscillates
+
+
+def test_thesis3_is_the_thesis_recipe_for_three_balls():
+    c = condition.get("thesis3")
+    assert (c.vae, c.focus, c.stale_prop) == ("three-calibrated", "own", True)  # no original K = 3 focus sets
+    three, own = condition.load("ideal3")
+    cal, focus = condition.load("thesis3")
+    for (ka, a), (kb, b) in zip(three.encoder.state_dict().items(), cal.encoder.state_dict().items()):
+        assert ka == kb and torch.equal(a, b)  # data/three's encoder, unchanged
+    assert any(not torch.equal(a, b) for a, b in zip(three.decoder.parameters(), cal.decoder.parameters()))
+    assert all(torch.equal(a, b) for a, b in zip(own, focus))  # so its focus sets carry over
+    card = V.read_card(condition.VAES["three-calibrated"])
+    assert card["recipe"] == V.read_card(condition.VAES["calibrated"])["recipe"]
+    assert card["dataset"]["train"]["balls"] == ["red", "blue", "green"]
+
+
+def test_calibrated_three_ball_card_matches_its_decoder_and_every_k3_preset_is_stable():
+    card = V.read_card(condition.VAES["three-calibrated"])["calibration"]
+    g = V.calibrated.coordinate_gain(*condition.load("thesis3"))
+    base = ap.presets["precision_baseline"].params
+    assert card["model_rate"] == pytest.approx(stability.visual_gain(base, g["relax"]), rel=1e-4)
+    assert card["lambda_max_jtj"] == pytest.approx(g["lambda_max"], rel=1e-4)
+    gains = stability.preset_gains(g["lambda_max"], [n for n in ap.presets if n.startswith("three_")])
+    assert len(gains) == 4 and (gains["gain"] < 1).all(), gains
+    assert card["max_preset_gain"] == pytest.approx(gains["gain"].max(), rel=1e-4)
 
 
 def test_visual_gain_closed_form():

@@ -112,6 +112,7 @@ def test_three_ball_presets_and_conditions():
     assert phases == [0, 0, 1, 1, 2, 2] and cycle.length == 449  # the last row still attends green
     assert (condition.get("ideal3").vae, condition.get("ideal3").stale_prop) == ("three", False)
     assert (condition.get("ideal3+async").vae, condition.get("ideal3+async").stale_prop) == ("three", True)
+    assert (condition.get("thesis3").vae, condition.get("thesis3").stale_prop) == ("three-calibrated", True)
     # the thesis condition's stale proprioception carries over to K = 3 unchanged
     ps = {condition.stale_p(dataclasses.replace(cycle, condition="ideal3+async", seed=s)) for s in range(20)}
     assert ps <= set(condition.stall_fractions()) and len(ps) > 1
@@ -132,6 +133,25 @@ def test_the_three_ball_presets_run_with_their_conditions_model():
     spec = dataclasses.replace(ap.presets["three_focus_green"], length=12)
     (log,) = ap.run_trials([spec], progress=False)  # the condition brings the K = 3 model
     assert [c for c in log.columns if c.startswith("est_u")] == ["est_u_0", "est_u_1", "est_u_2"]
+
+
+def test_focus_and_cycle_text_report_each_condition_and_its_shortfall():
+    trials = pd.DataFrame({"condition": ["ideal3"] * 5 + ["thesis3"] * 5, "ball": "red", "seed": list(range(5)) * 2,
+                           "reach_step": [60.0] * 5 + [60.0, 70.0, 300.0, np.nan, np.nan],
+                           "perception_error_px": 0.1, "others_error_px": [0.2] * 5 + [1.0] * 5})  # fmt: skip
+    text = objects.focus_text(objects.focus_checks(trials), trials)
+    assert "`ideal3`: reached" in text and "meets the bar for every ball" in text
+    assert "`thesis3`: reached" in text and "red in 2 of 5 seeds" in text and "falls short for red" in text
+    assert "unattended balls 1.00 px" in text
+    phase = {"phase": 0, "attended": "red", "start_step": 1, "turned": True, "err_blue_px": 0.2}
+    rows = [
+        phase | {"condition": "ideal3", "reached_after": 60.0},
+        phase | {"condition": "thesis3", "reached_after": None},
+    ]
+    cycle = pd.DataFrame(rows).astype({"reached_after": float})
+    text = objects.cycle_text(cycle)
+    assert "Under `ideal3` the cycle turns toward every ball" in text
+    assert "Under `thesis3` the cycle does **not**" in text
 
 
 @pytest.fixture(scope="module")

@@ -15,10 +15,10 @@ outcome.
 
 Three more perceive scenes of three balls with the K = 3 model (data/three/, aifpaper.objects): ``ideal3`` as
 ``ideal``; ``ideal3+async`` with the stale proprioception of ``thesis``, unchanged for K = 3; and ``thesis3``,
-the thesis condition's ingredients wherever they carry over: the calibrated K = 3 model (data/three-calibrated/:
-data/three/'s decoder retrained under the same coordinate noise as the calibrated model,
-objects.build_calibrated3) and stale proprioception. Its focus sets are the K = 3 model's own, since the
-original's focus sets exist for two balls only.
+the thesis condition's ingredients wherever they carry over: the calibrated K = 3 model
+(data/three-calibrated/: data/three/'s decoder retrained under the coordinate noise whose per-step relaxation
+rate matches the original's baseline runs, as for the calibrated model; objects.build_calibrated3) and stale
+proprioception. Its focus sets are the K = 3 model's own, since the original's exist for two balls only.
 """
 
 from __future__ import annotations

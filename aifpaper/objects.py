@@ -75,15 +75,22 @@ CALIBRATED3 = paths.data("three-calibrated")
 """The calibrated K = 3 bundle (build_calibrated3)."""
 
 
-def build_calibrated3(out: str | Path | None = None, progress: bool = True) -> dict:
-    """The calibrated model's recipe applied to K = 3: data/three/'s encoder, its decoder retrained under the
-    coordinate noise of data/calibrated/ (its card's recipe: sigma_px, epochs, frames, seed) on the first
-    frames of data/three/'s training set; writes the bundle (default CALIBRATED3, data/three/'s focus sets
-    beside it) and returns its card.
+GRID3_PX = (2.0, 3.0, 4.0, 6.0)
+"""The sigma grid of the K = 3 calibration, px (the K = 2 model needed 5.52 px; three balls relax slower at
+the same noise, so the grid reaches lower)."""
 
-    sigma_px is carried over, not calibrated again: the original's logs (the calibration target) hold two
-    balls only. The card compares the resulting per-step visual relaxation rate at the baseline preset with
-    the K = 2 target, and lists the per-step gain of every K = 3 preset at the decoder's lambda_max.
+
+def build_calibrated3(out: str | Path | None = None, progress: bool = True) -> dict:
+    """The calibrated model's recipe applied to K = 3: data/three/'s encoder, its decoder retrained under
+    coordinate noise (data/calibrated/'s recipe: epochs, frames, seed) on the first frames of data/three/'s
+    training set; writes the bundle (default CALIBRATED3, data/three/'s focus sets beside it) and returns its
+    card.
+
+    The calibration is the two-ball one's: sigma_px is chosen (vae.calibrated.calibrate_sigma, on GRID3_PX)
+    so that the per-step visual relaxation rate at the baseline preset equals the original's baseline mean,
+    the mechanistic statistic data/calibrated/ was matched to (a per-ball rate, so it applies to any K; the
+    original has no three-ball log to give another). The card lists the grid, the K = 2 model's sigma and
+    rate beside it, and the per-step gain of every K = 3 preset at the decoder's lambda_max.
     """
     import torch
 
@@ -95,27 +102,35 @@ def build_calibrated3(out: str | Path | None = None, progress: bool = True) -> d
     t0 = time.perf_counter()
     out = CALIBRATED3 if out is None else out
     two = V.read_card(paths.data("calibrated"))
-    recipe = V.calibrated.NoiseRecipe(**two["recipe"])
     base, focus = V.load_vae(BUNDLES[3]), V.load_focus(BUNDLES[3])
     cfg = dataset_config(3)
-    frames = collect(cfg, progress=progress).subset(slice(0, recipe.n_frames))
+    frames = collect(cfg, progress=progress).subset(slice(0, two["recipe"]["n_frames"]))
+    baseline = presets["precision_baseline"].params
+    target = two["calibration"]["target_rate"]
+    cal = V.calibrated.calibrate_sigma(base, frames, focus, target, visual_gain(baseline, 1.0), GRID3_PX,
+                                       V.calibrated.NoiseRecipe(**two["recipe"]), progress=progress)  # fmt: skip
+    rates = [g["rate"] for g in cal["grid"]]
+    if not min(rates) <= target <= max(rates):
+        raise ValueError(f"the target rate {target:.4f} is outside the grid's rates {rates}: widen GRID3_PX")
+    recipe = V.calibrated.NoiseRecipe(**(two["recipe"] | {"sigma_px": round(cal["sigma_px"], 2)}))
     vae, hist = V.calibrated.retrain_decoder(base, frames, recipe, progress=progress)
     gain = V.calibrated.coordinate_gain(vae, focus)
-    baseline = presets["precision_baseline"].params
     stab = preset_gains(gain["lambda_max"], [n for n in presets if n.startswith("three_")])
     card = {
         "description": "the thesis-calibrated recipe for K = 3 balls: the K = 3 model's encoder, its decoder "
-        f"retrained under {recipe.sigma_px} px of coordinate-latent noise (the sigma of data/calibrated/, which "
-        "was calibrated on the original's two-ball logs; no three-ball log exists to calibrate against)",
+        f"retrained under {recipe.sigma_px} px of coordinate-latent noise, chosen as for data/calibrated/ so "
+        "that the per-step visual relaxation rate at the baseline matches the original's baseline runs",
         "recipe": dataclasses.asdict(recipe),
         "base_model": "data/three/model.pt (its encoder, unchanged)",
         "dataset": {"train": dataclasses.asdict(cfg) | {"n_frames_used": recipe.n_frames}},
         "calibration": {
             "statistic": "per-step visual relaxation rate at the precision_baseline preset's parameters, "
             "visual_gain(params, relax_jtj) as in condition.build_calibrated",
-            "sigma_px_from": "data/calibrated/card.json recipe",
+            "grid": cal["grid"],
+            "sigma_px": recipe.sigma_px,
+            "target_rate": target,
             "model_rate": visual_gain(baseline, gain["relax"]),
-            "target_rate_k2": two["calibration"]["target_rate"],
+            "sigma_px_k2": two["recipe"]["sigma_px"],
             "model_rate_k2": two["calibration"]["model_rate"],
             "relax_jtj": gain["relax"],
             "lambda_max_jtj": gain["lambda_max"],
@@ -432,19 +447,20 @@ def focus_text(checks: pd.DataFrame, table: pd.DataFrame | None = None, reach_st
 def calibrated_text(card: Mapping, base_card: Mapping) -> str:
     """The calibrated K = 3 model in words (its card, and data/three/'s card as base_card)."""
     cal, r = card["calibration"], card["recipe"]
-    rate, target = cal["model_rate"], cal["target_rate_k2"]
+    rate, target = cal["model_rate"], cal["target_rate"]
     hist = card["history"]["epochs"]
+    grid = ", ".join(f"{g['sigma_px']:g} px: {g['rate']:.4f}" for g in cal["grid"])
     return (
         f"The `thesis3` condition perceives with the calibrated K = 3 model (data/three-calibrated/, "
         f"objects.build_calibrated3): data/three/'s encoder and focus sets, its decoder retrained for {r['epochs']} "
-        f"epochs on {r['n_frames']:,} of its training frames under {r['sigma_px']} px of coordinate-latent noise, "
-        f"the sigma of the two-ball calibrated model ({card['wall_time_s']:.0f} s, final training MSE "
-        f"{hist[-1]['train_mse']:.4f}; data/three/ trained {base_card['wall_time_s'] / 60:.1f} minutes). The same "
-        f"noise makes a {'weaker' if rate < target else 'stronger'} decoder for three balls: its per-step visual "
-        f"relaxation rate at the baseline preset's parameters is {rate:.4f}, {100 * rate / target:.0f} % of the "
-        f"two-ball target {target:.4f} (the original's baseline logs; no three-ball log exists to calibrate "
-        f"against). Its largest coordinate gain lambda_max = {cal['lambda_max_jtj']:.1f} gives a per-step visual "
-        f"gain of at most {cal['max_preset_gain']:.3f} over the K = 3 presets, "
+        f"epochs on {r['n_frames']:,} of its training frames under {r['sigma_px']} px of coordinate-latent noise "
+        f"({card['wall_time_s']:.0f} s with the grid, final training MSE {hist[-1]['train_mse']:.4f}; data/three/ "
+        f"trained {base_card['wall_time_s'] / 60:.1f} minutes). The noise was chosen as for the two-ball model, so "
+        f"that the per-step visual relaxation rate at the baseline preset's parameters matches the original's "
+        f"baseline runs ({target:.4f}): it is {rate:.4f} (grid, sigma: rate: {grid}). The two-ball model needed "
+        f"{cal['sigma_px_k2']} px for the same rate: at equal noise three balls relax slower. Its largest "
+        f"coordinate gain lambda_max = {cal['lambda_max_jtj']:.1f} gives a per-step visual gain of at most "
+        f"{cal['max_preset_gain']:.3f} over the K = 3 presets, "
         f"{'below' if cal['max_preset_gain'] < 1 else '**not** below'} the stability bound 1 (aifpaper.stability). "
         "Its focus sets are the K = 3 model's own: the original's hold two balls."
     )

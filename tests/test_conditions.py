@@ -116,7 +116,13 @@ def test_thesis3_is_the_thesis_recipe_for_three_balls():
     assert any(not torch.equal(a, b) for a, b in zip(three.decoder.parameters(), cal.decoder.parameters()))
     assert all(torch.equal(a, b) for a, b in zip(own, focus))  # so its focus sets carry over
     card = V.read_card(condition.VAES["three-calibrated"])
-    assert card["recipe"] == V.read_card(condition.VAES["calibrated"])["recipe"]
+    two = V.read_card(condition.VAES["calibrated"])
+    assert {k: v for k, v in card["recipe"].items() if k != "sigma_px"} == {
+        k: v for k, v in two["recipe"].items() if k != "sigma_px"}  # fmt: skip
+    # calibrated as the two-ball model: its per-step relaxation rate within the original's baseline runs
+    rates = two["calibration"]["original_baseline_rates"].values()
+    assert min(rates) <= card["calibration"]["model_rate"] <= max(rates)
+    assert card["calibration"]["target_rate"] == two["calibration"]["target_rate"]
     assert card["dataset"]["train"]["balls"] == ["red", "blue", "green"]
 
 

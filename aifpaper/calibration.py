@@ -21,7 +21,6 @@ from . import camera, metrics, reference
 from .camera import DEFAULT, CameraConfig
 from .plumbing.cache import jsonable
 
-REACH_PX = metrics.REACH_PX  # reach radius around the image centre, px
 MOVING_DEG = 0.4  # a refresh rotating less than this during a saccade is a stall, deg
 SWEEPS = ("alpha", "beta", "k", "pi")  # the ex8-precisions sweep folders
 BASELINES = (
@@ -46,12 +45,6 @@ def _inside(log: pd.DataFrame, k: int, cam: CameraConfig = DEFAULT) -> np.ndarra
 def _objects(log: pd.DataFrame) -> list[int]:
     """Object indices k with true_u_<k> columns in the log."""
     return sorted(int(c.rsplit("_", 1)[1]) for c in log.columns if c.startswith("true_u_"))
-
-
-def reach_row(log: pd.DataFrame, k: int = 0, radius_px: float = REACH_PX) -> int | None:
-    """First row at which object k's true projection is within radius_px of the image centre (16, 16), or None."""
-    hits = np.flatnonzero(metrics.radial(log, k, "true") <= radius_px)
-    return int(hits[0]) if hits.size else None
 
 
 def load(name: str) -> pd.DataFrame:
@@ -169,7 +162,7 @@ def stall_fraction(log: pd.DataFrame, k: int = 0, moving_deg: float = MOVING_DEG
     """
     motion = camera_motion(log, cam)
     motion = motion[motion["n_balls"] > 0]
-    reach = reach_row(log, k)
+    reach = metrics.steps_to_reach(log, k)
     moving = motion["rotation_deg"].to_numpy() >= moving_deg
     start = int(motion["row"].to_numpy()[moving][0]) if moving.any() else None
     out = {"n_refreshes": 0, "n_stalls": 0, "fraction": float("nan"), "start": start, "reach": reach}

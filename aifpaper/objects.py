@@ -263,12 +263,11 @@ def cycle_table(logs: Sequence[pd.DataFrame], min_steps: int = 10) -> pd.DataFra
         K = len(log.attrs["spec"]["scene"]["balls"])
         for i, (a, b, j) in enumerate(p for p in metrics.phases(log) if p[1] - p[0] >= min_steps):
             r = metrics.radial(log, j, "true")[a:b]
-            hit = np.flatnonzero(r <= metrics.REACH_PX)
+            reached = metrics.steps_to_reach(log, j, a, b)
             row = {"condition": log.attrs["condition"], "seed": log.attrs["seed"], "phase": i,
                    "attended": colors.NAMES[j], "start_step": a + 1, "r_start_px": float(r[0]),
                    "r_min_px": float(r.min()), "r_end_px": float(r[-1]),
-                   "reached_after": int(hit[0]) if hit.size else None,
-                   "turned": bool(r[-1] < r[0] or hit.size > 0)}  # fmt: skip
+                   "reached_after": reached, "turned": bool(r[-1] < r[0] or reached is not None)}  # fmt: skip
             for k in range(K):
                 e = metrics.perception_distance(log, k, DEFINITION)[a:b]
                 with np.errstate(divide="ignore"):

@@ -72,8 +72,8 @@ def reach_table(logs_by_policy: Mapping[str, Sequence[pd.DataFrame]], last: int 
     for policy, logs in logs_by_policy.items():
         for log in logs:
             r = metrics.radial(log, int(log.attrs["target"]), "true")
-            hit = np.flatnonzero(r <= metrics.REACH_PX)
-            reach = float(log["step"].iloc[hit[0]]) if hit.size else math.nan
+            hit = metrics.steps_to_reach(log, int(log.attrs["target"]))
+            reach = math.nan if hit is None else float(log["step"].iloc[hit])
             tail = float(r[-last:].mean())
             rows.append({"policy": policy, "seed": log.attrs["seed"], "reach_step": reach,
                          "final_error_px": float(r[-1]), f"mean_error_last{last}_px": tail})  # fmt: skip

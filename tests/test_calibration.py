@@ -8,7 +8,7 @@ import pytest
 from _logs import make_log
 
 from aifpaper import calibration as cal
-from aifpaper import camera, reference
+from aifpaper import camera, metrics, reference
 
 # -----------------------------------------------------------------------------
 # belief dynamics
@@ -108,7 +108,7 @@ def test_camera_motion_recovers_rotations(axis):
 @pytest.mark.parametrize("axis", ["yaw", "pitch"])
 def test_stall_fraction_counts_stale_refreshes(axis):
     log, steps = saccade(axis, stalls={5, 12, 20})
-    reach = cal.reach_row(log, 0)
+    reach = metrics.steps_to_reach(log, 0)
     r = np.hypot(log["true_u_0"] - 16, log["true_v_0"] - 16)
     assert reach == int(np.flatnonzero(r <= 1.5)[0])
     s = cal.stall_fraction(log, 0)

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from .. import metrics
-from ..metrics import REACH_PX, phases
+from ..metrics import phases, steps_to_reach
 
 # Notebook 03's bars, each on the median over seeds (the thesis states no numbers; these are ours)
 MAX_REACH_STEPS = 200
@@ -26,13 +26,6 @@ UNSEEN_WINDOW = 50
 
 PURSUIT_PX = 4.0
 """A moving target's mean distance from the centre after its first reach is at most this, px."""
-
-
-def steps_to_reach(log: pd.DataFrame, k: int, start: int = 0, end: int | None = None) -> int | None:
-    """Steps after row `start` until object k is first within REACH_PX of the centre (None if never)."""
-    r = metrics.radial(log, k, "true")[start:end]
-    hit = np.flatnonzero(r <= REACH_PX)
-    return int(hit[0]) if len(hit) else None
 
 
 def focus_checks(logs: Sequence[pd.DataFrame], unseen_window: int = UNSEEN_WINDOW) -> pd.DataFrame:

@@ -45,10 +45,10 @@ import pandas as pd
 import torch
 from gymnasium import spaces
 
-from . import __version__, intentions
 from . import condition as conditions
+from . import intentions
 from .agent import Agent, AgentParams
-from .trial import SEED_END, TrialSpec, _layout, _one_torch_thread, presets
+from .trial import SEED_END, TrialSpec, _log, _one_torch_thread, _row, presets
 from .world import World
 
 ENV_ID = "aifpaper/Camera-v0"
@@ -271,23 +271,7 @@ class AIFPolicy:
         if self.agent is None:
             raise RuntimeError("AIFPolicy.logs: no episode yet (call the policy on an observation of step 1)")
         data, mode = np.stack(self._rows, 1), np.stack(self._modes, 1)
-        cols = [c for g, cs in _layout(self.K).items() if g != "mode" for c in cs]
-        out = []
-        for b, spec in enumerate(self._specs):
-            df = pd.DataFrame(data[b], columns=cols)
-            for c in ["step", "attended"]:
-                df[c] = df[c].astype(int)
-            for k in range(self.K):
-                df[f"visible_{k}"] = df[f"visible_{k}"].astype(bool)
-            df["prop_stale"] = df["prop_stale"].astype(bool)
-            df["mode"] = mode[b]
-            df.attrs.update(
-                spec=spec.to_dict(), params=dataclasses.asdict(spec.params), seed=spec.seed, version=__version__,
-                name=spec.name, status="ok", error=None, pov={}, target=spec.target, other=spec.other,
-                reference=spec.reference, condition=spec.condition, stale_prop_p=spec.timing.stale_prop_p,
-            )  # fmt: skip
-            out.append(df)
-        return out
+        return [_log(data[b], mode[b], spec) for b, spec in enumerate(self._specs)]
 
     def log(self) -> pd.DataFrame:
         """The log of a single environment's episode (logs()[0])."""
@@ -345,8 +329,7 @@ class AIFPolicy:
             "mu_p": a.mu[:, 0, K : K + 2].numpy(), "a": a.a.numpy(), "cmd": cmd,
             "attended": a.attended.numpy()[:, None],
         }  # fmt: skip
-        layout = _layout(K)
-        self._rows.append(np.concatenate([now[g].reshape(B, len(layout[g])) for g in layout if g != "mode"], 1))
+        self._rows.append(_row(now, K))
         self._modes.append(self._names[a.mode.numpy()])
 
 

@@ -209,6 +209,38 @@ def _columns(K: int) -> list[str]:
     return [c for cols in _layout(K).values() for c in cols]
 
 
+def _numeric(K: int) -> list[str]:
+    """The log's columns but the mode names, in order: the columns of the rows `_row` builds."""
+    return [c for g, cols in _layout(K).items() if g != "mode" for c in cols]
+
+
+def _row(now: Mapping[str, np.ndarray], K: int) -> np.ndarray:
+    """One step's log rows (B, len(_numeric(K))) from each column group's values (B, n_group)."""
+    layout = _layout(K)
+    B = len(now["step"])
+    return np.concatenate([now[g].reshape(B, len(cols)) for g, cols in layout.items() if g != "mode"], axis=1)
+
+
+def _log(data: np.ndarray, mode: np.ndarray, spec: TrialSpec, status: str = "ok", error: str | None = None,
+         pov: dict | None = None) -> pd.DataFrame:  # fmt: skip
+    """A trial's log: its rows `data` (T, len(_numeric(K))) and mode names (T,), the columns' dtypes, and the
+    attrs that carry the spec (every field, so a log says how it was made)."""
+    K = len(spec.scene.balls)
+    df = pd.DataFrame(data, columns=_numeric(K))
+    for c in ["step", "attended"]:
+        df[c] = df[c].astype(int)
+    for k in range(K):
+        df[f"visible_{k}"] = df[f"visible_{k}"].astype(bool)
+    df["prop_stale"] = df["prop_stale"].astype(bool)
+    df["mode"] = mode
+    df.attrs.update(
+        spec=spec.to_dict(), params=dataclasses.asdict(spec.params), seed=spec.seed, version=__version__,
+        name=spec.name, status=status, error=error, pov={} if pov is None else pov, target=spec.target,
+        other=spec.other, reference=spec.reference, condition=spec.condition, stale_prop_p=spec.timing.stale_prop_p,
+    )  # fmt: skip
+    return df
+
+
 def run_trials(
     specs: Sequence[TrialSpec],
     vae=None,
@@ -284,10 +316,8 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataF
     agent = Agent(vae, focus, [s.params for s in specs], [s.modes for s in specs],
                   [s.attention for s in specs], [s.seed for s in specs], cam=cam)  # fmt: skip
     T = max(s.length for s in specs)
-    B, layout = len(specs), _layout(K)
-    numeric = [g for g in layout if g != "mode"]  # every group but the mode names, in log order
-    cols = [c for g in numeric for c in layout[g]]
-    data = np.full((B, T, len(cols)), np.nan)
+    B = len(specs)
+    data = np.full((B, T, len(_numeric(K))), np.nan)
     mode = np.empty((B, T), dtype=object)
     mode_names = np.array(intentions.names(), dtype=object)
     recs = [_Recorder(s) for s in specs]
@@ -319,7 +349,7 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataF
             now = {"step": np.full((B, 1), step), "t": (step * dt)[:, None], "needs": s_n.numpy(),
                    "est": est.reshape(B, -1), "true": truth.reshape(B, -1), "visible": visible, "prop_stale": stale,
                    "sensed": s_p.numpy(), "mu_p": mu_p, "a": a, "cmd": cmd, "attended": att[:, None]}  # fmt: skip
-            row = np.concatenate([now[g].reshape(B, len(layout[g])) for g in numeric], axis=1)
+            row = _row(now, K)
             live = np.flatnonzero(alive & (step <= lengths))
             data[live, step - 1] = row[live]
             mode[live, step - 1] = mode_names[used[live]]
@@ -332,23 +362,7 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataF
     finally:
         for w in worlds:
             w.close()
-    logs = []
-    for b, r in enumerate(recs):
-        df = pd.DataFrame(data[b, : r.rows], columns=cols)
-        for c in ["step", "attended"]:
-            df[c] = df[c].astype(int)
-        for k in range(K):
-            df[f"visible_{k}"] = df[f"visible_{k}"].astype(bool)
-        df["prop_stale"] = df["prop_stale"].astype(bool)
-        df["mode"] = mode[b, : r.rows]
-        df.attrs.update(
-            spec=r.spec.to_dict(), params=dataclasses.asdict(r.spec.params), seed=r.spec.seed,
-            version=__version__, name=r.spec.name, status=r.status, error=r.error, pov=r.pov,
-            target=r.spec.target, other=r.spec.other, reference=r.spec.reference,
-            condition=r.spec.condition, stale_prop_p=r.spec.timing.stale_prop_p,
-        )  # fmt: skip
-        logs.append(df)
-    return logs
+    return [_log(data[b, : r.rows], mode[b, : r.rows], r.spec, r.status, r.error, r.pov) for b, r in enumerate(recs)]
 
 
 def _check_divergence(agent: Agent, recs, alive, on_divergence: str, step: int):

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from . import camera, colors, metrics
+from .analysis.conclusions import joined, num
 from .dataset import DatasetConfig
 from .plumbing import paths
 from .world import SceneConfig
@@ -393,19 +394,14 @@ def mode_claims(table: pd.DataFrame) -> pd.DataFrame:
 
 # -- notebook 09's text, from its tables -------------------------------------------------------------------
 def _px(x: float, digits: int = 2) -> str:
-    return "n/a" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
-
-
-def _join(items: Sequence[str]) -> str:
-    items = list(items)
-    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+    return num(x, digits)
 
 
 def model_text(errors: pd.DataFrame, coverage: pd.DataFrame, card: Mapping) -> str:
     """The K = 3 model in words: its training, held-out errors per ball (errors, K = 3 rows) and coverage."""
     e = errors[errors["K"] == 3]
     per = [f"{r.ball} {_px(r.mean_px)} / {_px(r.p95_px)} px" for r in e.itertuples()]
-    cov = _join([f"{r.ball} {100 * r.out_of_view:.1f} % / {100 * r.overlapping:.1f} %" for r in coverage.itertuples()])
+    cov = joined([f"{r.ball} {100 * r.out_of_view:.1f} % / {100 * r.overlapping:.1f} %" for r in coverage.itertuples()])
     n = int(card["dataset"]["train"]["n_frames"])
     return (
         f"The K = 3 model (data/three/) is the ideal recipe with three objects (latent size "
@@ -413,7 +409,7 @@ def model_text(errors: pd.DataFrame, coverage: pd.DataFrame, card: Mapping) -> s
         f"{n:,} frames in {card['wall_time_s'] / 60:.1f} minutes ({card['machine']}). On the held-out frames with "
         f"the ball in view ({int(e['frames'].min()):,} to {int(e['frames'].max()):,} per ball) its coordinate "
         f"latents are within (mean / p95) "
-        f"{_join(per)} of the true projections: "
+        f"{joined(per)} of the true projections: "
         f"{'every ball within' if (e['mean_px'] <= 1).all() and (e['p95_px'] <= 2).all() else 'not every ball within'}"
         f" the bar of the shipped models (mean <= 1 px, p95 <= 2 px). In the first {int(coverage['frames'].iloc[0]):,} "
         f"training frames each ball is out of view / overlapping another ball in {cov} of them: every ball is "
@@ -430,9 +426,9 @@ def focus_text(checks: pd.DataFrame, table: pd.DataFrame | None = None, reach_st
                  for r in g.itertuples()]  # fmt: skip
         need = math.ceil(SEED_FRACTION * int(g["seeds"].max()))
         verdict = ("meets the bar for every ball" if g["ok"].all() else
-                   f"falls short for {_join(list(g.loc[~g['ok'], 'ball']))}")  # fmt: skip
+                   f"falls short for {joined(list(g.loc[~g['ok'], 'ball']))}")  # fmt: skip
         out.append(f"- `{cond}`: reached within {metrics.REACH_PX} px of the centre within {reach_steps} steps by "
-                   f"{_join(parts)}; it {verdict} (at least {need} of {int(g['seeds'].max())} seeds).")  # fmt: skip
+                   f"{joined(parts)}; it {verdict} (at least {need} of {int(g['seeds'].max())} seeds).")  # fmt: skip
         if table is not None:
             t = table[table["condition"] == cond]
             out[-1] = out[-1][:-1] + (
@@ -536,7 +532,7 @@ def growing_text(table: pd.DataFrame, reach_steps: int = REACH_STEPS) -> str:
     name, rel = max(change.items(), key=lambda kv: kv[1])
     first += (f" What grows worse the most from K = {Ks[0]} to K = {Ks[-1]} is the {name}, by {100 * rel:.0f} %."
               if rel > 0 else f" Nothing grows worse from K = {Ks[0]} to K = {Ks[-1]}.")  # fmt: skip
-    Kw = _join([str(K) for K in Ks])
+    Kw = joined([str(K) for K in Ks])
     return (
         f"For K = {Kw} (in that order): held-out coordinate error (mean over balls) {row('coord_error_mean_px')} "
         f"px, worst ball's p95 {row('coord_error_worst_p95_px')} px; trials reaching within {reach_steps} steps "

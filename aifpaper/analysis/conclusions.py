@@ -22,6 +22,7 @@ import pandas as pd
 
 from .. import reference
 from ..metrics import CENTER, REACH_PX
+from ..vae.workflow import colour_centroid
 from .claims import at
 from .focus import FINAL_PX, MAX_REACH_STEPS, PURSUIT_PX, UNSEEN_PX, UNSEEN_WINDOW, shift_checks
 from .modes import BEST_RATIO, MODE_CLAIMS
@@ -92,7 +93,8 @@ def value(v: float) -> str:
     return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
 
 
-def _and(items: Sequence[str], word: str = "and") -> str:
+def joined(items: Sequence[str], word: str = "and") -> str:
+    """The items joined as prose: "a", "a and b", "a, b and c" (`word` instead of "and")."""
     items = list(items)
     return items[0] if len(items) == 1 else f"{', '.join(items[:-1])} {word} {items[-1]}" if items else ""
 
@@ -125,14 +127,14 @@ def under(verdicts: Mapping[str, str]) -> str:
     if len(groups) == 1 and len(verdicts) > 1:
         v = next(iter(groups))
         return f"{v} under {_all(verdicts, len(verdicts), v == 'not reproduced')}"
-    return ", ".join(f"{v} under {_and(cs)}" for v, cs in groups.items())
+    return ", ".join(f"{v} under {joined(cs)}" for v, cs in groups.items())
 
 
 def _all(conds: Sequence[str], n: int, negated: bool = False) -> str:
     """Conditions in words: "both conditions" / "every condition" ("either" / "any" when `negated`) where they
     are all n of the run's, else their names."""
     if len(conds) < n or n < 2:
-        return _and([f"`{c}`" for c in conds])
+        return joined([f"`{c}`" for c in conds])
     if negated:
         return "either condition" if n == 2 else "any condition"
     return "both conditions" if n == 2 else "every condition"
@@ -260,14 +262,6 @@ def simulation(summary: Mapping, trajectory: Mapping) -> str:
 # --- notebook 02 -------------------------------------------------------------------------------------------
 
 
-def _centroid(image: np.ndarray, channel: int, margin: float = 0.3) -> tuple[float, float, int]:
-    """(u, v, n): mean position (px) and number of the pixels of an image (3, H, W) whose `channel` exceeds
-    both others by more than `margin`; (NaN, NaN, 0) where there are none."""
-    others = np.delete(image, channel, axis=0).max(0)
-    rows, cols = np.nonzero(image[channel] - others > margin)
-    return (float(cols.mean()) + 0.5, float(rows.mean()) + 0.5, len(rows)) if len(rows) else (np.nan, np.nan, 0)
-
-
 BALL_CHANNELS = {"red": 0, "blue": 2}
 """The colour channel that picks out each ball in a decoded image."""
 
@@ -278,7 +272,7 @@ def traversal_shifts(images: np.ndarray) -> pd.DataFrame:
     NaN where the ball is never drawn)."""
     out = []
     for row in images:
-        c = [[_centroid(img, ch)[i] for ch in BALL_CHANNELS.values() for i in (0, 1)] for img in row]
+        c = [[colour_centroid(img, ch)[i] for ch in BALL_CHANNELS.values() for i in (0, 1)] for img in row]
         c = pd.DataFrame(c, columns=[f"{b}_{a}" for b in BALL_CHANNELS for a in "uv"])
         out.append(c.max() - c.min())
     return pd.DataFrame(out)
@@ -363,7 +357,7 @@ def _architecture_text(card: Mapping) -> str:
 
 def _intention_text(intentions: Mapping) -> str:
     px = np.asarray(intentions["pixels"], dtype=float)
-    red, blue = (_centroid(intentions["images"][0], ch)[2] for ch in BALL_CHANNELS.values())
+    red, blue = (colour_centroid(intentions["images"][0], ch)[2] for ch in BALL_CHANNELS.values())
     behind = np.hypot(*(px[0, 1] - px[0, 0])) < NEAR_CENTRE_PX
     text = (
         f"* **The mean-mode intention (Fig. 5.15).** The mean of the red focus set puts red at {_xy(*px[0, 0])} and "
@@ -459,7 +453,7 @@ def _focus_spread(tables: pd.DataFrame, checks: pd.DataFrame, conds: list[str]) 
     if not any(_finite(s) for _, s in stats[first]):
         return "* **The spread over seeds** is not measured in this run (one seed, or no reach, per trial)."
     varies = any(_finite(s) and s > 0 for _, s in stats[first])
-    said = _and(
+    said = joined(
         [
             f"{pm(m, s)} steps ({b})" if _finite(m) else f"undefined ({b}: no reach)"
             for (m, s), b in zip(stats[first], balls)
@@ -473,12 +467,12 @@ def _focus_spread(tables: pd.DataFrame, checks: pd.DataFrame, conds: list[str]) 
     text += " The original's repeated baseline runs took 82-102 steps."
     for c in rest:
         if all(_finite(s) and s == 0 for _, s in stats[c]):
-            same = _and(list(dict.fromkeys(num(m, 0) for m, _ in stats[c])))
+            same = joined(list(dict.fromkeys(num(m, 0) for m, _ in stats[c])))
             text += (
                 f" Under `{c}` every seed takes exactly {same} steps, because a seed there only draws the action noise."
             )
         elif any(_finite(m) for m, _ in stats[c]):
-            text += f" Under `{c}` it is {_and([pm(m, s) for m, s in stats[c]])} steps."
+            text += f" Under `{c}` it is {joined([pm(m, s) for m, s in stats[c]])} steps."
     return text
 
 
@@ -488,7 +482,7 @@ def _focus_unseen(tables: pd.DataFrame, checks: pd.DataFrame, runs_by: Mapping, 
     ok = [c for c in conds if worst[c] <= UNSEEN_PX]
     first, *rest = conds
     leaves = _col(checks, first, trial, "other_leaves_at").median()
-    bar = f"within our bar under {_and([f'`{c}`' for c in ok])}" if ok else "not within our bar"
+    bar = f"within our bar under {joined([f'`{c}`' for c in ok])}" if ok else "not within our bar"
     text = f"* **The unseen ball (Fig. 5.5): {bar}.** When blue leaves the view (step {num(leaves, 0)}; original: 32)"
     last = _last(runs_by, first, trial, 1)
     if last is None:
@@ -515,13 +509,13 @@ def _focus_unseen(tables: pd.DataFrame, checks: pd.DataFrame, runs_by: Mapping, 
         where = f"ends {_where(*last[:2])} (u = {num(last[0], 1)} px, " if last else "has an "
         text += f" Under `{c}` the belief {where}error {num(err[c])} px)."
     meets = (
-        f"{_cap(_and([f'`{c}`' for c in ok]))} {'meets' if len(ok) == 1 else 'meet'}"
+        f"{_cap(joined([f'`{c}`' for c in ok]))} {'meets' if len(ok) == 1 else 'meet'}"
         if ok
         else "Neither condition meets"
     )
     text += (
         f" {meets} our own bar (the unseen ball's belief within {UNSEEN_PX:g} px for {UNSEEN_WINDOW} steps; median "
-        f"largest error {_and([f'{num(worst[c])} px under `{c}`' for c in conds])}), and "
+        f"largest error {joined([f'{num(worst[c])} px under `{c}`' for c in conds])}), and "
         f"{'the original does not' if ok else 'neither does the original'} (9.0 px in the same window)."
     )
     return text
@@ -538,13 +532,13 @@ def _focus_pursuit(tables: pd.DataFrame, checks: pd.DataFrame, lams: Mapping | N
     first = conds[0]
     text = (
         f"* **The moving ball (Fig. 5.6): pursuit {under(verdicts)}** (bar: {PURSUIT_PX:g} px). After the "
-        f"first reach the target's mean distance from the centre is {_and(stays)} (median over seeds; original "
+        f"first reach the target's mean distance from the centre is {joined(stays)} (median over seeds; original "
         "1.72 px)."
     )
     rt = {c: _ours(tables, c, trial, "reach_time") for c in conds}
     orig = _get(tables, "original", trial=trial, metric="reach_time")
     later = all(_finite(m) and m > orig for m, _ in rt.values())
-    takes = _and([f"{pm(*rt[c])} steps under `{c}`" if _finite(rt[c][0]) else f"none under `{c}`" for c in conds])
+    takes = joined([f"{pm(*rt[c])} steps under `{c}`" if _finite(rt[c][0]) else f"none under `{c}`" for c in conds])
     text += (
         f" The first reach still takes longer than in the original: {takes}, against {num(orig, 0)} in the original."
         if later
@@ -575,7 +569,7 @@ def _focus_opm(tables: pd.DataFrame, conds: list[str]) -> str:
     orig = _get(tables, "original", trial=trial, metric="opm")
     text = (
         "* **OPM** (1 / perception error of the other ball, averaged over steps) in the visible layout, where the "
-        f"other ball stays in view: {_and([f'{pm(*opm[c])} under `{c}`' for c in conds])} (original {num(orig)}), "
+        f"other ball stays in view: {joined([f'{pm(*opm[c])} under `{c}`' for c in conds])} (original {num(orig)}), "
         f"with our perception errors of that ball at {span(errors)} px."
     )
     if max(errors) < 1.0 and max(m for m, _ in opm.values()) > 2 * orig:
@@ -710,11 +704,11 @@ def _phase_text(ph: int, ours: Mapping[str, dict], orig: dict | None) -> str:
     ball = name(next(iter(ours.values()))["attended"])
     text = f"In the {_ORDINAL[ph] if ph < len(_ORDINAL) else f'{ph + 1}th'} phase {ball} is "
     if hit:
-        text += f"reached {'after ' if ph == 0 else ''}{_and(hit)}" + (
-            f", but not under {_and(miss, 'or')}" if miss else ""
+        text += f"reached {'after ' if ph == 0 else ''}{joined(hit)}" + (
+            f", but not under {joined(miss, 'or')}" if miss else ""
         )
     else:
-        text += f"not reached under {_and(miss, 'or')}"
+        text += f"not reached under {joined(miss, 'or')}"
     if orig is not None:
         text += (
             f" (original: {'after ' if ph == 0 else ''}{num(orig['after'], 0)}{into})"
@@ -781,8 +775,8 @@ def shifts(checks: pd.DataFrame, original: pd.DataFrame | None = None) -> str:
             f"the {_ORDINAL[ph]} phase of {_SHIFT_NAMES[t]} under `{c}` ({_seeds(s['turned'], s['n'])} turned)"
             for t, ph, s in bad
         ]
-    text = f"* **The camera turns toward the newly attended ball** {_and(parts)} (the `turned` column)."
-    text += f" Not in {_and(misses)}." if misses else ""
+    text = f"* **The camera turns toward the newly attended ball** {joined(parts)} (the `turned` column)."
+    text += f" Not in {joined(misses)}." if misses else ""
     lines.append(text + " The timer's one-step phase at the very last step of a trial is left out.")
 
     for t in trials:
@@ -896,7 +890,7 @@ def modes(t51: pd.DataFrame, claims: pd.DataFrame, runs_by: Mapping) -> str:
         for c in conds
     }
     e = errs[first]
-    effect = f" (effect {_and(said)} of the thesis's)" if said else ""
+    effect = f" (effect {joined(said)} of the thesis's)" if said else ""
     text = (
         f'* **"Closest mode drifts off the target": {under(v)}{split}**{effect}. Under `{first}` closest ends '
         f"{num(e[0])} / {num(e[1])} px from the centre against {num(e[2])} / {num(e[3])} px for mean (visible / "
@@ -964,10 +958,10 @@ def _comparisons(rows: pd.DataFrame) -> str:
     clauses = []
     for verdict, one, many, words in _CLAUSES:
         found = said.get(verdict, [])
-        named = f" ({_and(found)})" if verdict in ("reproduced", "not reproduced") and len(found) <= 3 else ""
+        named = f" ({joined(found)})" if verdict in ("reproduced", "not reproduced") and len(found) <= 3 else ""
         if found:
             clauses.append(f"{_count(len(found))} {one if len(found) == 1 else many} {words}{named}")
-    return f" Of the {_count(len(rows))} comparisons of m = {BEST_RATIO:g} with the other ratios, {_and(clauses)}."
+    return f" Of the {_count(len(rows))} comparisons of m = {BEST_RATIO:g} with the other ratios, {joined(clauses)}."
 
 
 def ratios(df: pd.DataFrame, claims: pd.DataFrame) -> str:
@@ -1007,7 +1001,7 @@ def ratios(df: pd.DataFrame, claims: pd.DataFrame) -> str:
     best = [f"m = {m:g}" for m, s in zip(ms, shown) if s == low]
     others = [x for x, s in zip(target, shown) if s != low]
     text += (
-        f" The target's perception error is lowest at {_and(best)} ({low} px{' both' if len(best) == 2 else ''}"
+        f" The target's perception error is lowest at {joined(best)} ({low} px{' both' if len(best) == 2 else ''}"
         f"{f'; {span(others)} px otherwise' if others else ''})."
     )
     rows = _rows(claims, condition=first)
@@ -1091,13 +1085,13 @@ def _gain(lams: Mapping | None, c: str, pi_vis: float) -> float:
 
 def _high_pi_text(df: pd.DataFrame, conds: list[str], high: list[float], lams: Mapping | None) -> str:
     """Per condition: do the runs at the high pi_vis values fail, with the per-step visual gains there."""
-    where = f"at π_vis = {_and([value(v) for v in high])}"
+    where = f"at π_vis = {joined([value(v) for v in high])}"
     origs = [o for v in high if (o := _original("pi_vis", v)) is not None]
     text = ""
     for c in conds:
         cells = [s for v in high if (s := _at_value(df, c, "pi_vis", v))]
         k, n = sum(s["failed"] for s in cells), sum(s["n"] for s in cells)
-        gains = _and([num(_gain(lams, c, v), sig=2) for v in high])
+        gains = joined([num(_gain(lams, c, v), sig=2) for v in high])
         text += f" Under `{c}` {_fail_words(k, n, where)}"
         if k > n / 2:
             if all(_finite(_gain(lams, c, v)) and _gain(lams, c, v) > 2 for v in high):
@@ -1112,7 +1106,7 @@ def _high_pi_text(df: pd.DataFrame, conds: list[str], high: list[float], lams: M
             )
         base = _at_value(df, c, "pi_vis", 6e-3)
         text += (
-            f". The runs reach red in {_and([num(s['reach_time'], 0) for s in cells])} steps (median; baseline "
+            f". The runs reach red in {joined([num(s['reach_time'], 0) for s in cells])} steps (median; baseline "
             f"{num(base['reach_time'] if base else None, 0)})."
         )
         if _MODEL.get(c) == "calibrated":
@@ -1191,10 +1185,10 @@ def precisions(df: pd.DataFrame, claims: pd.DataFrame, outliers: pd.DataFrame, l
         also = [v for v in _values(df, "pi_vis") if 1e-4 < v < 6e-3 and _fails(_at_value(df, first, "pi_vis", v))]
         if also:
             errs = [num(_at_value(df, first, "pi_vis", v)["reach_error"]) for v in also]
-            text += f", and so do {_and([value(v) for v in also])} ({_and(errs)} px)"
+            text += f", and so do {joined([value(v) for v in also])} ({joined(errs)} px)"
             ok = [(v, o) for v in also if (o := _original("pi_vis", v)) is not None and not o["failed"]]
             if ok:
-                text += f", where the original's runs reached ({_and([num(o['reach_error']) for _, o in ok])} px)"
+                text += f", where the original's runs reached ({joined([num(o['reach_error']) for _, o in ok])} px)"
         text += "."
         if also:
             text += (
@@ -1229,7 +1223,7 @@ def precisions(df: pd.DataFrame, claims: pd.DataFrame, outliers: pd.DataFrame, l
         text = (
             f'* **"{sym} matters little for accuracy, more for object permanence": {under(verdicts(claim))}.** '
             f"The relative spread over the {sym} grid of permanence (OPM or the unseen ball's error) against "
-            f"that of the reach error is {_and(said)}; the thesis's runs give {num(t_perm)} against {num(t_acc)}."
+            f"that of the reach error is {joined(said)}; the thesis's runs give {num(t_perm)} against {num(t_acc)}."
         )
         if var == "k":
             ks = _values(df, "k")
@@ -1241,9 +1235,9 @@ def precisions(df: pd.DataFrame, claims: pd.DataFrame, outliers: pd.DataFrame, l
                 meds = [_at_value(df, first, "k", v)["reach_error"] for v in bad]
                 clipped = all(abs(m - CLIPPED_PX) < 0.05 for m in meds)
                 text += (
-                    f" Under `{first}`, {f'k ≥ {value(bad[0])}' if tail else f'k = {_and([value(v) for v in bad])}'} "
+                    f" Under `{first}`, {f'k ≥ {value(bad[0])}' if tail else f'k = {joined([value(v) for v in bad])}'} "
                     f"{verb} reach fail ({'both red coordinates clipped, ' if clipped else 'median '}{span(meds)} "
-                    f"px), where in the original {f'only k = {_and(orig_bad)}' if orig_bad else 'no k'} did."
+                    f"px), where in the original {f'only k = {joined(orig_bad)}' if orig_bad else 'no k'} did."
                 )
                 if {value(v) for v in bad if v > 0.06} - set(orig_bad):
                     text += " A stronger intention gain pulls the weakly held belief, and with it the camera, away."
@@ -1255,8 +1249,8 @@ def precisions(df: pd.DataFrame, claims: pd.DataFrame, outliers: pd.DataFrame, l
                 bases = [num(base[c]["reach_time"] if base[c] else None, 0) for c in conds]
                 if any(slow[c] and _finite(slow[c]["reach_time"]) for c in conds):
                     text += (
-                        f" At k = {value(ks[0])} the reach takes {_and(times)} (median; at the baseline k = 0.06: "
-                        f"{_and(bases)}; original {num(o['reach_time'] if o is not None else None, 0)})."
+                        f" At k = {value(ks[0])} the reach takes {joined(times)} (median; at the baseline k = 0.06: "
+                        f"{joined(bases)}; original {num(o['reach_time'] if o is not None else None, 0)})."
                     )
         lines.append(text)
 
@@ -1268,11 +1262,11 @@ def precisions(df: pd.DataFrame, claims: pd.DataFrame, outliers: pd.DataFrame, l
         n = {c: int(counts[1][bad.condition == c].sum()) if counts is not None else 0 for c in conds}
         quiet = [c for c in conds if not k[c]]
         cases = list(dict.fromkeys(zip(bad.parameter, bad.value)))
-        names = _and([f"{_SYMBOLS.get(p, p)} = {value(v)}" for p, v in cases])
+        names = joined([f"{_SYMBOLS.get(p, p)} = {value(v)}" for p, v in cases])
         if len(bad) and len(quiet) == len(conds):
             head = f"**The original's outliers were single-run accidents under {_all(quiet, len(conds))}.**"
         elif len(bad):
-            head = f"**The original's failed runs recur under {_and([f'`{c}`' for c in conds if k[c]])}.**"
+            head = f"**The original's failed runs recur under {joined([f'`{c}`' for c in conds if k[c]])}.**"
         else:
             head = "**The original's outliers.**"
         text = f"* {head}"
@@ -1280,7 +1274,7 @@ def precisions(df: pd.DataFrame, claims: pd.DataFrame, outliers: pd.DataFrame, l
             fail = (
                 f"none of our seeds fails there under {_all(conds, len(conds), negated=True)}"
                 if not any(k.values())
-                else f"our seeds fail {_and([f'{k[c]} of {n[c]} under `{c}`' for c in conds])}"
+                else f"our seeds fail {joined([f'{k[c]} of {n[c]} under `{c}`' for c in conds])}"
             )
             text += (
                 f" At {names}, where the one original run failed (reach error {span(bad['original_reach_error'])} "
@@ -1298,7 +1292,7 @@ def precisions(df: pd.DataFrame, claims: pd.DataFrame, outliers: pd.DataFrame, l
                 )
             text += (
                 f" Where the original reached late, ours take (median steps, {' / '.join(f'`{c}`' for c in conds)}) "
-                f"{_and(per)}."
+                f"{joined(per)}."
             )
         lines.append(text)
     return "\n".join(lines)
@@ -1379,7 +1373,7 @@ def factors(
         )
     elif smooth:
         head = (
-            f"**The moving ball's sawtooth goes away with the {_and(smooth)}{' alone' if len(smooth) == 1 else ''}.**"
+            f"**The moving ball's sawtooth goes away with the {joined(smooth)}{' alone' if len(smooth) == 1 else ''}.**"
         )
     else:
         head = "**No single factor removes the moving ball's sawtooth.**"
@@ -1414,10 +1408,10 @@ def factors(
     if "ideal" in spread:
         head = "**The seeds spread as the original's repeats do already under `ideal`.**"
     elif names:
-        head = f"**The seed spread is {_and(names)}'s{' alone' if len(names) == 1 else ''}.**"
+        head = f"**The seed spread is {joined(names)}'s{' alone' if len(names) == 1 else ''}.**"
     else:
         head = "**No condition gives the seeds the original's spread.**"
-    with_ = _and([f"with the {FACTOR[c]} {pm(q(rt, c), q(rt, c, 'sd'))}" for c in singles])
+    with_ = joined([f"with the {FACTOR[c]} {pm(q(rt, c), q(rt, c, 'sd'))}" for c in singles])
     text = (
         f"* {head} Under `ideal` a seed only draws the action noise, and the baseline's reach time is "
         f"{pm(q(rt, 'ideal'), q(rt, 'ideal', 'sd'))} steps over {num(q(rt, 'ideal', 'n'), 0)} seeds. "
@@ -1435,7 +1429,7 @@ def factors(
     )
     text = (
         f"* {head} The claim is {under({c: verdict(_FORGETS_CLAIM, c) for c in conds})}, at {pct(r['ideal'])} "
-        f"of the thesis's effect under `ideal`, {_and([f'{pct(r[c])} with the {FACTOR[c]}' for c in singles])}, "
+        f"of the thesis's effect under `ideal`, {joined([f'{pct(r[c])} with the {FACTOR[c]}' for c in singles])}, "
         f"and {pct(r['thesis'])} under `thesis`."
     )
     if carriers == ["ideal+vae"]:
@@ -1453,12 +1447,12 @@ def factors(
             for i, c in enumerate(c for c in conds if verdict(opm, c) == "reproduced")
         ]
         by = [b for b in back.split(", ") if b != FACTOR["thesis"]]
-        text += f" The higher OPM of closest mode comes back with the {_and(by, 'or')} ({', '.join(shares)})."
+        text += f" The higher OPM of closest mode comes back with the {joined(by, 'or')} ({', '.join(shares)})."
     lines.append(text)
 
     fails = ("alpha near 1 makes reach fail", "a low pi_vis fails to adapt")
     backs = {cl: [c for c in singles if verdict(cl, c) == "reproduced"] for cl in fails}
-    words = {cl: _and([f"the {FACTOR[c]}" for c in b], "or") if b else "no single factor" for cl, b in backs.items()}
+    words = {cl: joined([f"the {FACTOR[c]}" for c in b], "or") if b else "no single factor" for cl, b in backs.items()}
     either = "either " if all(len(b) == 2 for b in backs.values()) else ""
     if not any(backs.values()):
         head = "**No single factor makes α = 1 and π_vis = 1e-4 fail again.**"
@@ -1468,7 +1462,7 @@ def factors(
         head = f"**α = 1 fails again with {words[fails[0]]}, π_vis = 1e-4 with {words[fails[1]]}.**"
     text = f"* {head}"
     for quantity, orig_label in (("alpha = 1: reach_error", "α = 1"), ("pi_vis = 0.0001: reach_error", "π_vis = 1e-4")):
-        per = _and([f"{num(q(quantity, c))} px with the {FACTOR[c]}" for c in singles])
+        per = joined([f"{num(q(quantity, c))} px with the {FACTOR[c]}" for c in singles])
         text += (
             f" At {orig_label} the final reach error is {per} ({num(q(quantity, 'ideal'))} under `ideal`, "
             f"{num(q(quantity, 'thesis'))} under `thesis`; original "
@@ -1485,13 +1479,13 @@ def factors(
     lost = verdicts[verdicts["lost by"].fillna("").astype(str) != ""]
     if len(lost):
         labels = list(dict.fromkeys(_label(c) for c in lost.claim))
-        text = f"* **Lost: {_and(labels)}.**"
+        text = f"* **Lost: {joined(labels)}.**"
         drift = lost[lost.claim.str.startswith(_DRIFT)]
         if len(drift):
             by = list(dict.fromkeys(x for s in drift["lost by"] for x in str(s).split(", ") if x != "all together"))
             text += (
                 f" The small drift of closest mode under `ideal` ({span(100 * _numbers(drift['ideal ratio']), 0)} % "
-                f"of the thesis's effect) disappears with {_and([f'the {b}' for b in by], 'or')}."
+                f"of the thesis's effect) disappears with {joined([f'the {b}' for b in by], 'or')}."
             )
             if FACTOR["ideal+focus"] in by:
                 text += " It was a by-product of the ideal focus sets' centred, tight rows."
@@ -1523,7 +1517,7 @@ def factors(
         labels = list(dict.fromkeys(_label(c) for c in none.claim))
         opposite = all(_numbers(none[f"{c} ratio"]).lt(0).all() for c in conds if f"{c} ratio" in none)
         text = (
-            f"* **Not brought back by any factor**: {_and(labels)}"
+            f"* **Not brought back by any factor**: {joined(labels)}"
             f"{' (the opposite order in every condition)' if opposite else ''}. "
             "Notebook 06 checks the 20 % mode ratio."
         )

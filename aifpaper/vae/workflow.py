@@ -35,14 +35,19 @@ CARRIED_CARD_FIELDS = ("description", "experiments", "experiments_protocol", "pr
 chosen (the experiments behind it), not what one training run measured."""
 
 
-def _colour_centroid(image: np.ndarray, channel: int, margin: float = 0.3) -> list | None:
-    """[u, v, n] of the pixels of an image (3, H, W) in [0, 1] whose `channel` exceeds both others by more
-    than `margin`: their mean position (px, pixel i covering [i, i + 1)) and count; None when there are none."""
+def colour_centroid(image: np.ndarray, channel: int, margin: float = 0.3) -> tuple[float, float, int]:
+    """(u, v, n) of the pixels of an image (3, H, W) in [0, 1] whose `channel` exceeds both others by more
+    than `margin`: their mean position (px, pixel i covering [i, i + 1)) and count; (NaN, NaN, 0) when there
+    are none."""
     others = np.delete(image, channel, axis=0).max(0)
     rows, cols = np.nonzero(image[channel] - others > margin)
-    if len(rows) == 0:
-        return None
-    return [round(float(cols.mean()) + 0.5, 1), round(float(rows.mean()) + 0.5, 1), int(len(rows))]
+    return (float(cols.mean()) + 0.5, float(rows.mean()) + 0.5, len(rows)) if len(rows) else (np.nan, np.nan, 0)
+
+
+def _card_centroid(image: np.ndarray, channel: int) -> list | None:
+    """colour_centroid as the card records it: [u, v, n] to 0.1 px, None when the ball is not drawn."""
+    u, v, n = colour_centroid(image, channel)
+    return [round(u, 1), round(v, 1), int(n)] if n else None
 
 
 def _decoder_vjp_ms(vae, repeats: int = 100) -> float:
@@ -120,7 +125,7 @@ def training_card(model, history: Mapping, frames, data_cfg, description: str, c
             f"focus_{k}": {
                 "column_mean": torch.as_tensor(s).mean(0).tolist(),
                 "latent_px": mi["pixels"][k].tolist(),
-                **{f"decoded_{b}_centroid_u_v_npx": _colour_centroid(mi["images"][k], colours[b]) for b in balls},
+                **{f"decoded_{b}_centroid_u_v_npx": _card_centroid(mi["images"][k], colours[b]) for b in balls},
             }
             for k, s in enumerate(sets)
         },

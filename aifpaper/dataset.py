@@ -184,7 +184,8 @@ def _render(cfg: DatasetConfig, cam: C.CameraConfig, progress: bool) -> FrameSet
     rng = np.random.default_rng(cfg.seed)
     K = len(cfg.balls)
     radii = cfg.radii or (0.5,) * K
-    scene = SceneConfig(tuple(Ball(n, (cfg.depth_x, 0.0, 1.0), radius=r) for n, r in zip(cfg.balls, radii)))
+    balls = tuple(Ball(n, (cfg.depth_x, 0.0, 1.0), radius=r) for n, r in zip(cfg.balls, radii))
+    scene = SceneConfig(balls, renderer="pybullet")  # the training frames are pybullet's, whatever the default
     (wy0, wy1), (wz0, wz1) = scene.walls_y, scene.walls_z
     N, H, W = cfg.n_frames, cam.height, cam.width
     out = FrameSet(

@@ -101,10 +101,19 @@ REQUIRED = ("status", "error", "steps", *METRICS, *(f"{m}_vector" for m in METRI
 
 
 def _key(spec: TrialSpec, mhash: str, source: str | None = None) -> str:
-    """Cache key of one trial: its spec with the condition's sensing resolved, the model + focus-set hash and
-    the package's source hash (default: this process's, caches.source_hash())."""
+    """Cache key of one trial: its spec with the condition's sensing resolved, the model + focus-set hash, the
+    package's source hash (default: this process's, caches.source_hash()) and the decoder kernel this machine
+    runs (aifpaper.vae.fused: its instruction set rounds differently, or autograd where it is off)."""
+    from .vae import fused
+
+    kernel = list(fused.isa_flags()) if fused.available() else "autograd"
     blob = json.dumps(
-        {"spec": conditions.resolve(spec).to_dict(), "vae": mhash, "source": source or caches.source_hash()},
+        {
+            "spec": conditions.resolve(spec).to_dict(),
+            "vae": mhash,
+            "source": source or caches.source_hash(),
+            "kernel": kernel,
+        },  # fmt: skip
         sort_keys=True,
         default=str,
     )

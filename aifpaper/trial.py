@@ -7,9 +7,10 @@ as last refreshed, needs), agent step, command the camera, advance the world.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -21,10 +22,12 @@ from . import camera as C
 from . import condition as conditions
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
 from .needs import ConstantNeeds, SinusoidNeeds, SwitchingNeeds
+from .plumbing import allocator
 from .plumbing.cache import jsonable
 from .plumbing.checks import index, integer
 from .plumbing.progress import bar
-from .world import SceneConfig, Timing, World
+from .world import SceneConfig, Timing
+from .worlds import Worlds
 
 Needs = ConstantNeeds | SwitchingNeeds | SinusoidNeeds
 SEED_END = 2**63  # seeds are non-negative and below this (torch and numpy seed with 64-bit integers)
@@ -214,11 +217,15 @@ def _numeric(K: int) -> list[str]:
     return [c for g, cols in _layout(K).items() if g != "mode" for c in cols]
 
 
-def _row(now: Mapping[str, np.ndarray], K: int) -> np.ndarray:
-    """One step's log rows (B, len(_numeric(K))) from each column group's values (B, n_group)."""
+def _row(now: Mapping[str, np.ndarray | torch.Tensor], K: int) -> np.ndarray:
+    """One step's log rows (B, len(_numeric(K))) float64 from each column group's values (B, n_group): numpy
+    arrays, or tensors of one device, joined there and copied to the host at once."""
     layout = _layout(K)
     B = len(now["step"])
-    return np.concatenate([now[g].reshape(B, len(cols)) for g, cols in layout.items() if g != "mode"], axis=1)
+    parts = [now[g].reshape(B, len(cols)) for g, cols in layout.items() if g != "mode"]
+    if isinstance(parts[0], torch.Tensor):
+        return torch.cat([p.to(torch.float64) for p in parts], dim=1).cpu().numpy()
+    return np.concatenate(parts, axis=1)
 
 
 def _log(data: np.ndarray, mode: np.ndarray, spec: TrialSpec, status: str = "ok", error: str | None = None,
@@ -248,6 +255,7 @@ def run_trials(
     pov_steps: Sequence[int] = (),
     progress: bool = True,
     on_divergence: str = "raise",
+    device: torch.device | str = "cpu",
 ) -> list[pd.DataFrame]:
     """Run the trials in lockstep with one batched agent per condition; one log per spec, in order.
 
@@ -257,7 +265,8 @@ def run_trials(
     pov_steps: 1-based steps at which to keep point-of-view frames (sensed image, prediction, believed and
     intended pixel positions) in ``log.attrs["pov"]``. on_divergence: "raise" (DivergenceError naming the
     step, the quantity and the parameters) or "mark" (that trial's log stops there, attrs status
-    "diverged"; the others go on).
+    "diverged"; the others go on). device: where the worlds, the renderer and the agent run ("cuda" on a
+    GPU); only each step's log rows come back to the host.
     """
     specs = list(specs)
     if not specs:
@@ -267,22 +276,21 @@ def run_trials(
     for s in specs:
         if not isinstance(s, TrialSpec):
             raise TypeError(f"run_trials expects TrialSpec objects, got {type(s).__name__}")
-    if vae is None:
-        groups: dict[str, list[int]] = {}
-        for i, s in enumerate(specs):
-            groups.setdefault(s.condition, []).append(i)
-        logs: list = [None] * len(specs)
-        for name, idx in groups.items():
-            cvae, cfocus = conditions.load(name)
-            out = _run([specs[i] for i in idx], cvae, cfocus, pov_steps, progress, on_divergence)
-            for i, log in zip(idx, out):
-                logs[i] = log
-        return logs
-    if focus is None:
+    device = torch.device(device)
+    if focus is None and vae is not None:
         from .vae import load_focus
 
         focus = load_focus()
-    return _run(specs, vae, focus, pov_steps, progress, on_divergence)
+    groups: dict[tuple, list[int]] = {}  # one batch per model and renderer
+    for i, s in enumerate(specs):
+        groups.setdefault((s.condition if vae is None else "", s.scene.renderer), []).append(i)
+    logs: list = [None] * len(specs)
+    for (name, _), idx in groups.items():
+        gvae, gfocus = conditions.load(name) if vae is None else (vae, focus)
+        out = _run([specs[i] for i in idx], gvae, gfocus, pov_steps, progress, on_divergence, device)
+        for i, log in zip(idx, out):
+            logs[i] = log
+    return logs
 
 
 def _one_torch_thread(fn):
@@ -301,9 +309,36 @@ def _one_torch_thread(fn):
     return wrapped
 
 
+def _on(vae, device: torch.device):
+    """The VAE on `device`: itself where it is there already, else a copy (the caller's model stays put)."""
+    p = next(iter(vae.parameters()), None)
+    if p is None or p.device == device:
+        return vae
+    return copy.deepcopy(vae).to(device)
+
+
+def _needs(specs, device) -> Callable[[int, torch.Tensor], torch.Tensor]:
+    """s_n(step, truth) (B, K) float32 on the device: constant needs once, the others per step on the host."""
+    if all(isinstance(s.needs, ConstantNeeds) for s in specs):
+        const = torch.from_numpy(np.stack([s.needs(1) for s in specs])).to(device)
+        return lambda step, truth: const
+
+    def per_step(step, truth):
+        t = truth.cpu().numpy()
+        return torch.from_numpy(np.stack([s.needs(step, t[b]) for b, s in enumerate(specs)])).to(device)
+
+    return per_step
+
+
+def _noop(label: str) -> None:
+    pass
+
+
 @_one_torch_thread
-def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataFrame]:
-    """run_trials for one model and one set of focus sets."""
+def _run(specs, vae, focus, pov_steps, progress, on_divergence, device=None, clock=None):
+    """run_trials for one model, one renderer and one set of focus sets.
+
+    clock: a callable clock(label) called after each part of a step (the bench's profile), or None."""
     K = len(specs[0].scene.balls)
     cam = specs[0].cam
     for s in specs:
@@ -311,10 +346,15 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataF
             raise ValueError("run_trials: all specs of one batch need the same number of balls and camera")
     if int(vae.config.n_objects) != K:
         raise ValueError(f"the VAE models {vae.config.n_objects} objects but the scenes have K = {K} balls")
+    allocator.settle()
+    device = torch.device("cpu" if device is None else device)
+    tick = _noop if clock is None else clock
     specs = [conditions.resolve(s) for s in specs]
-    worlds = [World(s.scene, s.cam, s.timing, seed=s.seed) for s in specs]
-    agent = Agent(vae, focus, [s.params for s in specs], [s.modes for s in specs],
-                  [s.attention for s in specs], [s.seed for s in specs], cam=cam)  # fmt: skip
+    worlds = Worlds([s.scene for s in specs], cam, [s.timing for s in specs], [s.seed for s in specs],
+                    renderer=specs[0].scene.renderer, device=device)  # fmt: skip
+    agent = Agent(_on(vae, device), focus, [s.params for s in specs], [s.modes for s in specs],
+                  [s.attention for s in specs], [s.seed for s in specs], cam=cam, device=device)  # fmt: skip
+    needs = _needs(specs, device)
     T = max(s.length for s in specs)
     B = len(specs)
     data = np.full((B, T, len(_numeric(K))), np.nan)
@@ -323,46 +363,45 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence) -> list[pd.DataF
     recs = [_Recorder(s) for s in specs]
     alive = np.ones(B, dtype=bool)
     pov_steps = set(int(p) for p in pov_steps)
-    dt = np.array([s.timing.sim_dt_per_step for s in specs])
+    dt = torch.tensor([s.timing.sim_dt_per_step for s in specs], dtype=torch.float64, device=device)
     lengths = np.array([s.length for s in specs])
-    prev = None
+    tick("setup")
     try:
         for step in bar(range(1, T + 1), progress, desc=f"{B} trial(s)"):
-            sensed = [w.sense() for w in worlds]
-            images = [im for im, _ in sensed]  # kept alive until the next step, so `is` is a safe test
-            if prev is None or any(im is not p for im, p in zip(images, prev)):  # restack after a refresh only
-                image = torch.from_numpy(np.stack(images))
-                s_p = torch.from_numpy(np.stack([p for _, p in sensed]))
-                truth = np.stack([w.sensed_projections() for w in worlds])
-                visible = np.stack([w.visible_sensed() for w in worlds])
-                stale = np.array([[w.prop_stale] for w in worlds], dtype=float)
-                prev = images
-            s_n = torch.from_numpy(np.stack([s.needs(step, truth[b]) for b, s in enumerate(specs)]))
+            image, s_p = worlds.sense()
+            truth, visible = worlds.sensed_projections(), worlds.visible_sensed()
+            s_n = needs(step, truth)
+            tick("sense")
             if step == 1:
                 agent.reset(s_n, s_p, image)
-            cmd = agent.step(s_n, s_p, image).numpy()
+                tick("reset")
+            cmd = agent.step(s_n, s_p, image)
+            tick("agent")
             _check_divergence(agent, recs, alive, on_divergence, step)
-            est = agent.believed_pixels().numpy()
-            mu_p = agent.mu[:, 0, K : K + 2].numpy()
-            a = agent.a.numpy()
-            att, used = agent.attended.numpy(), agent.mode.numpy()
-            now = {"step": np.full((B, 1), step), "t": (step * dt)[:, None], "needs": s_n.numpy(),
-                   "est": est.reshape(B, -1), "true": truth.reshape(B, -1), "visible": visible, "prop_stale": stale,
-                   "sensed": s_p.numpy(), "mu_p": mu_p, "a": a, "cmd": cmd, "attended": att[:, None]}  # fmt: skip
-            row = _row(now, K)
-            live = np.flatnonzero(alive & (step <= lengths))
-            data[live, step - 1] = row[live]
-            mode[live, step - 1] = mode_names[used[live]]
-            for b in live:
+            live = alive & (step <= lengths)
+            now = {"step": torch.full((B, 1), float(step), dtype=torch.float64, device=device),
+                   "t": (step * dt)[:, None], "needs": s_n, "est": agent.believed_pixels().reshape(B, -1),
+                   "true": truth.reshape(B, -1), "visible": visible, "prop_stale": worlds.prop_stale[:, None],
+                   "sensed": s_p, "mu_p": agent.mu[:, 0, K : K + 2], "a": agent.a, "cmd": cmd,
+                   "attended": agent.attended[:, None]}  # fmt: skip
+            row = _row(now, K)  # one copy to the host per step: the log
+            idx = np.flatnonzero(live)
+            data[idx, step - 1] = row[idx]
+            mode[idx, step - 1] = mode_names[agent.mode.cpu().numpy()[idx]]
+            for b in idx:
                 recs[b].rows = step
                 if step in pov_steps:
-                    recs[b].pov[step] = _pov(agent, b, image[b], K)
-                worlds[b].command(float(cmd[b, 0]), float(cmd[b, 1]))
-                worlds[b].step()
+                    recs[b].pov[step] = _pov(agent, b, image[b].cpu(), K)
+            tick("log")
+            mask = torch.from_numpy(live).to(device)
+            worlds.command(cmd, mask)
+            worlds.step(mask)
+            tick("world")
     finally:
-        for w in worlds:
-            w.close()
-    return [_log(data[b, : r.rows], mode[b, : r.rows], r.spec, r.status, r.error, r.pov) for b, r in enumerate(recs)]
+        worlds.close()
+    logs = [_log(data[b, : r.rows], mode[b, : r.rows], r.spec, r.status, r.error, r.pov) for b, r in enumerate(recs)]
+    tick("log")
+    return logs
 
 
 def _check_divergence(agent: Agent, recs, alive, on_divergence: str, step: int):

@@ -23,6 +23,7 @@ from .reference import SIM_DT_PER_STEP
 
 _COLORS = colors.RGB  # one table with the plots (aifpaper.colors)
 MOTIONS = ("static", "triangle", "random")
+RENDERERS = ("torch", "pybullet")
 
 
 @contextlib.contextmanager
@@ -103,9 +104,15 @@ class SceneConfig:
     """Inner faces of the invisible floor and ceiling, world z."""
     background: float = 0.8
     """Background gray level in [0, 1] (Gazebo scene background 0.8)."""
+    renderer: str = "torch"
+    """What draws the camera image in trials and sweeps: "torch" (aifpaper.render: rays cast in torch against
+    the same tessellated spheres TinyRenderer draws, batched over worlds; over 1,000 random scenes its frames
+    equal pybullet's on at least 99.99 % of pixels, tests/test_render.py) or "pybullet" (TinyRenderer, one
+    world at a time: the reference, and what dataset collection always uses)."""
 
     def __post_init__(self):
         object.__setattr__(self, "balls", tuple(self.balls))
+        choice("SceneConfig", "renderer", self.renderer, RENDERERS)
         if not self.balls:
             raise ValueError("SceneConfig.balls is empty: at least one ball is needed")
         names = [b.name for b in self.balls]
@@ -358,7 +365,12 @@ class World:
 
     # -- sensing ----------------------------------------------------------------------------------------
     def render(self) -> np.ndarray:
-        """The camera image of the current state: float32 (3, H, W) in [0, 1], flat colours (decision 9)."""
+        """The camera image of the current state: float32 (3, H, W) in [0, 1], flat colours (decision 9), drawn
+        by the scene's renderer."""
+        if self.scene.renderer == "torch":
+            from .render import render_world
+
+            return render_world(self)
         return self._render(*self.orientation())
 
     def _render(self, pitch: float, yaw: float) -> np.ndarray:

@@ -4,6 +4,14 @@ import pytest
 import torch
 
 from aifpaper import vae as V
+from aifpaper.vae import fused
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _fused_kernel_built():
+    """Build the decoder kernel once, in the real build folder, before any test points AIFPAPER_BUILD at a
+    temporary one (it would compile there again)."""
+    fused.available()
 
 
 @pytest.fixture(scope="session")

@@ -27,6 +27,7 @@ import dataclasses
 import json
 import os
 import platform
+import resource
 import statistics
 import subprocess
 import sys
@@ -40,6 +41,7 @@ import torch
 from torch import nn
 
 from .. import vae as V
+from ..vae import fused
 from . import paths
 
 BATCHES = (1, 8, 64, 256)
@@ -74,10 +76,20 @@ class Sizes:
     """Distinct agents of the one-at-a-time baseline."""
     resnet_steps: int
     """Agent steps per timing with the thesis ResNet VAE."""
-    trial_lengths: dict[int, int]
-    """Steps per trial, per batch size B, of the run_trials timing."""
+    trial_length: int
+    """Steps of every trial of the run_trials timing: the same length at every batch size."""
+    trial_batches: tuple[int, ...]
+    """Batch sizes B of the run_trials timing."""
     trial_repeats: int
     """Timings of each run_trials batch."""
+    sweep: tuple[int, int]
+    """(cells, steps per trial) of the run_sweep timing, one seed per cell."""
+    growth_lengths: tuple[int, ...]
+    """Trial lengths of the growth-with-length timing (at B = growth_batch)."""
+    growth_batch: int
+    """Batch size of the growth-with-length and growth-with-K timings."""
+    objects: tuple[int, ...]
+    """Numbers of balls K of the growth-with-K timing (untrained K-object models of the shipped shape)."""
     renders: int
     """World renders timed."""
     collect_frames: int
@@ -89,14 +101,17 @@ class Sizes:
 
 
 SIZES = {
-    "tiny": Sizes(repeats=3, matmul_n=512, agent_steps=3, seq_agents=4, resnet_steps=1, trial_lengths={1: 4, 8: 4},
-                  trial_repeats=1, renders=20, collect_frames=20,
+    "tiny": Sizes(repeats=3, matmul_n=512, agent_steps=3, seq_agents=4, resnet_steps=1, trial_length=4,
+                  trial_batches=(1, 8), trial_repeats=1, sweep=(2, 3), growth_lengths=(2, 4), growth_batch=2,
+                  objects=(1, 2), renders=20, collect_frames=20,
                   train={"compact": (8, 1, 0, 1), "resnet": (4, 1, 0, 1)}, vjp_batches=(64,)),
     "quick": Sizes(repeats=5, matmul_n=1024, agent_steps=20, seq_agents=16, resnet_steps=3,
-                   trial_lengths={1: 100, 8: 50, 64: 20, 256: 10}, trial_repeats=2, renders=200, collect_frames=200,
+                   trial_length=50, trial_batches=BATCHES, trial_repeats=2, sweep=(64, 300),
+                   growth_lengths=(25, 50, 100), growth_batch=64, objects=(1, 2, 3, 4), renders=200, collect_frames=200,
                    train={"compact": (64, 1, 1, 2), "resnet": (8, 1, 0, 1)}, vjp_batches=(256, 1024)),
     "full": Sizes(repeats=7, matmul_n=2048, agent_steps=60, seq_agents=64, resnet_steps=10,
-                  trial_lengths={1: 300, 8: 200, 64: 200, 256: 100}, trial_repeats=3, renders=1000,
+                  trial_length=150, trial_batches=BATCHES, trial_repeats=3, sweep=(64, 300),
+                  growth_lengths=(50, 150, 300), growth_batch=64, objects=(1, 2, 3, 4), renders=1000,
                   collect_frames=1000, train={"compact": (64, 3, 1, 5), "resnet": (64, 1, 1, 3)},
                   vjp_batches=(256, 1024)),
 }  # fmt: skip
@@ -174,12 +189,139 @@ def sequential_rate(vae: V.VAE, focus, n_agents: int, steps: int, repeats: int) 
     return n_agents * rounds / _median_time(run, repeats)
 
 
-def trial_rate(vae: V.VAE, focus, B: int, length: int, repeats: int) -> float:
-    """Agent-steps per second of the whole run_trials call (worlds, sensing, agent, logging) for B trials."""
+def _faults() -> int:
+    """Minor page faults of this process so far (a page the allocator gave back and touched again)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+
+
+def trial_rate(B: int, length: int, repeats: int, vae: V.VAE | None = None, focus=None) -> dict:
+    """The whole run_trials call (worlds, render, agent, logs) for B `shift_moving` trials of `length` steps:
+    {"agent_steps_per_s", "page_faults_per_step"} (minor faults per lockstep step, median over the timings).
+
+    vae None: the trials' own condition brings its model (the default condition's, as a user runs them)."""
     from ..trial import presets, run_trials, with_seeds
 
     specs = with_seeds(dataclasses.replace(presets["shift_moving"], length=length), range(B))
-    return B * length / _median_time(lambda: run_trials(specs, vae, focus, progress=False), repeats)
+    run_trials(specs[:1], vae, focus, progress=False)  # loads the model, builds the kernels
+    times, faults = [], []
+    for _ in range(repeats):
+        f0, t0 = _faults(), time.perf_counter()
+        run_trials(specs, vae, focus, progress=False)
+        times.append(time.perf_counter() - t0)
+        faults.append((_faults() - f0) / length)
+    return {"agent_steps_per_s": B * length / statistics.median(times),
+            "page_faults_per_step": statistics.median(faults)}  # fmt: skip
+
+
+def sweep_rate(cells: int, steps: int) -> dict:
+    """A fixed run_sweep without its cache: `cells` values of alpha (0.1-0.9) x one seed of `focus_moving`
+    trials of `steps` steps, in its default batches; agent-steps/s counts every row the logs hold."""
+    from ..sweep import run_sweep
+    from ..trial import presets
+
+    base = dataclasses.replace(presets["focus_moving"], length=steps)
+    grid = [{"alpha": round(0.1 + 0.8 * i / max(cells - 1, 1), 6)} for i in range(cells)]
+    t0 = time.perf_counter()
+    df = run_sweep(base, grid, seeds=[0], cache=False, progress=False)
+    sec = time.perf_counter() - t0
+    return {"cells": cells, "steps": steps, "seconds": sec, "agent_steps_per_s": cells * steps / sec,
+            "diverged": int((df["status"] != "ok").sum())}  # fmt: skip
+
+
+def objects_rate(K: int, B: int, length: int) -> dict:
+    """run_trials agent-steps/s with K static balls and an untrained K-object model of the shipped shape
+    (the cost of a network does not depend on its weights); rows counts the logged steps (a diverging
+    untrained agent stops early and is counted as far as it ran)."""
+    from .. import colors
+    from ..needs import ConstantNeeds
+    from ..trial import TrialSpec, run_trials, with_seeds
+    from ..world import SceneConfig
+
+    torch.manual_seed(K)
+    vae = V.VAE(V.VAEConfig(**V.ARCHS["compact"], n_objects=K)).eval()
+    scene = SceneConfig.static(**{n: (4.0, 1.5 - k, 1.0) for k, n in enumerate(list(colors.RGB)[:K])})
+    spec = TrialSpec(f"objects-{K}", scene, length=length, needs=ConstantNeeds(tuple(float(k == 0) for k in range(K))),
+                     other=None if K == 1 else 1, condition="ideal")  # fmt: skip
+    specs = with_seeds(spec, range(B))
+    run_trials(specs[:1], vae, _focus(vae), progress=False, on_divergence="mark")
+    t0 = time.perf_counter()
+    logs = run_trials(specs, vae, _focus(vae), progress=False, on_divergence="mark")
+    rows = sum(len(log) for log in logs)
+    return {"K": K, "rows": rows, "agent_steps_per_s": rows / (time.perf_counter() - t0)}
+
+
+PROFILE_PARTS = ("setup", "reset", "render", "world", "decoder_forward", "decoder_vjp", "agent_rest", "sense",
+                 "logging")  # fmt: skip
+"""The parts of a run_trials call in `trial_profile`: building worlds and agent; the agents' first beliefs
+(one encoder call per agent, so that its bits do not depend on the batch); drawing the images; the rest of
+the world step (balls, controller, sensors); the decoder's forward pass and its vector-Jacobian product (the
+fused kernel does both in one pass, counted under "decoder_vjp"); the rest of the agent step; needs and
+sensing; the log rows and the DataFrames."""
+
+
+def trial_profile(B: int, length: int, fused_kernel: bool = True) -> dict:
+    """Where one run_trials call of B `shift_moving` trials spends its time: fractions of PROFILE_PARTS.
+
+    The runner reports each part of a step to a clock; the renderer and the decoder calls are timed inside
+    the parts that call them and taken out of those. fused_kernel False times the autograd path (forward
+    and VJP apart: the decoder's forward hooks mark the forward pass)."""
+    from .. import agent as agent_mod
+    from .. import condition as conditions
+    from .. import trial, worlds
+    from ..vae import fused
+
+    spec = dataclasses.replace(trial.presets["shift_moving"], length=length)
+    specs = trial.with_seeds(spec, range(B))
+    vae, focus = conditions.load(spec.condition)
+    acc = dict.fromkeys(PROFILE_PARTS, 0.0)
+    inner = [0.0]  # nested time since the last clock call
+    last = [time.perf_counter()]
+
+    def clock(label: str):
+        now = time.perf_counter()
+        acc[{"log": "logging", "agent": "agent_rest"}.get(label, label)] += now - last[0] - inner[0]
+        last[0], inner[0] = now, 0.0
+
+    def timed(part: str, fn):
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            out = fn(*args, **kwargs)
+            dt = time.perf_counter() - t0
+            acc[part] += dt
+            inner[0] += dt
+            return out
+
+        return wrapper
+
+    fwd = [0.0]
+    hooks = [vae.decoder.register_forward_pre_hook(lambda m, a: fwd.__setitem__(0, time.perf_counter())),
+             vae.decoder.register_forward_hook(lambda m, a, o: acc.__setitem__(
+                 "decoder_forward", acc["decoder_forward"] + time.perf_counter() - fwd[0]))]  # fmt: skip
+    saved = os.environ.get(fused.ENV)
+    old_vjp, old_render = agent_mod.decoder_vjp, worlds.Worlds._render
+    if not fused_kernel:
+        os.environ[fused.ENV] = "0"
+    try:
+        trial._run(specs[:1], vae, focus, (), False, "raise")  # warm-up (kernel build, first-call costs)
+        agent_mod.decoder_vjp = timed("decoder_vjp", old_vjp)
+        worlds.Worlds._render = timed("render", old_render)
+        for k in acc:
+            acc[k] = 0.0
+        last[0], inner[0] = time.perf_counter(), 0.0
+        t0 = time.perf_counter()
+        trial._run(specs, vae, focus, (), False, "raise", clock=clock)
+        total = time.perf_counter() - t0
+    finally:
+        agent_mod.decoder_vjp, worlds.Worlds._render = old_vjp, old_render
+        for h in hooks:
+            h.remove()
+        if saved is None:
+            os.environ.pop(fused.ENV, None)
+        else:
+            os.environ[fused.ENV] = saved
+    acc["decoder_vjp"] -= acc["decoder_forward"]  # the forward ran inside the timed decoder_vjp call
+    return {"B": B, "length": length, "fused": bool(fused_kernel and fused.available()), "seconds": total,
+            "fractions": {k: acc[k] / total for k in PROFILE_PARTS}}  # fmt: skip
 
 
 def render_fps(n: int, repeats: int) -> float:
@@ -252,15 +394,28 @@ def decoder_flops(decoder: nn.Module, z: torch.Tensor) -> int:
     return total
 
 
-def vjp_rate(vae: V.VAE, batch: int, repeats: int, matmul_n: int) -> dict:
+def _agent_flops(vae: V.VAE) -> int:
+    """FLOPs of one agent step's decoder forward + VJP: the fused kernel's own count where it runs, else 2x
+    the counted forward FLOPs (module docstring)."""
+    if fused.supports(vae.decoder) and fused.available():
+        return fused.flops_per_row(vae.decoder)
+    return 2 * decoder_flops(vae.decoder, torch.zeros(1, vae.latent_dim))
+
+
+def vjp_rate(vae: V.VAE, batch: int, repeats: int, matmul_n: int, autograd: bool = False) -> dict:
     """The agent's batched decoder forward + VJP at `batch` (seconds, counted GFLOP, GFLOP/s) and its fraction
-    of the matmul peak, the two timed in alternation so that a load change on a shared machine hits both."""
+    of the matmul peak, the two timed in alternation so that a load change on a shared machine hits both.
+    autograd: time the autograd path (chunked, vae.model) instead of the fused kernel."""
+    from ..vae.model import autograd_vjp, decoder_vjp
+
     _, _, image = _inputs(batch, vae.config.n_objects)
     z = torch.randn(batch, vae.latent_dim, generator=torch.Generator().manual_seed(0))
-    flops = 2 * decoder_flops(vae.decoder, z)
+    flops = batch * (2 * decoder_flops(vae.decoder, z[:1]) if autograd else _agent_flops(vae))
+    vjp = autograd_vjp if autograd else decoder_vjp
+    fn = lambda: vjp(vae.decoder, z, image)  # noqa: E731
     secs, peaks = [], []
     for _ in range(repeats):
-        secs.append(_median_time(lambda: V.decoder_vjp(vae.decoder, z, image), 1))
+        secs.append(_median_time(fn, 1))
         peaks.append(matmul_peak_gflops(matmul_n, 1))
     sec, peak = statistics.median(secs), statistics.median(peaks)
     gflops = flops / sec / 1e9
@@ -270,6 +425,11 @@ def vjp_rate(vae: V.VAE, batch: int, repeats: int, matmul_n: int) -> dict:
         "gflops": gflops,
         "peak_gflops": peak,
         "fraction_of_peak": gflops / peak,
+        "path": "autograd"
+        if autograd
+        else "fused"
+        if fused.supports(vae.decoder) and fused.available()
+        else "autograd",
     }
 
 
@@ -291,9 +451,22 @@ def _table(res: dict) -> str:
     for B in BATCHES:
         r, s = res["agent_steps_per_s"][str(B)], res["batched_speedup"][str(B)]
         rows.append((f"agent B={B} (compact)", f"{r:,.0f} agent-steps/s = {s:,.1f}x one at a time"))
+    ceiling, L = res["ceiling_agent_steps_per_s"], res["trial_length"]
+    rows.append(("ceiling (decoder FLOPs at the peak)", f"{ceiling:,.0f} agent-steps/s"))
     for B, r in res["trial_steps_per_s"].items():
-        L = res["trial_length"][B]
-        rows.append((f"run_trials B={B}, {L} steps", f"{r:,.0f} agent-steps/s (whole call: worlds, agent, logs)"))
+        faults = res["page_faults_per_step"][B]
+        rows.append((f"run_trials B={B}, {L} steps", f"{r:,.0f} agent-steps/s = {100 * r / ceiling:.0f}% of the "
+                     f"ceiling; {faults:,.1f} page faults per step"))  # fmt: skip
+    sw = res["sweep"]
+    rows.append((f"run_sweep {sw['cells']} cells x {sw['steps']} steps",
+                 f"{sw['agent_steps_per_s']:,.0f} agent-steps/s ({sw['seconds']:.1f} s)"))  # fmt: skip
+    for name, prof in res["profile"].items():
+        parts = ", ".join(f"{k} {100 * v:.0f}%" for k, v in prof["fractions"].items())
+        rows.append((f"profile B={prof['B']} ({name})", parts))
+    g = res["growth"]
+    rows.append((f"growth with length, B={g['batch']}", ", ".join(f"L={L}: {r:,.0f}" for L, r in g["length"].items())))
+    rows.append((f"growth with K, B={g['batch']}",
+                 ", ".join(f"K={K}: {r['agent_steps_per_s']:,.0f}" for K, r in g["objects"].items())))  # fmt: skip
     rows.append(("render", f"{res['render_fps']:,.0f} frames/s"))
     rows.append(("collect", f"{res['collect_fps']:,.0f} frames/s"))
     for arch in ARCHS:
@@ -348,10 +521,23 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
             speedup[str(B)] = rates[str(B)] / seq
         res["agent_steps_per_s"], res["batched_speedup"] = rates, speedup
 
-        res["trial_length"] = {str(B): L for B, L in cfg.trial_lengths.items()}
-        res["trial_steps_per_s"] = {
-            str(B): trial_rate(c_vae, c_focus, B, L, cfg.trial_repeats) for B, L in cfg.trial_lengths.items()
+        res["trial_length"] = cfg.trial_length
+        trials = {str(B): trial_rate(B, cfg.trial_length, cfg.trial_repeats) for B in cfg.trial_batches}
+        res["trial_steps_per_s"] = {B: r["agent_steps_per_s"] for B, r in trials.items()}
+        res["page_faults_per_step"] = {B: r["page_faults_per_step"] for B, r in trials.items()}
+        res["sweep"] = sweep_rate(*cfg.sweep)
+        B_max = max(cfg.trial_batches)
+        res["profile"] = {"fused": trial_profile(B_max, cfg.trial_length, True),
+                          "autograd": trial_profile(B_max, cfg.trial_length, False)}  # fmt: skip
+        Bg = cfg.growth_batch
+        res["growth"] = {
+            "batch": Bg,
+            "length": {str(L): trial_rate(Bg, L, 1)["agent_steps_per_s"] for L in cfg.growth_lengths},
+            "objects": {str(K): objects_rate(K, Bg, cfg.trial_length) for K in cfg.objects},
         }
+        flops = _agent_flops(c_vae)
+        res["decoder_flop_per_agent_step"] = flops
+        res["ceiling_agent_steps_per_s"] = res["matmul_peak_gflops"] * 1e9 / flops
         res["render_fps"] = render_fps(cfg.renders, cfg.repeats)
         res["collect_fps"] = collect_fps(cfg.collect_frames, max(1, cfg.repeats // 2))
 
@@ -359,6 +545,7 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
         res["vjp"] = vjps[0] | {"what": "compact decoder, forward + backward to the input (vae.decoder_vjp)"}
         res["vjp_by_batch"] = {str(v["batch"]): v for v in vjps}
         res["vjp_fraction_of_peak"] = vjps[0]["fraction_of_peak"]
+        res["vjp_autograd"] = vjp_rate(c_vae, cfg.vjp_batches[0], cfg.repeats, cfg.matmul_n, autograd=True)
 
         torch.set_num_threads(threads_before)  # training may use every core
         res["train_batch"] = {a: cfg.train[a][0] for a in ARCHS}

@@ -40,8 +40,8 @@ PACKAGE = paths.PACKAGE
 
 
 def source_hash(root: str | Path | None = None) -> str:
-    """SHA-256 (first 16 hex digits) of every *.py file under `root` (default: this package, computed once
-    per process), each by its path relative to `root` and its bytes."""
+    """SHA-256 (first 16 hex digits) of every *.py and *.c file under `root` (default: this package, computed
+    once per process), each by its path relative to `root` and its bytes."""
     return _own_source_hash() if root is None else _tree_hash(Path(root))
 
 
@@ -52,7 +52,7 @@ def _own_source_hash() -> str:
 
 def _tree_hash(root: Path) -> str:
     h = hashlib.sha256()
-    for f in sorted(root.rglob("*.py")):
+    for f in sorted([*root.rglob("*.py"), *root.rglob("*.c")]):
         h.update(f.relative_to(root).as_posix().encode() + b"\0")
         h.update(f.read_bytes())
         h.update(b"\0")

@@ -58,7 +58,7 @@ from .files import (
     save_vae,
     verify,
 )
-from .model import VAE, decoder_vjp, encode_means, frame_images
+from .model import VAE, autograd_vjp, decoder_vjp, encode_means, frame_images
 from .thesis import PositionalNorm, ResBlock, resnet_decoder, resnet_encoder
 from .train import LOG_2PI, coordinate_errors, loss, lr_factor, prior_means, reconstruct, train
 from .workflow import CARRIED_CARD_FIELDS, HELD_OUT, mean_intentions, train_and_save, training_card
@@ -67,7 +67,8 @@ __all__ = [
     "ARCHS", "CARRIED_CARD_FIELDS", "CoordChannels", "DATA", "DECODERS", "DEFAULT_BUNDLE", "DEFAULT_PATH",
     "ENCODERS", "GatedKeypointEncoder", "HELD_OUT", "HeatmapDecoder", "KeypointEncoder", "LOG_2PI", "Network",
     "OPTIONS", "PositionalNorm", "REGENERATE", "ResBlock", "SCHEDULES", "VAE", "VAEConfig", "build_focus_sets",
-    "bundle", "conv_encoder", "coordinate_errors", "decoder_vjp", "encode_means", "focus_paths", "frame_images",
+    "autograd_vjp", "bundle", "conv_encoder", "coordinate_errors", "decoder_vjp", "encode_means", "focus_paths",
+    "frame_images",
     "load_focus", "load_vae", "loss", "lr_factor", "paths", "prior_means", "read_card", "read_history",
     "read_recon", "reconstruct", "recipes", "calibrated", "files", "register_decoder", "register_encoder",
     "resnet_decoder", "resnet_encoder", "mean_intentions", "save_checkpoint", "save_focus", "save_vae", "train",

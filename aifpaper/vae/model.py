@@ -9,7 +9,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from . import compact, thesis  # noqa: F401  (importing them registers their networks)
+from . import compact, fused, thesis  # noqa: F401  (importing them registers their networks)
 from .config import DECODERS, ENCODERS, VAEConfig
 
 
@@ -113,7 +113,23 @@ def decoder_vjp(
     Returns (P_v, g): P_v = decoder(z) (B, C, H, W) and g = J_D(z)^T (image - P_v) (B, L), a
     vector-Jacobian product (no Jacobian is formed), summed over all C*H*W outputs.
 
-    Rows run in chunks of `chunk` rows, default `alone_chunk` rows (15 for the shipped decoders), so every
+    On the CPU a heatmap decoder runs in one fused pass (aifpaper.vae.fused: a compiled kernel, no autograd
+    graph, each row on its own; about 10x faster than autograd at B = 256), unless the kernel cannot be built
+    or AIFPAPER_FUSED=0. Every other decoder, and any decoder on another device, goes through
+    `autograd_vjp(decoder, z, image, chunk)`.
+    """
+    on_cpu = z.device.type == image.device.type == "cpu" and z.dtype == image.dtype == torch.float32
+    if on_cpu and fused.supports(decoder) and fused.available():
+        return fused.fused_vjp(decoder, z, image)
+    return autograd_vjp(decoder, z, image, chunk)
+
+
+def autograd_vjp(
+    decoder: nn.Module, z: torch.Tensor, image: torch.Tensor, chunk: int | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """decoder_vjp by autograd, for any decoder: one forward pass and one backward pass to the input.
+
+    Rows run in chunks of `chunk` rows, default `alone_chunk` rows (15 for the heatmap decoder), so every
     row's bits are those it has alone, whatever the batch: a trial's log does not depend on the trials beside
     it. Chunks also keep the full-resolution activations in the CPU cache (measured: 5x slower per agent at
     B = 256 in one piece). A fixed chunk gives a row its bits alone only where alone_chunk would allow it.

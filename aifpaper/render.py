@@ -1,0 +1,256 @@
+"""Batched torch renderer of the thesis world's balls: World's pybullet camera image, without pybullet.
+
+Rays. One ray per pixel centre, (u, v) = (i + 0.5, j + 0.5). World's projection matrix puts TinyRenderer's
+samples there (its rasteriser tests integer screen coordinates; the off-axis terms shift them by half a
+pixel). Checked over 1,000 random scenes: sampling at the centres reproduces pybullet's frames to 99.9998 %
+of pixels; 0.05 px off in u or v, 99.92 % and centroids shifted by 0.05 px; at the corners (i, j), 98.90 %
+and 0.47 px. Each ray meets each ball; the nearest hit beyond the near plane wins; the background fills the
+rest. Flat colours, as World draws them.
+
+Balls. TinyRenderer does not draw a sphere: pybullet tessellates GEOM_SPHERE with btShapeHull, the convex
+hull of the radius-r points along 42 fixed directions (hull_planes), 80 triangles lying 0.934 r to 0.944 r
+from the centre, fixed in the ball's frame, which World keeps aligned with the world axes. ``hull=True``
+(the default) intersects each ray with exactly that polytope: the frames match pybullet's on all but about
+2 pixels in a million (silhouette edges within float rounding), at every radius (0.3, 0.5 and 0.8 tested).
+``hull=False`` draws true spheres of radius RADIUS_SCALE * r instead: 99.93 % of pixels identical for the
+thesis balls, unbiased, but a round silhouette cannot follow the polygon, whose width (0.934 r to 1.0 r)
+changes with the direction it is seen from, so rim pixels differ and a small blob's centroid can move by
+0.5 px or more.
+
+Frames and cost. The per-camera constants (rays in the camera body frame, x forward, y left, z up) are cached
+per (camera, device, dtype). Each call builds R(pitch, yaw) with torch ops for the whole batch and rotates
+the K ball centres into each camera frame, R^T (c - eye), rather than the H W rays into the world: the same
+dot products. Only the rays that meet a ball's circumscribed sphere are tested against its 80 planes, in
+the world frame where the planes are fixed; no Python loop over B or K. One thread, thesis camera, K = 4:
+about 0.3 ms a frame at B = 1 (pybullet: 0.1 ms), 0.04-0.05 ms a frame at B = 64 or 256.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import torch
+
+from . import camera as C
+
+RADIUS_SCALE = 0.96
+"""Radius of the true sphere drawn by ``hull=False``, as a fraction of the ball's radius.
+
+Fitted against World's pybullet frames (32 x 32 thesis camera), 1,000 seeded scenes per radius: K = 1-4 balls
+at x in [2.5, 6], y in [-3, 3], z in [-1.5, 3.5], camera pitch and yaw in [-30, 30] degrees. Pixels identical
+(RGB equality) at scales 0.95 / 0.955 / 0.96 / 0.965 / 0.97: radius 0.5 (the thesis) 99.904 / 99.922 /
+99.931 / 99.927 / 99.918 %; radius 0.3 99.966 / 99.971 / 99.975 / 99.975 / 99.969 %; radius 0.8 99.755 /
+99.803 / 99.825 / 99.820 / 99.790 %. The scale does not depend on the radius (the hull scales with r); the
+mean area difference changes sign between 0.96 and 0.965 at every radius (0.9635 matches the areas and
+agrees as 0.96 does, within 0.001 %). It does depend on the view: the hull's silhouette has the area of a
+disc of radius 0.958 r to 0.969 r (0.9635 r on average) depending on the direction it is seen from, and is
+a polygon, so rim pixels differ: mean centroid shift under 0.005 px, but up to 0.4-0.77 px for a small or
+cut blob."""
+
+SHORTCUT_RAYS = 65536
+"""From this many (frame, ball, pixel) rays on, render skips the plane tests of rays that surely hit."""
+NEAR = 0.01
+"""World's near clipping plane: depth along the optical axis, world units."""
+FAR = 100.0
+"""World's far clipping plane, world units."""
+
+_CACHE: dict[tuple, dict[str, torch.Tensor]] = {}
+
+
+def hull_planes() -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals (80, 3) and offsets (80,) of pybullet's tessellated unit sphere: n . x <= h.
+
+    The convex hull of 42 unit vectors, btShapeHull's low-resolution sample directions: the icosahedron with
+    vertices at the poles and on two rings at z = +-1/sqrt(5) (the upper ring at azimuths 0, 72, ... degrees,
+    the lower at 36, 108, ...), and the midpoints of its 30 edges pushed out to the sphere; each of the 20
+    faces splits into 4 triangles. Multiply h by the radius for a ball (h is 0.934 to 0.944).
+    """
+    s = 1.0 / math.sqrt(5.0)
+    ring = [
+        (2 * s * math.cos(math.radians(36 * i)), 2 * s * math.sin(math.radians(36 * i)), s * (-1) ** i)
+        for i in range(10)
+    ]
+    verts = [np.array(v) for v in [(0.0, 0.0, 1.0), (0.0, 0.0, -1.0), *ring]]
+    faces = []
+    for k in range(5):
+        u0, l0, u1, l1 = 2 + 2 * k, 3 + 2 * k, 2 + (2 * k + 2) % 10, 3 + (2 * k + 2) % 10
+        faces += [(0, u0, u1), (1, l0, l1), (u0, l0, u1), (l0, l1, u1)]
+    mid: dict[tuple[int, int], int] = {}
+
+    def midpoint(i: int, j: int) -> int:
+        if (i, j) not in mid:
+            m = verts[i] + verts[j]
+            verts.append(m / np.linalg.norm(m))
+            mid[(i, j)] = mid[(j, i)] = len(verts) - 1
+        return mid[(i, j)]
+
+    tris = []
+    for a, b, c in faces:
+        ab, bc, ca = midpoint(a, b), midpoint(b, c), midpoint(c, a)
+        tris += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
+    v = np.array(verts)[np.array(tris)]  # (80, 3 corners, 3)
+    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    h = np.einsum("fc,fc->f", n, v[:, 0])
+    return n * np.sign(h)[:, None], np.abs(h)  # outward normals
+
+
+def rays(cam: C.CameraConfig = C.DEFAULT, device: torch.device | str = "cpu", dtype=torch.float32) -> torch.Tensor:
+    """Ray directions (H W, 3) through the pixel centres, camera body frame, forward component 1 (unitless).
+
+    Row-major pixel order (row v, then column u), as the image is stored; cached per (cam, device, dtype).
+    """
+    return _geometry(cam, torch.device(device), dtype)["d"]
+
+
+def _geometry(cam: C.CameraConfig, device: torch.device, dtype) -> dict[str, torch.Tensor]:
+    """Per-camera constants: rays d (P, 3) with forward component 1, unit rays transposed (3, P), 1 / |d| (P,),
+    the eye (3,) in world units, the hull's normals transposed (3, F) and offsets (F,)."""
+    key = (cam, device, dtype)
+    if key not in _CACHE:
+        u = torch.arange(cam.width, dtype=torch.float64) + 0.5
+        v = torch.arange(cam.height, dtype=torch.float64) + 0.5
+        vv, uu = torch.meshgrid(v, u, indexing="ij")
+        cu, cv = cam.c
+        d = torch.stack([torch.ones_like(uu), -(uu - cu) / cam.f, -(vv - cv) / cam.f], dim=-1).reshape(-1, 3)
+        n, h = hull_planes()
+        norm = d.norm(dim=-1)
+        g = {"d": d, "unitT": (d / norm[:, None]).T.contiguous(), "inv": 1.0 / norm, "eye": torch.tensor(cam.position)}
+        g |= {"n": torch.as_tensor(n.T.copy()), "h": torch.as_tensor(h)}
+        _CACHE[key] = {k: t.to(device=device, dtype=dtype) for k, t in g.items()}
+    return _CACHE[key]
+
+
+def rotation(pitch: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """Camera body -> world rotations R = Rz(yaw) Ry(pitch) (B, 3, 3) from (B,) angles in degrees."""
+    ang = torch.deg2rad(torch.stack([pitch, yaw], dim=-1))
+    (cp, cy), (sp, sy) = ang.cos().unbind(-1), ang.sin().unbind(-1)
+    z = torch.zeros_like(cp)
+    return torch.stack([cy * cp, -sy, cy * sp, sy * cp, cy, sy * sp, -sp, z, cp], dim=-1).view(-1, 3, 3)
+
+
+def _check(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, radius: torch.Tensor, color: torch.Tensor):
+    if pos.ndim != 3 or pos.shape[-1] != 3:
+        raise ValueError(f"render: pos must have shape (B, K, 3) (world units), got {tuple(pos.shape)}")
+    B, K = pos.shape[:2]
+    expected = {"pitch": (pitch, (B,)), "yaw": (yaw, (B,)), "radius": (radius, (K,)), "color": (color, (K, 3))}
+    for name, (t, shape) in expected.items():
+        if tuple(t.shape) != shape:
+            got = tuple(t.shape)
+            raise ValueError(f"render: {name} must have shape {shape} for pos of shape {tuple(pos.shape)}, got {got}")
+
+
+@torch.no_grad()
+def render(
+    pos: torch.Tensor,
+    pitch: torch.Tensor,
+    yaw: torch.Tensor,
+    radius: torch.Tensor,
+    color: torch.Tensor,
+    background: float,
+    cam: C.CameraConfig = C.DEFAULT,
+    out: torch.Tensor | None = None,
+    *,
+    hull: bool = True,
+    dtype: torch.dtype = torch.float32,
+) -> torch.Tensor:
+    """Camera images (B, 3, H, W) float32 in [0, 1] of K flat-coloured balls, on pos's device.
+
+    pos: (B, K, 3) ball centres, world units. pitch, yaw: (B,) camera angles in degrees (aifpaper.camera's
+    conventions; the camera sits at cam.position). radius: (K,) world units. color: (K, 3) RGB in [0, 1].
+    background: gray level in [0, 1]. out: optional (B, 3, H, W) float32 tensor on pos's device, filled and
+    returned. hull: draw pybullet's tessellated spheres (exact, the default) or true spheres of radius
+    RADIUS_SCALE * radius. dtype: of the ray arithmetic; float32 (default) agrees with pybullet exactly as
+    well as float64 and is faster. Inputs may be numpy arrays or tensors; all are moved to pos's device.
+    Not differentiable (hard edges): runs under no_grad.
+    """
+    pos, pitch, yaw, radius, color = (torch.as_tensor(t) for t in (pos, pitch, yaw, radius, color))
+    _check(pos, pitch, yaw, radius, color)
+    if not 0.0 <= float(background) <= 1.0:
+        raise ValueError(f"render: background = {background!r} is outside the valid range [0, 1]")
+    B, K = pos.shape[:2]
+    dev = pos.device
+    shape = (B, 3, cam.height, cam.width)
+    if out is not None and not (
+        tuple(out.shape) == shape and out.dtype == torch.float32 and out.device == dev and out.is_contiguous()
+    ):
+        got = f"{out.dtype} {tuple(out.shape)} on {out.device}" + ("" if out.is_contiguous() else ", not contiguous")
+        raise ValueError(f"render: out must be a contiguous float32 tensor of shape {shape} on {dev}, got {got}")
+    if out is None:
+        out = torch.empty(shape, device=dev)
+    if K == 0:
+        return out.fill_(float(background))
+    g = _geometry(cam, dev, dtype)
+    R = rotation(pitch.to(dev, dtype), yaw.to(dev, dtype))  # (B, 3, 3)
+    rel = pos.to(dtype) - g["eye"]  # (B, K, 3): centres relative to the eye, world frame
+    oc = rel @ R  # rows R^T (c - eye): the centres in the camera frames
+    r = radius.to(dev, dtype) * (1.0 if hull else RADIUS_SCALE)
+    b = oc @ g["unitT"]  # (B, K, P): distance along each unit ray to the point nearest the centre
+    oo = (oc * oc).sum(-1)
+    bb = b * b
+    c = oo - r * r
+    meets = bb >= c[..., None]  # the ray's line meets the (circumscribed) sphere
+    if hull:
+        depth = _hull_depth(rel, oc, r, oo, R, g, bb, meets)
+    else:
+        t = (b - (bb - c[..., None]).clamp(min=0).sqrt()) * g["inv"]  # depth of the near intersection
+        depth = torch.where(meets & (t > NEAR) & (t < FAR), t, math.inf)
+    near, k = depth.min(dim=1)  # (B, P): the nearest ball of each pixel
+    k.masked_fill_(near == math.inf, K)
+    lut = torch.cat([color.to(dev, torch.float32), torch.full((1, 3), float(background), device=dev)])  # (K+1, 3)
+    out.view(B, 3, -1).copy_(lut.index_select(0, k.view(-1)).view(B, -1, 3).transpose(1, 2))
+    return out
+
+
+def _hull_depth(rel, oc, r, oo, R, g, bb, meets) -> torch.Tensor:
+    """Depths (B, K, P) of the rays' entries into the hulls (inf: no hit, 1: a hit whose depth is not needed).
+
+    Only rays whose line meets a ball's circumscribed sphere can hit its hull. In large batches a ray that
+    is the only one of its pixel to meet a circumscribed sphere, and meets the inscribed sphere (radius
+    h_min r) of a ball that lies wholly between the clipping planes, is a hit without further test; every
+    other candidate ray is intersected with the 80 planes (slab test: the latest entry through a front
+    plane against the earliest exit through a back plane).
+    """
+    n, h = g["n"], g["h"]
+    if meets.numel() >= SHORTCUT_RAYS:
+        safe = (oc[..., 0] - r > NEAR) & (oc[..., 0] + r < FAR)  # (B, K)
+        inner = bb >= (oo - (h.min() * r) ** 2)[..., None]
+        single = meets.view(torch.uint8).sum(1, keepdim=True, dtype=torch.uint8) == 1
+        sure = inner & single & safe[..., None]
+        depth = torch.full_like(bb, math.inf).masked_fill_(sure, 1.0)
+        test = meets & ~sure
+    else:
+        depth, test = torch.full_like(bb, math.inf), meets
+    bi, ki, pi = test.nonzero(as_tuple=True)
+    if bi.numel() == 0:
+        return depth
+    dw = torch.einsum("nij,nj->ni", R[bi], g["d"][pi])  # world-frame rays (N, 3): t is the depth
+    nd = dw @ n  # (N, F)
+    num = (r[:, None] * h + rel @ n)[bi, ki]  # plane f: t (n . dw) <= r h + n . (c - eye)
+    t = num / nd
+    enter = torch.where(nd < 0, t, -math.inf).amax(-1)
+    free = (nd < 0) | (num >= 0)  # no upper bound; a plane parallel to the ray (nd == 0) passes or blocks it
+    leave = torch.where(nd > 0, t, torch.where(free, math.inf, -math.inf)).amin(-1)
+    hit = (enter <= leave) & (enter > NEAR) & (enter < FAR)
+    depth[bi, ki, pi] = torch.where(hit, enter, math.inf)
+    return depth
+
+
+def render_world(world) -> np.ndarray:
+    """The torch image (3, H, W) float32 in [0, 1] of a World's current state (its balls, true orientation)."""
+    radius, color = _scene_tensors(world.scene)
+    pitch, yaw = world.orientation()
+    angles = torch.tensor([[pitch], [yaw]], dtype=torch.float64)
+    img = render(
+        torch.from_numpy(world.pos)[None], angles[0], angles[1], radius, color, world.scene.background, world.cam
+    )
+    return img[0].numpy()
+
+
+@functools.lru_cache(maxsize=64)
+def _scene_tensors(scene) -> tuple[torch.Tensor, torch.Tensor]:
+    """A scene's radii (K,) and colours (K, 3) as tensors."""
+    radius = torch.tensor([b.radius for b in scene.balls], dtype=torch.float64)
+    return radius, torch.tensor([b.color for b in scene.balls], dtype=torch.float32)

@@ -1,0 +1,312 @@
+/* Forward pass and vector-Jacobian product of aifpaper's HeatmapDecoder in one pass, without autograd.
+ *
+ * The decoder (aifpaper/vae/compact.py): latents z = (u_0, v_0, ..., u_{K-1}, v_{K-1}, f_0, ..., f_{F-1});
+ * the input channels at pixel (row j, column i) are K Gaussian heatmaps heat_k = ex_k[i] * ey_k[j] with
+ * ex_k[i] = exp(c (gu[i] - u_k)^2), ey_k[j] = exp(c (gv[j] - v_k)^2), c = -1 / (2 s^2); the F free latents as
+ * constant maps; the coordinate maps xm[i] and ym[j]. A per-pixel MLP (C = K + F + 2 -> D -> D -> 3, ReLU
+ * between) gives the raw RGB prediction P. With e = image - P the kernel returns P and g = J^T e.
+ *
+ * One block is one image row of 32 pixels (V vectors of LANES lanes). A block's hidden activations live in
+ * small arrays that stay in L1, and each D x D layer runs as register tiles of G channels x 2 vectors. Every
+ * batch row is computed alone, by the same code in the same order, so a row's bits depend neither on the batch
+ * size nor on the row's position. Plain C with GCC vector extensions; the compiler flags (fused.py) pick the ISA,
+ * and with it the vector width, and turn a * b + c into fused multiply-adds.
+ */
+
+#include <float.h>
+#include <math.h>
+#include <stdint.h>
+
+#if defined(__AVX512F__)
+#define LANES 16 /* 32 registers of 16 floats: a tile of 8 channels x 2 vectors keeps 16 accumulators */
+#define GROUP 8
+#elif defined(__AVX__)
+#define LANES 8 /* 16 registers of 8 floats */
+#define GROUP 4
+#else
+#define LANES 4 /* SSE2, NEON: 16 or 32 registers of 4 floats */
+#define GROUP 4
+#endif
+
+enum {
+    SIDE = 32,         /* image side, pixels */
+    PIX = SIDE * SIDE, /* pixels per channel */
+    W = LANES,         /* lanes per vector */
+    V = SIDE / W,      /* vectors per block (image row) */
+    T = 2,             /* vectors per register tile */
+    D = 32,            /* hidden width */
+    G = GROUP,         /* output channels per register tile */
+    NG = D / G,        /* channel groups per layer */
+    MAXK = 8,          /* most objects */
+    MAXF = 8,          /* most free latents */
+    HEAD = 144,        /* floats before the first layer in the packed weights */
+};
+
+typedef float vec __attribute__((vector_size(4 * LANES)));
+typedef float vecu __attribute__((vector_size(4 * LANES), aligned(4), may_alias));
+typedef int32_t mask __attribute__((vector_size(4 * LANES)));
+
+static inline vec load(const float *p) { return *(const vecu *)p; }
+static inline void store(float *p, vec x) { *(vecu *)p = x; }
+static inline vec keep(vec x, mask m) { return (vec)((mask)x & m); } /* x where m, else +0 */
+
+static inline float total(const vec x[V]) /* the vectors added in order, then their lanes left to right */
+{
+    vec s = x[0];
+    for (int v = 1; v < V; v++)
+        s += x[v];
+    float t = 0.0f;
+    for (int l = 0; l < W; l++)
+        t += s[l];
+    return t;
+}
+
+/* The packed weights (aif_pack), read in place. */
+struct net {
+    int K, F;
+    float c, s2inv; /* -1 / (2 s^2) and 1 / s^2, latent units^-2 */
+    const float *gu, *gv, *xm, *ym;
+    const float *w1;  /* [C][D]: the first layer, channel-major */
+    const float *b1;  /* [D] */
+    const float *p2f; /* [NG][D][G]: p2f[b][i][r] = W2[G b + r][i] */
+    const float *b2;  /* [D] */
+    const float *p2b; /* [NG][D][G]: p2b[b][o][r] = W2[o][G b + r], the transpose */
+    const float *w3;  /* [3][D] */
+    const float *b3;  /* [3] */
+};
+
+int64_t aif_packed_size(int K, int F)
+{
+    return HEAD + (int64_t)(K + F + 2) * D + D + D * D + D + D * D + 3 * D + 3;
+}
+
+static struct net view(const float *p, int K, int F)
+{
+    struct net n = {K, F, p[0], p[1], p + 16, p + 48, p + 80, p + 112, 0, 0, 0, 0, 0, 0, 0};
+    n.w1 = p + HEAD;
+    n.b1 = n.w1 + (K + F + 2) * D;
+    n.p2f = n.b1 + D;
+    n.b2 = n.p2f + D * D;
+    n.p2b = n.b2 + D;
+    n.w3 = n.p2b + D * D;
+    n.b3 = n.w3 + 3 * D;
+    return n;
+}
+
+/* Pack a decoder's weights (PyTorch layouts, row-major) into out[aif_packed_size(K, F)]. s2 = exp(2 log_s);
+ * gu, gv: [32] pixel centres (latent units); xm, ym: [32] coordinate-map values; w1 [D][C]; w2 [D][D];
+ * w3 [3][D]. Returns 0, or -1 when K or F is out of range. */
+int aif_pack(int K, int F, float s2, const float *gu, const float *gv, const float *xm, const float *ym,
+             const float *w1, const float *b1, const float *w2, const float *b2, const float *w3, const float *b3,
+             float *out)
+{
+    if (K < 1 || K > MAXK || F < 0 || F > MAXF)
+        return -1;
+    const int C = K + F + 2;
+    for (int64_t i = 0; i < aif_packed_size(K, F); i++)
+        out[i] = 0.0f;
+    out[0] = -0.5f / s2;
+    out[1] = 1.0f / s2;
+    for (int i = 0; i < SIDE; i++) {
+        out[16 + i] = gu[i];
+        out[48 + i] = gv[i];
+        out[80 + i] = xm[i];
+        out[112 + i] = ym[i];
+    }
+    float *o1 = out + HEAD, *ob1 = o1 + C * D, *o2f = ob1 + D, *ob2 = o2f + D * D, *o2b = ob2 + D;
+    float *o3 = o2b + D * D, *ob3 = o3 + 3 * D;
+    for (int c = 0; c < D; c++) {
+        for (int ch = 0; ch < C; ch++)
+            o1[ch * D + c] = w1[c * C + ch];
+        ob1[c] = b1[c];
+        ob2[c] = b2[c];
+    }
+    for (int b = 0; b < NG; b++)
+        for (int i = 0; i < D; i++)
+            for (int r = 0; r < G; r++) {
+                o2f[(b * D + i) * G + r] = w2[(G * b + r) * D + i];
+                o2b[(b * D + i) * G + r] = w2[i * D + G * b + r];
+            }
+    for (int k = 0; k < 3 * D; k++)
+        o3[k] = w3[k];
+    for (int k = 0; k < 3; k++)
+        ob3[k] = b3[k];
+    return 0;
+}
+
+/* acc[r][t] += sum_i m[i][r] x[i][v + t]: one register tile (G channels x T vectors) of a D x D layer, the sum
+ * over i in order. */
+static inline __attribute__((always_inline)) void tile(const float *m, vec x[D][V], int v, vec acc[G][T])
+{
+#pragma GCC unroll 32
+    for (int i = 0; i < D; i++) {
+        vec a = x[i][v], b = x[i][v + 1];
+#ifdef __AVX512F__
+        __asm__("" : "+v"(a), "+v"(b)); /* the activations from registers, the weights as broadcasts */
+#endif
+#pragma GCC unroll 8
+        for (int r = 0; r < G; r++) {
+            acc[r][0] += m[i * G + r] * a;
+            acc[r][1] += m[i * G + r] * b;
+        }
+    }
+}
+
+/* One batch row: z [2K + F], img and pred [3][SIDE][SIDE], g [2K + F]. K and F are compile-time constants in
+ * the specialised copies below and run-time values in the generic one. */
+static inline __attribute__((always_inline)) void row(const struct net *n, const int K, const int F, const float *z,
+                                                      const float *img, float *pred, float *g)
+{
+    const int C = K + F + 2;
+    const vec zero = {0};
+    const vec tiny = zero + FLT_MIN;
+    const float *wx = n->w1 + (C - 2) * D, *wy = n->w1 + (C - 1) * D;
+    float ex[MAXK][SIDE], ey[MAXK][SIDE], du[MAXK][SIDE], dv[MAXK][SIDE], base[D];
+    for (int k = 0; k < K; k++)
+        for (int i = 0; i < SIDE; i++) {
+            du[k][i] = n->gu[i] - z[2 * k];
+            dv[k][i] = n->gv[i] - z[2 * k + 1];
+            ex[k][i] = expf(n->c * du[k][i] * du[k][i]);
+            ey[k][i] = expf(n->c * dv[k][i] * dv[k][i]);
+        }
+    for (int c = 0; c < D; c++) {
+        float t = n->b1[c];
+        for (int f = 0; f < F; f++)
+            t += n->w1[(K + f) * D + c] * z[2 * K + f];
+        base[c] = t;
+    }
+    vec xm[V], su[MAXK][V], sv[MAXK][V], sf[MAXF][V]; /* the x map; the row's sums for g */
+    for (int v = 0; v < V; v++) {
+        xm[v] = load(n->xm + W * v);
+        for (int k = 0; k < K; k++)
+            su[k][v] = sv[k][v] = zero;
+        for (int f = 0; f < F; f++)
+            sf[f][v] = zero;
+    }
+
+    for (int j = 0; j < SIDE; j++) {
+        vec heat[MAXK][V], h1[D][V], h2[D][V], gh2[D][V], gin[MAXK + MAXF][V], out[3][V];
+        for (int k = 0; k < K; k++)
+            for (int v = 0; v < V; v++) {
+                vec h = load(ex[k] + W * v) * ey[k][j];
+                heat[k][v] = keep(h, ~(h < tiny)); /* no subnormal operands downstream; NaN stays */
+            }
+
+        /* first layer: the heatmaps + the block's constant (bias, free latents, y map) + the x map */
+        for (int c = 0; c < D; c++) {
+            float t = base[c] + wy[c] * n->ym[j];
+            for (int v = 0; v < V; v++) {
+                vec a = t + wx[c] * xm[v];
+                for (int k = 0; k < K; k++)
+                    a += n->w1[k * D + c] * heat[k][v];
+                h1[c][v] = keep(a, ~(a <= zero)); /* ReLU, NaN stays (as in torch) */
+            }
+        }
+
+        /* second layer, the output layer accumulated tile by tile (channels in order) */
+        for (int o = 0; o < 3; o++)
+            for (int v = 0; v < V; v++)
+                out[o][v] = zero + n->b3[o];
+        for (int b = 0; b < NG; b++)
+            for (int v = 0; v < V; v += T) {
+                vec acc[G][T];
+                for (int r = 0; r < G; r++)
+                    for (int t = 0; t < T; t++)
+                        acc[r][t] = zero + n->b2[G * b + r];
+                tile(n->p2f + b * D * G, h1, v, acc);
+                for (int r = 0; r < G; r++) {
+                    const int c = G * b + r;
+                    for (int t = 0; t < T; t++) {
+                        vec h = keep(acc[r][t], ~(acc[r][t] <= zero));
+                        h2[c][v + t] = h;
+                        for (int o = 0; o < 3; o++)
+                            out[o][v + t] += n->w3[o * D + c] * h;
+                    }
+                }
+            }
+
+        /* the prediction error e = image - P, back through the output layer and the second ReLU */
+        for (int o = 0; o < 3; o++)
+            for (int v = 0; v < V; v++) {
+                const int at = o * PIX + j * SIDE + W * v;
+                store(pred + at, out[o][v]);
+                out[o][v] = load(img + at) - out[o][v];
+            }
+        for (int c = 0; c < D; c++)
+            for (int v = 0; v < V; v++) {
+                vec s = n->w3[c] * out[0][v];
+                s += n->w3[D + c] * out[1][v];
+                s += n->w3[2 * D + c] * out[2][v];
+                gh2[c][v] = keep(s, ~(h2[c][v] <= zero)); /* as torch: a NaN passes */
+            }
+
+        /* back through the second layer and the first ReLU, into the input channels that depend on z */
+        for (int ch = 0; ch < K + F; ch++)
+            for (int v = 0; v < V; v++)
+                gin[ch][v] = zero;
+        for (int b = 0; b < NG; b++)
+            for (int v = 0; v < V; v += T) {
+                vec acc[G][T];
+                for (int r = 0; r < G; r++)
+                    for (int t = 0; t < T; t++)
+                        acc[r][t] = zero;
+                tile(n->p2b + b * D * G, gh2, v, acc);
+                for (int r = 0; r < G; r++) {
+                    const int c = G * b + r;
+                    for (int t = 0; t < T; t++) {
+                        vec a = keep(acc[r][t], ~(h1[c][v + t] <= zero));
+                        for (int ch = 0; ch < K + F; ch++)
+                            gin[ch][v + t] += n->w1[ch * D + c] * a;
+                    }
+                }
+            }
+
+        /* d heat_k / d u_k = heat_k (gu - u_k) / s^2, likewise for v_k; a free latent's g is its channel's sum */
+        for (int v = 0; v < V; v++) {
+            for (int k = 0; k < K; k++) {
+                vec q = gin[k][v] * heat[k][v];
+                su[k][v] += q * load(du[k] + W * v);
+                sv[k][v] += q * dv[k][j];
+            }
+            for (int f = 0; f < F; f++)
+                sf[f][v] += gin[K + f][v];
+        }
+    }
+
+    for (int k = 0; k < K; k++) {
+        g[2 * k] = total(su[k]) * n->s2inv;
+        g[2 * k + 1] = total(sv[k]) * n->s2inv;
+    }
+    for (int f = 0; f < F; f++)
+        g[2 * K + f] = total(sf[f]);
+}
+
+#define SPECIAL(k, f)                                                                                         \
+    static void row_##k##_##f(const struct net *n, const float *z, const float *img, float *pred, float *g)  \
+    {                                                                                                         \
+        row(n, k, f, z, img, pred, g);                                                                        \
+    }
+SPECIAL(2, 2)
+SPECIAL(3, 2)
+SPECIAL(4, 2)
+
+static void row_any(const struct net *n, const float *z, const float *img, float *pred, float *g)
+{
+    row(n, n->K, n->F, z, img, pred, g);
+}
+
+/* The batch: z [B][2K + F], img and pred [B][3][SIDE][SIDE], g [B][2K + F], float32, C-contiguous; w from
+ * aif_pack with the same K and F. Returns 0, or -1 when K or F is out of range. */
+int aif_vjp(int64_t B, int K, int F, const float *w, const float *z, const float *img, float *pred, float *g)
+{
+    if (K < 1 || K > MAXK || F < 0 || F > MAXF)
+        return -1;
+    const struct net n = view(w, K, F);
+    void (*fn)(const struct net *, const float *, const float *, float *, float *) = row_any;
+    if (F == 2 && K >= 2 && K <= 4)
+        fn = K == 2 ? row_2_2 : K == 3 ? row_3_2 : row_4_2;
+    const int L = 2 * K + F;
+    for (int64_t b = 0; b < B; b++)
+        fn(&n, z + b * L, img + b * 3 * PIX, pred + b * 3 * PIX, g + b * L);
+    return 0;
+}

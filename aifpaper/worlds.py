@@ -1,0 +1,510 @@
+"""B worlds stepped as tensors: the state of B `World` objects, advanced by one batched set of tensor operations.
+
+`Worlds` holds what B worlds (aifpaper.world) hold, ball positions and velocities, the camera controller, the
+clocks and the sensors, as torch tensors with one row per world, and steps all of them at once: a batch of
+trials costs one step, not B. The protocol is World's: ``image, prop = worlds.sense()``, the agent computes
+the commands, ``worlds.command(cmd, live)``, ``worlds.step(live)``; worlds outside `live` keep their state.
+
+Every quantity (positions, orientations, t, sensed image, proprioception, projections, visibility,
+prop_stale) is bit-identical to B `World` objects stepped the same way (tests/test_worlds.py). The arithmetic
+is World's, in float64 and in the same order; where torch's own function differs from Python's or numpy's in
+the last bit, it is reformulated:
+
+* math.hypot (controller): torch.hypot runs Sleef's hypot on whole SIMD blocks and libm's on the rest, which
+  differs from Python's (CPython computes its own norm); `_hypot` is CPython's algorithm in torch ops.
+* the projection: camera.to_optical multiplies with numpy's matmul, which runs OpenBLAS's FMA kernel (a
+  fused chain d0 R0j, d1 R1j, d2 R2j); torch's matmul and explicit sums round each product. And torch.cos
+  and torch.sin (Sleef, 1 ulp) differ from math.cos and math.sin (libm). On the CPU the projection is
+  therefore computed with numpy on the tensors' memory: numpy's cos and sin (libm) and its batched matmul
+  (the same BLAS kernel per world). On another device `_project_torch` keeps it there without a host copy,
+  within 1e-13 px of World but not bit for bit.
+
+The image comes from a renderer: "pybullet" keeps one World per world only to draw it (World._render), so
+images equal World's bit for bit; "torch" is aifpaper.render.render; or any callable with render's
+signature ``fn(pos (n, K, 3), pitch (n,), yaw (n,), radius (K,), color (K, 3), background, cam, out)``
+returning (n, 3, H, W) float32. Worlds whose balls (radius, colour) or background differ are drawn in one
+call per group of equal scenes.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import torch
+
+from . import camera as C
+from .world import SceneConfig, Timing, World
+
+Mask = torch.Tensor | np.ndarray | Sequence[bool] | None
+"""Which worlds a command or a step is for: (B,) bool; None: every world."""
+
+CHUNK = 64
+"""Stale-proprioception draws taken ahead per world and refill: one host visit per CHUNK steps."""
+_T27 = 134217729.0  # 2^27 + 1, Veltkamp's splitting constant (CPython's vector_norm)
+_DBL_MIN = 2.2250738585072014e-308
+_TIMING = Timing()
+_RAD = math.pi / 180  # math.radians(x) is x * (pi / 180) in C; the constant folds to this double
+
+
+# -- math.hypot, bit for bit -----------------------------------------------------------------------------------
+def _pow2(k: torch.Tensor) -> torch.Tensor:
+    """2.0 ** k for integer k in [-1022, 1023], exact (built from the exponent bits)."""
+    return ((k.to(torch.int64) + 1023) << 52).view(torch.float64)
+
+
+def _split(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Veltkamp's split of x into a 26-bit high part and the exact rest."""
+    t = x * _T27
+    hi = t - (t - x)
+    return hi, x - hi
+
+
+def _two_prod(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(a * b rounded, its exact error): Dekker's product, what fma(a, b, -p) gives."""
+    p = a * b
+    (ah, al), (bh, bl) = _split(a), _split(b)
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+def _hypot_311(a: torch.Tensor, b: torch.Tensor, mx: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+    """CPython 3.10 and 3.11 vector_norm(2, (a, b), mx) for finite a, b >= 0, mx > 0 with max_e = e."""
+    tiny = e < -1023  # CPython's branch for deep subnormals: divide by max instead of scaling
+    scale = _pow2(-e.clamp(min=-1023))
+    csum, f1, f2, f3 = torch.ones_like(mx), torch.zeros_like(mx), torch.zeros_like(mx), torch.zeros_like(mx)
+    t_csum, t_f1 = csum, f1
+    for v in (a, b):
+        hi, lo = _split(v * scale)
+        x = hi * hi
+        old, csum = csum, csum + x
+        f1 = f1 + ((old - csum) + x)
+        x = 2.0 * hi * lo
+        old, csum = csum, csum + x
+        f2 = f2 + ((old - csum) + x)
+        f3 = f3 + lo * lo
+        x = v / mx
+        x = x * x
+        old, t_csum = t_csum, t_csum + x
+        t_f1 = t_f1 + ((old - t_csum) + x)
+    h = torch.sqrt(csum - 1.0 + (f1 + f2 + f3))
+    hi, lo = _split(h)
+    x = -hi * hi
+    old, csum = csum, csum + x
+    f1 = f1 + ((old - csum) + x)
+    x = -2.0 * hi * lo
+    old, csum = csum, csum + x
+    f2 = f2 + ((old - csum) + x)
+    x = -lo * lo
+    old, csum = csum, csum + x
+    f3 = f3 + ((old - csum) + x)
+    x = csum - 1.0 + (f1 + f2 + f3)
+    return torch.where(tiny, mx * torch.sqrt(t_csum - 1.0 + t_f1), (h + x / (2.0 * h)) / scale)
+
+
+def _hypot_312(a: torch.Tensor, b: torch.Tensor, mx: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+    """CPython 3.12+ vector_norm(2, (a, b), mx) (fma squaring, Neumaier sums) for finite a, b >= 0, mx > 0."""
+    tiny = e < -1023  # CPython rescales deep subnormals by 1 / DBL_MIN and recurses
+    a, b, mx = (torch.where(tiny, v / _DBL_MIN, v) for v in (a, b, mx))
+    e = torch.where(tiny, torch.frexp(mx)[1].to(torch.int64), e)
+    scale = _pow2(-e)
+    csum, f1, f2 = torch.ones_like(mx), torch.zeros_like(mx), torch.zeros_like(mx)
+    for v in (a, b):
+        hi, lo = _two_prod(v * scale, v * scale)
+        s = csum + hi
+        f1, f2, csum = f1 + lo, f2 + ((csum - s) + hi), s
+    h = torch.sqrt(csum - 1.0 + (f1 + f2))
+    hi, lo = _two_prod(-h, h)
+    s = csum + hi
+    f1, f2, csum = f1 + lo, f2 + ((csum - s) + hi), s
+    x = csum - 1.0 + (f1 + f2)
+    h = (h + x / (2.0 * h)) / scale
+    return torch.where(tiny, _DBL_MIN * h, h)
+
+
+def _hypot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """math.hypot(a, b) elementwise for finite float64 tensors, bit for bit with the running Python.
+
+    CPython computes the norm itself (scaled, split squares, compensated sums, a corrected square root); its
+    algorithm changed in 3.12. Both are reproduced with plain IEEE operations, which torch rounds exactly."""
+    a, b = a.abs(), b.abs()
+    mx = torch.maximum(a, b)
+    e = torch.frexp(mx)[1].to(torch.int64)
+    norm = _hypot_312 if sys.version_info >= (3, 12) else _hypot_311
+    return torch.where(mx == 0, mx, norm(a, b, mx, e))
+
+
+# -- the projection of camera.project_unclipped, batched --------------------------------------------------------
+def _project_np(pos: np.ndarray, pitch: np.ndarray, yaw: np.ndarray, cam: C.CameraConfig):
+    """camera.project_unclipped for B worlds: pos (B, K, 3), pitch and yaw (B,) degrees -> (uv (B, K, 2) px,
+    in_front (B, K)), with World's operations (libm trig, numpy's matmul per world)."""
+    p, y = pitch * _RAD, yaw * _RAD
+    cp, sp, cy, sy = np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    z, o = np.zeros_like(p), np.ones_like(p)
+    rz = np.stack([cy, -sy, z, sy, cy, z, z, z, o], axis=-1).reshape(-1, 3, 3)
+    ry = np.stack([cp, z, sp, z, o, z, -sp, z, cp], axis=-1).reshape(-1, 3, 3)
+    b = (pos - np.asarray(cam.position)) @ (rz @ ry)
+    X, Y, Z = -b[..., 1], -b[..., 2], b[..., 0]
+    in_front = Z > 1e-9
+    Zs = np.where(in_front, Z, 1.0)
+    cu, cv = cam.c
+    uv = np.stack([cam.f * X / Zs + cu, cam.f * Y / Zs + cv], axis=-1)
+    on_axis = np.hypot(X, Y) < 1e-12
+    direction = np.stack([np.where(on_axis, 1.0, X), np.where(on_axis, 1.0, Y)], axis=-1)
+    direction = direction / np.linalg.norm(direction, axis=-1, keepdims=True)
+    behind = np.asarray(cam.c) + C.BEHIND_PX * direction
+    return np.where(in_front[..., None], uv, behind), in_front
+
+
+def _project_torch(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, cam: C.CameraConfig):
+    """_project_np in torch ops on pos's device (torch's trig and sums: equal to World within rounding)."""
+    p, y = pitch * _RAD, yaw * _RAD
+    cp, sp, cy, sy = (f(v)[:, None] for f, v in ((torch.cos, p), (torch.sin, p), (torch.cos, y), (torch.sin, y)))
+    dx, dy, dz = (pos - torch.tensor(cam.position, dtype=pos.dtype, device=pos.device)).unbind(-1)
+    X = dx * sy - dy * cy  # -(d @ R)[1] with R = Rz(yaw) Ry(pitch) (camera.rotation)
+    Y = -(dx * (cy * sp) + dy * (sy * sp) + dz * cp)
+    Z = dx * (cy * cp) + dy * (sy * cp) - dz * sp
+    in_front = Z > 1e-9
+    Zs = torch.where(in_front, Z, 1.0)
+    cu, cv = cam.c
+    uv = torch.stack([cam.f * X / Zs + cu, cam.f * Y / Zs + cv], dim=-1)
+    on_axis = torch.hypot(X, Y) < 1e-12
+    direction = torch.stack([torch.where(on_axis, 1.0, X), torch.where(on_axis, 1.0, Y)], dim=-1)
+    direction = direction / torch.linalg.vector_norm(direction, dim=-1, keepdim=True)
+    behind = torch.tensor(cam.c, dtype=pos.dtype, device=pos.device) + C.BEHIND_PX * direction
+    return torch.where(in_front[..., None], uv, behind), in_front
+
+
+def _project(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, cam: C.CameraConfig, host: bool = True):
+    """(uv (B, K, 2) px unclipped, in_front (B, K)): numpy on the tensors' memory on the CPU (host), torch
+    elsewhere."""
+    if pos.device.type != "cpu" or not host:
+        return _project_torch(pos, pitch, yaw, cam)
+    uv, front = _project_np(pos.numpy(), pitch.numpy(), yaw.numpy(), cam)
+    return torch.from_numpy(uv), torch.from_numpy(front)
+
+
+def _inside(uv: torch.Tensor, cam: C.CameraConfig) -> torch.Tensor:
+    """Projections (..., 2) px inside the image (camera.visible without the in-front test)."""
+    u, v = uv[..., 0], uv[..., 1]
+    return (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+
+
+def _torch_renderer() -> Callable:
+    from .render import render
+
+    return render
+
+
+class Worlds:
+    """B worlds (aifpaper.world.World) as tensors, stepped together; bit-identical to B World objects.
+
+    scenes: one SceneConfig per world, all with the same number K of balls (balls, motions, walls and
+    background may differ); cam: the camera of every world (a CameraConfig, or one per world, all equal);
+    timings: a Timing, or one per world; seeds: one per world (World's seed: random ball directions, stale
+    proprioception), default 0; renderer: "pybullet", "torch" or a callable (module docstring); device: where
+    the state tensors live. host_shortcuts: None (on the CPU) uses the CPU's shortcuts, the numpy projection
+    (bit-identical to World) and skipping controller ticks and refreshes that nobody is due for; False runs on
+    the CPU exactly the operations another device runs (no host sync per step), for testing that path.
+
+    State (tensors on `device`, one row per world; replaced, never written in place, by command and step):
+    pos (B, K, 3) and vel (B, K, 2) world units and units/s, pitch, yaw (B,) degrees, target and direction
+    (B, 2) of the controller, moving (B,) bool, clock and t (B,) simulated seconds, steps (B,) int64,
+    prop_stale (B,) bool and refreshed (B,) bool (the sensors were refreshed by the last step; all True
+    after construction) - float64 but for the flags and steps.
+    """
+
+    def __init__(
+        self,
+        scenes: Sequence[SceneConfig],
+        cam: C.CameraConfig | Sequence[C.CameraConfig] = C.DEFAULT,
+        timings: Timing | Sequence[Timing] = _TIMING,
+        seeds: Sequence[int] | None = None,
+        renderer: Callable | str = "pybullet",
+        device: torch.device | str = "cpu",
+        host_shortcuts: bool | None = None,
+    ):
+        scenes = list(scenes)
+        B = len(scenes)
+        if not B:
+            raise ValueError("Worlds: no scenes given")
+        for s in scenes:
+            if not isinstance(s, SceneConfig):
+                raise TypeError(f"Worlds: scenes must be SceneConfig objects, got {type(s).__name__}")
+        K = len(scenes[0].balls)
+        if any(len(s.balls) != K for s in scenes):
+            raise ValueError(
+                f"Worlds: every scene needs the same number of balls K, got {[len(s.balls) for s in scenes]}"
+            )
+        cams = [cam] if isinstance(cam, C.CameraConfig) else list(cam)
+        if not cams or not all(isinstance(c, C.CameraConfig) for c in cams) or any(c != cams[0] for c in cams):
+            raise ValueError("Worlds: one camera for every world is needed (a CameraConfig, or equal ones)")
+        if len(cams) not in (1, B):
+            raise ValueError(f"Worlds: {len(cams)} cameras for {B} scenes")
+        timings = [timings] * B if isinstance(timings, Timing) else list(timings)
+        seeds = [0] * B if seeds is None else list(seeds)
+        for name, values in (("timings", timings), ("seeds", seeds)):
+            if len(values) != B:
+                raise ValueError(f"Worlds: {len(values)} {name} for {B} scenes; valid: one per scene")
+        if not all(isinstance(t, Timing) for t in timings):
+            raise TypeError("Worlds: timings must be Timing objects")
+        if not all(isinstance(s, int | np.integer) and not isinstance(s, bool) for s in seeds):
+            raise ValueError(f"Worlds: seeds = {seeds!r} must be integers")
+        if not (callable(renderer) or renderer in ("pybullet", "torch")):
+            raise ValueError(f"Worlds: renderer = {renderer!r}; valid: 'pybullet', 'torch' or a callable")
+        self.scenes, self.cam, self.timings, self.seeds = scenes, cams[0], timings, [int(s) for s in seeds]
+        self.B, self.K, self.device = B, K, torch.device(device)
+        self._cpu = self.device.type == "cpu" and host_shortcuts is not False
+        f64 = dict(dtype=torch.float64, device=self.device)
+
+        def per(fn: Callable[[Timing], float]) -> torch.Tensor:
+            return torch.tensor([fn(t) for t in timings], **f64)
+
+        self._dt = per(lambda t: t.sim_dt_per_step)
+        self._cdt = per(lambda t: t.controller_dt)
+        self._due = per(lambda t: t.controller_dt - 1e-12)  # World.step's loop threshold
+        self._turn = per(lambda t: math.degrees(t.controller_speed * t.controller_dt))  # degrees per tick
+        self._snap = per(lambda t: t.snap_deg)
+        self._lim = per(lambda t: t.limit_deg)
+        self._p = per(lambda t: t.stale_prop_p or 0.0)
+        self._period = torch.tensor([t.sensor_period_steps for t in timings], device=self.device)
+        self._ticks = max(int(t.sim_dt_per_step // t.controller_dt) + 2 for t in timings)  # bound on ticks per step
+        self._init_motion()
+        self._init_stalls()
+        self.pitch, self.yaw = torch.zeros(B, **f64), torch.zeros(B, **f64)
+        self.target, self.direction = torch.zeros(B, 2, **f64), torch.zeros(B, 2, **f64)
+        self.moving = torch.zeros(B, dtype=torch.bool, device=self.device)
+        self.clock, self.t = torch.zeros(B, **f64), torch.zeros(B, **f64)
+        self.steps = torch.zeros(B, dtype=torch.int64, device=self.device)
+        self.prop_stale = torch.zeros(B, dtype=torch.bool, device=self.device)
+        self._worlds: list[World] = []
+        self._fn, self._closed = None, False
+        if renderer == "pybullet":
+            self._worlds = [World(s, self.cam) for s in scenes]
+        else:
+            self._fn = _torch_renderer() if renderer == "torch" else renderer
+            self._init_groups()
+        H, W = self.cam.height, self.cam.width
+        self._image = torch.zeros(B, 3, H, W, dtype=torch.float32, device=self.device)
+        self._scratch = torch.zeros_like(self._image)
+        self._prop = torch.zeros(B, 2, dtype=torch.float32, device=self.device)
+        self._uv = torch.zeros(B, K, 2, **f64)
+        self._vis = torch.zeros(B, K, dtype=torch.bool, device=self.device)
+        self._all = torch.ones(B, dtype=torch.bool, device=self.device)
+        self._refresh(self._all)
+
+    def _init_motion(self):
+        """Initial positions and velocities as World.reset(seed) draws them; per-ball turning points."""
+        B, K = self.B, self.K
+        pos, vel = np.zeros((B, K, 3)), np.zeros((B, K, 2))
+        lo = np.full((B, K, 2), -np.inf)  # (y, z) lower and upper turning points; +-inf: no bounce
+        hi = np.full((B, K, 2), np.inf)
+        moves = np.zeros((B, K), dtype=bool)
+        for w, (scene, seed) in enumerate(zip(self.scenes, self.seeds)):
+            rng = np.random.default_rng(seed)
+            (wy0, wy1), (wz0, wz1) = scene.walls_y, scene.walls_z
+            pos[w] = np.array([b.position for b in scene.balls], dtype=np.float64)
+            for i, b in enumerate(scene.balls):
+                if b.motion == "random":
+                    ang = rng.uniform(0, 2 * math.pi)
+                    vel[w, i] = math.hypot(*b.velocity) * np.array([math.cos(ang), math.sin(ang)])
+                    lo[w, i] = wy0 + b.radius, wz0 + b.radius
+                    hi[w, i] = wy1 - b.radius, wz1 - b.radius
+                elif b.motion == "triangle":
+                    vel[w, i] = (b.velocity[0], 0.0)
+                    lo[w, i, 0], hi[w, i, 0] = -b.bounce_y, b.bounce_y
+                moves[w, i] = b.motion != "static"
+        tensors = (torch.from_numpy(a).to(self.device) for a in (pos, vel, lo, hi, moves))
+        self.pos, self.vel, self._lo, self._hi, self._moves = tensors
+
+    def _init_stalls(self):
+        """The stale-proprioception streams (World._stall_rng), CHUNK draws ahead per world that uses one."""
+        self._stalls = [np.random.default_rng([seed, 0x57A1E]) for seed in self.seeds]
+        self._stalling = [w for w, t in enumerate(self.timings) if (t.stale_prop_p or 0.0) > 0]
+        draws = np.zeros((self.B, CHUNK))
+        for w in self._stalling:
+            draws[w] = self._stalls[w].random(CHUNK)
+        self._draws = torch.from_numpy(draws).to(self.device)
+        self._drawn = torch.zeros(self.B, dtype=torch.int64, device=self.device)  # draws used per world
+        self._base = torch.zeros_like(self._drawn)  # index of self._draws[:, 0] in each stream
+        self._calls = 0  # steps since the last refill: each uses at most one draw per world
+
+    def _refill(self):
+        """Drop the used draws, draw as many new ones (one host visit per CHUNK steps)."""
+        used = (self._drawn - self._base).cpu().numpy()
+        draws = self._draws.cpu().numpy().copy()
+        for w in self._stalling:
+            u = int(used[w])
+            draws[w] = np.concatenate([draws[w, u:], self._stalls[w].random(u)])
+        self._draws = torch.from_numpy(draws).to(self.device)
+        self._base = self._drawn.clone()
+        self._calls = 0
+
+    def _init_groups(self):
+        """Worlds with equal balls and background, drawn in one renderer call each."""
+        groups: dict[tuple, list[int]] = {}
+        for w, s in enumerate(self.scenes):
+            key = tuple(b.radius for b in s.balls), tuple(b.color for b in s.balls), s.background
+            groups.setdefault(key, []).append(w)
+        self._groups = []
+        for (radius, color, background), idx in groups.items():
+            self._groups.append(
+                (
+                    None if len(idx) == self.B else torch.tensor(idx, device=self.device),
+                    torch.tensor(radius, dtype=torch.float64, device=self.device),
+                    torch.tensor(color, dtype=torch.float32, device=self.device),
+                    float(background),
+                )
+            )
+
+    # -- state ------------------------------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return self.B
+
+    def _mask(self, live: Mask) -> torch.Tensor:
+        """live (B,) bool (tensor, array or sequence) on the device; None: every world."""
+        if live is None:
+            return self._all
+        m = torch.as_tensor(live, device=self.device)
+        if m.dtype != torch.bool or tuple(m.shape) != (self.B,):
+            raise ValueError(f"live must be a bool mask of shape ({self.B},), got {m.dtype} {tuple(m.shape)}")
+        return m
+
+    def orientation(self) -> torch.Tensor:
+        """True camera (pitch, yaw) per world, (B, 2) float64 degrees."""
+        return torch.stack([self.pitch, self.yaw], dim=1)
+
+    def command(self, cmd: torch.Tensor | np.ndarray | Sequence, live: Mask = None):
+        """Set the controllers' targets: cmd (B, 2) (pitch, yaw) degrees, for the worlds in `live` (B,) bool
+        (None: all); World.command's arithmetic. Non-finite commands of live worlds are a ValueError (checked
+        on the CPU only: elsewhere it would wait for the device)."""
+        m = self._mask(live)
+        c = torch.as_tensor(cmd).to(dtype=torch.float64, device=self.device)
+        if tuple(c.shape) != (self.B, 2):
+            raise ValueError(f"cmd must have shape ({self.B}, 2) (pitch, yaw degrees), got {tuple(c.shape)}")
+        if self._cpu and not bool(torch.isfinite(c[m]).all()):
+            bad = torch.nonzero(m & ~torch.isfinite(c).all(dim=1)).flatten().tolist()
+            raise ValueError(f"orientation commands of worlds {bad} must be finite (degrees): {c[bad].tolist()}")
+        p = torch.minimum(torch.maximum(c[:, 0], -self._lim), self._lim)
+        y = torch.minimum(torch.maximum(c[:, 1], -self._lim), self._lim)
+        dp, dy = p - self.pitch, y - self.yaw
+        n = _hypot(dp, dy)
+        some = n > 0
+        direction = torch.stack([torch.where(some, dp / n, 0.0), torch.where(some, dy / n, 0.0)], dim=1)
+        self.target = torch.where(m[:, None], torch.stack([p, y], dim=1), self.target)
+        self.direction = torch.where(m[:, None], direction, self.direction)
+        self.moving = self.moving | m
+
+    # -- time -------------------------------------------------------------------------------------------------
+    def step(self, live: Mask = None):
+        """Advance the worlds in `live` (B,) bool (None: all) by one agent step, as World.step: ball motion,
+        the controller ticks due in sim_dt_per_step seconds, t and steps, a sensor refresh every period."""
+        if self._closed:
+            raise RuntimeError("Worlds.step after close()")
+        m = self._mask(live)
+        if self._calls == CHUNK:
+            self._refill()
+        self._calls += 1
+        self._move(m)
+        clock = torch.where(m, self.clock + self._dt, self.clock)
+        for _ in range(self._ticks):
+            due = m & (clock >= self._due)
+            if self._cpu and not bool(due.any()):
+                break
+            self._tick(due)
+            clock = torch.where(due, clock - self._cdt, clock)
+        self.clock = clock
+        self.t = torch.where(m, self.t + self._dt, self.t)
+        self.steps = self.steps + m
+        self._refresh(m & (self.steps % self._period == 0))
+
+    def _move(self, m: torch.Tensor):
+        """World._move_balls for the worlds in m: y and z advance, then bounce off the turning points."""
+        new = self.pos[..., 1:] + self.vel * self._dt[:, None, None]  # (B, K, 2): y, z
+        over, under = new > self._hi, new < self._lo
+        go = (m[:, None] & self._moves)[..., None]
+        flip = (over | under) & go
+        new = torch.where(flip, 2 * torch.where(over, self._hi, self._lo) - new, new)
+        self.pos = torch.cat([self.pos[..., :1], torch.where(go, new, self.pos[..., 1:])], dim=-1)
+        self.vel = torch.where(flip, -self.vel, self.vel)
+
+    def _tick(self, due: torch.Tensor):
+        """_Controller.tick for the worlds in due: a fixed-speed move toward the target, or the snap onto it."""
+        act = due & self.moving
+        tp, ty = self.target[:, 0], self.target[:, 1]
+        far = _hypot(tp - self.pitch, ty - self.yaw) > self._snap
+        go, snap = act & far, act & ~far
+        self.pitch = torch.where(go, self.pitch + self._turn * self.direction[:, 0], torch.where(snap, tp, self.pitch))
+        self.yaw = torch.where(go, self.yaw + self._turn * self.direction[:, 1], torch.where(snap, ty, self.yaw))
+        self.moving = self.moving & ~snap
+
+    # -- sensing ----------------------------------------------------------------------------------------------
+    def _refresh(self, r: torch.Tensor):
+        """World._refresh_sensors for the worlds in r: image, proprioception (maybe stale), projections."""
+        self.refreshed = r
+        if self._cpu and not bool(r.any()):
+            return  # nothing to refresh (a free test on the CPU; elsewhere every step does the work)
+        draw = r & (self.steps > 0) & (self._p > 0)
+        value = self._draws.gather(1, (self._drawn - self._base)[:, None])[:, 0]
+        stale = draw & (value < self._p)
+        self._drawn = self._drawn + draw
+        self._image = self._render(r)
+        self._prop = torch.where((r & ~stale)[:, None], self.orientation().to(torch.float32), self._prop)
+        self.prop_stale = torch.where(r, stale, self.prop_stale)
+        uv, front = _project(self.pos, self.pitch, self.yaw, self.cam, self._cpu)
+        self._uv = torch.where(r[:, None, None], C.clip(uv, self.cam), self._uv)
+        self._vis = torch.where(r[:, None], front & _inside(uv, self.cam), self._vis)
+
+    def _render(self, r: torch.Tensor) -> torch.Tensor:
+        """Images (B, 3, H, W) float32: new ones for the worlds in r, the last ones for the others."""
+        if self._fn is None:  # pybullet
+            rows = torch.nonzero(r.cpu()).flatten().tolist()
+            image = self._image.cpu().numpy().copy()
+            pos, o = self.pos.cpu().numpy(), self.orientation().cpu().numpy()
+            for w in rows:
+                self._worlds[w].set_positions(pos[w])
+                image[w] = self._worlds[w]._render(float(o[w, 0]), float(o[w, 1]))
+            return torch.from_numpy(image).to(self.device)
+        for idx, radius, color, background in self._groups:
+            if idx is None:
+                self._fn(self.pos, self.pitch, self.yaw, radius, color, background, self.cam, self._scratch)
+            else:
+                out = self._fn(self.pos[idx], self.pitch[idx], self.yaw[idx], radius, color, background, self.cam, None)
+                self._scratch[idx] = out
+        return torch.where(r[:, None, None, None], self._scratch, self._image)
+
+    def sense(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(image (B, 3, H, W) float32, proprioception (B, 2) float32 degrees) as last refreshed; `refreshed`
+        (B,) bool says which worlds refreshed them in the last step. A refresh replaces the tensors, it never
+        writes into the ones returned before."""
+        return self._image, self._prop
+
+    def sensed_projections(self) -> torch.Tensor:
+        """True projections (B, K, 2) px, clipped, at each world's last sensor refresh."""
+        return self._uv
+
+    def visible_sensed(self) -> torch.Tensor:
+        """(B, K) bool visibility flags at each world's last sensor refresh."""
+        return self._vis
+
+    def projections(self) -> torch.Tensor:
+        """True pixel coordinates (B, K, 2) of the ball centres now, clipped (World.projections)."""
+        return C.clip(_project(self.pos, self.pitch, self.yaw, self.cam, self._cpu)[0], self.cam)
+
+    def visible(self) -> torch.Tensor:
+        """(B, K) bool: ball centre in front of the camera and inside the image now (World.visible)."""
+        uv, front = _project(self.pos, self.pitch, self.yaw, self.cam, self._cpu)
+        return front & _inside(uv, self.cam)
+
+    def close(self):
+        """Disconnect the pybullet renderers' worlds (if any)."""
+        for w in self._worlds:
+            w.close()
+        self._closed = True
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,251 @@
+"""Worlds (B worlds as tensors) against B independent World objects: bit for bit, every step."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from aifpaper import camera as C
+from aifpaper import trial
+from aifpaper import worlds as WS
+from aifpaper.world import Ball, SceneConfig, Timing, World
+from aifpaper.worlds import Worlds
+
+STEPS = 300
+LENGTHS = [300, 260, 300, 120, 300, 200]  # the live mask stops worlds 1, 3 and 5 early
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """One torch thread, as run_trials steps (two threads make the small renders of these tests 30x slower)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def _renderer(scene: SceneConfig, name: str) -> SceneConfig:
+    """The scene drawn by `name` where SceneConfig has a renderer field (pybullet is World's only one else)."""
+    fields = {f.name for f in dataclasses.fields(SceneConfig)}
+    return dataclasses.replace(scene, renderer=name) if "renderer" in fields else scene
+
+
+def _setup():
+    """Six K = 2 worlds: triangle, static and random motion; sensor period 1 and 2; stale_prop_p 0 and 0.3."""
+    fast = SceneConfig(
+        (
+            Ball("red", (3.0, 0.5, 1.5), radius=0.4, motion="random", velocity=(2.0, 0.5)),
+            Ball("yellow", (5.0, -1.0, 0.5)),
+        ),
+        walls_y=(-2.0, 2.0),
+        walls_z=(-1.0, 3.0),
+        background=0.6,
+    )
+    scenes = [
+        trial.MOVING_EX4,
+        trial.MOVING_EX5,
+        trial.INVISIBLE,
+        SceneConfig.static(red=(4, 1, 2), green=(4, 0, 0)),  # THREE without blue
+        SceneConfig.random(red=(4, 1, 1), blue=(4, -1, 1)),
+        fast,
+    ]
+    timings = [
+        Timing(sensor_period_steps=2, stale_prop_p=0.3),
+        Timing(sensor_period_steps=1, stale_prop_p=0.0),
+        Timing(sensor_period_steps=2, stale_prop_p=0.3),
+        Timing(sim_dt_per_step=0.05, sensor_period_steps=1, stale_prop_p=0.3),
+        Timing(sensor_period_steps=2),
+        Timing(sensor_period_steps=1, stale_prop_p=0.3, controller_speed=1.0, snap_deg=0.5, limit_deg=45.0),
+    ]
+    return scenes, timings, [11, 2, 3, 2**40 + 7, 5, 6]
+
+
+def _commands(rng: np.random.Generator, orient: np.ndarray, prev: np.ndarray) -> np.ndarray:
+    """(B, 2) commands: held, within the snap distance, exactly the orientation, past the limit, or anywhere."""
+    B = len(orient)
+    kind = rng.choice(5, size=B, p=[0.3, 0.2, 0.05, 0.1, 0.35])
+    cmd = rng.uniform(-40, 40, size=(B, 2))
+    cmd = np.where((kind == 0)[:, None], prev, cmd)
+    cmd = np.where((kind == 1)[:, None], orient + rng.uniform(-0.3, 0.3, size=(B, 2)), cmd)
+    cmd = np.where((kind == 2)[:, None], orient, cmd)
+    cmd = np.where((kind == 3)[:, None], rng.choice([-1, 1], size=(B, 2)) * rng.uniform(40, 300, (B, 2)), cmd)
+    return cmd.astype(np.float32) if rng.random() < 0.5 else cmd  # the agent's commands are float32
+
+
+def _state(w: World) -> dict:
+    image, prop = w.sense()
+    return {
+        "pos": w.pos, "vel": w.vel, "orientation": np.array(w.orientation()), "t": w.t, "steps": w.steps,
+        "target": np.array(w.ctrl.target), "direction": np.array(w.ctrl.direction), "moving": w.ctrl.moving,
+        "image": image, "prop": prop, "uv": w.sensed_projections(), "vis": w.visible_sensed(),
+        "stale": w.prop_stale, "proj": w.projections(), "visible": w.visible(),
+    }  # fmt: skip
+
+
+def _batched(ws: Worlds) -> dict:
+    image, prop = ws.sense()
+    return {
+        "pos": ws.pos, "vel": ws.vel, "orientation": ws.orientation(), "t": ws.t, "steps": ws.steps,
+        "target": ws.target, "direction": ws.direction, "moving": ws.moving, "image": image, "prop": prop,
+        "uv": ws.sensed_projections(), "vis": ws.visible_sensed(), "stale": ws.prop_stale,
+        "proj": ws.projections(), "visible": ws.visible(),
+    }  # fmt: skip
+
+
+def _compare(ws: Worlds, refs: list[World], step: int):
+    got = {k: v.numpy() for k, v in _batched(ws).items()}
+    for b, ref in enumerate(refs):
+        for k, v in _state(ref).items():
+            g = got[k][b]
+            assert g.dtype == np.asarray(v).dtype or k in ("t", "steps", "moving", "stale"), (k, g.dtype)
+            assert np.array_equal(g, v), f"step {step}, world {b}: {k} differs: {g} != {v}"
+
+
+def _run(renderer: str):
+    scenes, timings, seeds = _setup()
+    scenes = [_renderer(s, renderer) for s in scenes]
+    refs = [World(s, C.DEFAULT, t, seed) for s, t, seed in zip(scenes, timings, seeds)]
+    rng = np.random.default_rng(0)
+    seen = {"stale": 0, "limit": 0, "snap": 0, "bounce": 0, "refresh_mixed": 0}
+    with Worlds(scenes, C.DEFAULT, timings, seeds, renderer=renderer) as ws:
+        _compare(ws, refs, 0)
+        cmd = np.zeros((len(refs), 2))
+        for step in range(1, STEPS + 1):
+            cmd = _commands(rng, ws.orientation().numpy(), cmd)
+            if 140 <= step < 200:  # held far past the limits: the cameras reach them and stay
+                cmd = np.array([[300.0, -300.0]] * len(refs))
+            live = np.array([step <= n for n in LENGTHS])
+            vel, moving = ws.vel, ws.moving | torch.from_numpy(live)
+            for b in np.flatnonzero(live):
+                refs[b].command(float(cmd[b, 0]), float(cmd[b, 1]))
+                refs[b].step()
+            ws.command(torch.from_numpy(cmd) if step % 2 else cmd, live=torch.from_numpy(live) if step % 3 else live)
+            ws.step(live)
+            _compare(ws, refs, step)
+            seen["stale"] += int(ws.prop_stale.sum())
+            seen["limit"] += int((ws.orientation().abs() == ws._lim[:, None]).sum())
+            seen["snap"] += int((moving & ~ws.moving).sum())
+            seen["bounce"] += int((torch.sign(ws.vel) != torch.sign(vel)).sum())
+            seen["refresh_mixed"] += int(0 < int(ws.refreshed.sum()) < len(refs))
+    for w in refs:
+        w.close()
+    assert all(v > 0 for v in seen.values()), seen  # the branches were exercised
+
+
+def test_bit_identical_to_worlds_pybullet():
+    _run("pybullet")
+
+
+def test_bit_identical_to_worlds_torch_renderer():
+    pytest.importorskip("aifpaper.render")
+    if "renderer" not in {f.name for f in dataclasses.fields(SceneConfig)}:
+        pytest.skip("World has no torch renderer to compare with")
+    _run("torch")
+
+
+def test_hypot_is_math_hypot():
+    rng = np.random.default_rng(1)
+    n = 100_000
+    a = rng.uniform(-180, 180, n) * 10.0 ** rng.integers(-12, 3, n)
+    b = rng.uniform(-180, 180, n) * 10.0 ** rng.integers(-12, 3, n)
+    a[:100], b[50:150] = 0.0, 0.0
+    a[200:300], b[250:350] = 1e-310 * rng.random(100), 5e-324  # subnormals (CPython's own branch)
+    ref = np.array([math.hypot(x, y) for x, y in zip(a.tolist(), b.tolist())])
+    assert np.array_equal(WS._hypot(torch.from_numpy(a), torch.from_numpy(b)).numpy(), ref)
+    for size in (1, 3, 5, 7):  # torch.hypot itself differs on short tensors (its scalar loop is libm's)
+        got = [
+            WS._hypot(torch.from_numpy(a[i : i + size]), torch.from_numpy(b[i : i + size]))
+            for i in range(0, 3000, size)
+        ]
+        assert np.array_equal(torch.cat(got).numpy(), ref[: len(torch.cat(got))])
+
+
+def test_numpy_trig_and_matmul_are_worlds():
+    """The projection's assumptions: numpy's cos/sin are math's, its batched matmul is World's per world."""
+    rng = np.random.default_rng(2)
+    r = rng.uniform(-math.pi / 2, math.pi / 2, 20_000)
+    assert np.array_equal(np.cos(r), [math.cos(x) for x in r]) and np.array_equal(np.sin(r), [math.sin(x) for x in r])
+    pos = rng.uniform([2, -5, -4], [6, 5, 6], (64, 2, 3))
+    ang = rng.uniform(-90, 90, (64, 2))
+    uv, front = WS._project_np(pos, ang[:, 0], ang[:, 1], C.DEFAULT)
+    for b in range(64):
+        ref_uv, ref_front = C.project_unclipped(pos[b], ang[b, 0], ang[b, 1])
+        assert np.array_equal(uv[b], ref_uv) and np.array_equal(front[b], ref_front)
+
+
+def test_torch_projection_is_close():
+    """Off the CPU the projection stays on the device: torch's trig and sums, within rounding of World's."""
+    rng = np.random.default_rng(3)
+    pos = rng.uniform([-3, -5, -4], [6, 5, 6], (256, 3, 3))
+    ang = rng.uniform(-90, 90, (256, 2))
+    uv, front = WS._project_np(pos, ang[:, 0], ang[:, 1], C.DEFAULT)
+    tuv, tfront = WS._project_torch(*(torch.from_numpy(x) for x in (pos, ang[:, 0], ang[:, 1])), C.DEFAULT)
+    assert np.array_equal(tfront.numpy(), front)
+    assert np.allclose(C.clip(tuv.numpy(), C.DEFAULT), C.clip(uv, C.DEFAULT), rtol=0, atol=1e-12)
+
+
+def test_stale_draws_in_chunks_are_one_at_a_time():
+    one = np.random.default_rng([7, 0x57A1E])
+    chunked = np.random.default_rng([7, 0x57A1E])
+    values = [one.random() for _ in range(200)]
+    assert np.array_equal(np.concatenate([chunked.random(n) for n in (WS.CHUNK, 1, 0, 37, WS.CHUNK, 34)]), values)
+
+
+def test_callable_renderer_groups_scenes():
+    """A callable draws each group of equal balls and background in one call, with render's arguments."""
+    calls = []
+
+    def fake(pos, pitch, yaw, radius, color, background, cam, out):
+        calls.append((tuple(pos.shape), tuple(radius.shape), tuple(color.shape), background))
+        img = torch.full((len(pos), 3, cam.height, cam.width), background, dtype=torch.float32)
+        return img if out is None else out.copy_(img)
+
+    red = SceneConfig.static(red=(4, 1, 1), blue=(4, -1, 1))
+    gray = dataclasses.replace(red, background=0.3)
+    with Worlds([red, gray, red], timings=[Timing(sensor_period_steps=1), Timing(), Timing()], renderer=fake) as ws:
+        assert sorted(calls) == [((1, 2, 3), (2,), (2, 3), 0.3), ((2, 2, 3), (2,), (2, 3), 0.8)]
+        ws.step()  # only world 0 refreshes (period 1); the others keep their images
+        image = ws.sense()[0]
+        assert ws.refreshed.tolist() == [True, False, False] and len(calls) == 4
+        assert [float(image[b].unique()) for b in range(3)] == [float(np.float32(g)) for g in (0.8, 0.3, 0.8)]
+    with Worlds([red, red], renderer=fake) as ws:
+        assert calls[-1] == ((2, 2, 3), (2,), (2, 3), 0.8)
+
+
+def test_dead_worlds_keep_their_state():
+    with Worlds([trial.MOVING_EX4] * 2, renderer=lambda *a: a[-1]) as ws:
+        ws.command([[10.0, 20.0], [10.0, 20.0]])
+        for _ in range(5):
+            ws.step([True, False])
+        assert ws.steps.tolist() == [5, 0] and ws.t[1] == 0 and ws.pitch[1] == 0
+        assert torch.equal(ws.pos[1], torch.tensor([b.position for b in trial.MOVING_EX4.balls], dtype=torch.float64))
+
+
+def test_validation():
+    two, one = trial.INVISIBLE, SceneConfig.static(red=(4, 0, 1))
+    with pytest.raises(ValueError, match="same number of balls"):
+        Worlds([two, one])
+    with pytest.raises(ValueError, match="one camera"):
+        Worlds([two, two], cam=[C.DEFAULT, C.CameraConfig(width=16)])
+    with pytest.raises(ValueError, match="1 timings for 2 scenes"):
+        Worlds([two, two], timings=[Timing()])
+    with pytest.raises(ValueError, match="3 seeds for 2 scenes"):
+        Worlds([two, two], seeds=[0, 1, 2])
+    with pytest.raises(ValueError, match="no scenes"):
+        Worlds([])
+    with pytest.raises(TypeError, match="SceneConfig"):
+        Worlds([two, "scene"])
+    with pytest.raises(ValueError, match="renderer"):
+        Worlds([two], renderer="opengl")
+    with pytest.raises(ValueError, match="integers"):
+        Worlds([two], seeds=[True])
+    with Worlds([two, two], renderer=lambda *a: a[-1]) as ws:
+        with pytest.raises(ValueError, match="shape"):
+            ws.command(np.zeros((3, 2)))
+        with pytest.raises(ValueError, match="finite"):
+            ws.command([[0.0, math.nan], [0.0, 0.0]])
+        ws.command([[0.0, math.nan], [1.0, 2.0]], live=[False, True])  # a dead world's command is not read
+        with pytest.raises(ValueError, match="bool mask"):
+            ws.step(live=[1, 0])

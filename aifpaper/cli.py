@@ -31,11 +31,54 @@ def stderr_outputs(path: Path) -> list[str]:
     ]
 
 
-def _reproduce(args) -> int:
-    """Run the notebooks in order; build/reproduce-<profile>.json (per-notebook status and seconds) is
-    written only when every notebook has run, and each executed copy gets its name only once complete."""
+def _execute(nb: Path, out: Path, profile: str) -> dict:
+    """Execute one notebook with papermill into out/<name>; its status row (status, stderr outputs, seconds).
+
+    A top-level function, so that a process pool can run it: each notebook gets its own kernel either way."""
     import papermill as pm
     from traitlets.config import Config
+
+    from .plumbing import journal
+
+    t0 = time.perf_counter()
+    print(f"[{profile}] {nb.name} ...", flush=True)
+    partial = out / f".partial-{nb.name}"  # papermill saves after every cell; the copy is renamed at the end
+    row: dict = {"status": "ok"}
+    try:
+        # the kernel talks over Unix sockets in a private folder, not over TCP on localhost, so it does not
+        # warn on stderr of "running over TCP without encryption"
+        with tempfile.TemporaryDirectory(prefix="aifpaper-kernel-") as sockets:
+            ipc = Config({"KernelManager": {"transport": "ipc", "ip": os.path.join(sockets, "kernel")}})
+            pm.execute_notebook(
+                str(nb), str(partial), parameters={"profile": profile}, kernel_name="python3",
+                progress_bar=False, cwd=str(nb.parent), log_output=False, config=ipc,
+            )  # fmt: skip
+    except pm.PapermillExecutionError as err:
+        row = {"status": "failed", "error": f"{err.ename}: {err.evalue}"}
+        journal.note("notebook-failed", notebook=nb.name, error=row["error"])
+    except BaseException:
+        partial.unlink(missing_ok=True)  # interrupted: no half-executed copy under any name
+        raise
+    if partial.exists():
+        os.replace(partial, out / nb.name)  # complete (or stopped at its failing cell, marked as such)
+    if row["status"] == "ok" and (out / nb.name).exists():
+        texts = stderr_outputs(out / nb.name)
+        for text in texts:
+            journal.note("stderr", notebook=nb.name, text=text.strip()[:300])
+        row["stderr_outputs"] = len(texts)
+        if texts and profile == "smoke":
+            row["status"] = "stderr"
+    row["seconds"] = round(time.perf_counter() - t0, 1)
+    print(f"[{profile}] {nb.name} {row['seconds']:.1f} s", flush=True)
+    return row
+
+
+def _reproduce(args) -> int:
+    """Run the notebooks (`--jobs` at a time, each in its own kernel); build/reproduce-<profile>.json
+    (per-notebook status and seconds) is written only when every notebook has run, and each executed copy
+    gets its name only once complete."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
 
     from .plumbing import atomic, journal, progress
 
@@ -44,6 +87,9 @@ def _reproduce(args) -> int:
         nbs = [nb for nb in nbs if any(nb.name.startswith(o) for o in args.only)]
     if not nbs:
         raise ValueError(f"no notebooks match {args.only!r} in {paths.notebooks()}")
+    jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
+    if jobs < 1:
+        raise ValueError(f"--jobs = {jobs} must be at least 1")
     out = paths.build("notebooks", args.profile)
     out.mkdir(parents=True, exist_ok=True)
     summary = paths.build(f"reproduce-{args.profile}.json")
@@ -53,40 +99,13 @@ def _reproduce(args) -> int:
     os.environ.update({"AIFPAPER_PROFILE": args.profile, "AIFPAPER_JOURNAL": str(jpath), progress.ENV: "0"})
     if args.profile != "smoke":  # the committed figures are the reproduce run's, never a run by hand
         os.environ[paths.FIGURES_ENV] = str(paths.committed_figures())
-    status: dict[str, dict] = {}
     t_all = time.perf_counter()
-    for nb in nbs:
-        t0 = time.perf_counter()
-        print(f"[{args.profile}] {nb.name} ...", flush=True)
-        partial = out / f".partial-{nb.name}"  # papermill saves after every cell; the copy is renamed at the end
-        row: dict = {"status": "ok"}
-        try:
-            # the kernel talks over Unix sockets in a private folder, not over TCP on localhost, so it does not
-            # warn on stderr of "running over TCP without encryption"
-            with tempfile.TemporaryDirectory(prefix="aifpaper-kernel-") as sockets:
-                ipc = Config({"KernelManager": {"transport": "ipc", "ip": os.path.join(sockets, "kernel")}})
-                pm.execute_notebook(
-                    str(nb), str(partial), parameters={"profile": args.profile}, kernel_name="python3",
-                    progress_bar=False, cwd=str(nb.parent), log_output=False, config=ipc,
-                )  # fmt: skip
-        except pm.PapermillExecutionError as err:
-            row = {"status": "failed", "error": f"{err.ename}: {err.evalue}"}
-            journal.note("notebook-failed", notebook=nb.name, error=row["error"])
-        except BaseException:
-            partial.unlink(missing_ok=True)  # interrupted: no half-executed copy under any name
-            raise
-        if partial.exists():
-            os.replace(partial, out / nb.name)  # complete (or stopped at its failing cell, marked as such)
-        if row["status"] == "ok" and (out / nb.name).exists():
-            texts = stderr_outputs(out / nb.name)
-            for text in texts:
-                journal.note("stderr", notebook=nb.name, text=text.strip()[:300])
-            row["stderr_outputs"] = len(texts)
-            if texts and args.profile == "smoke":
-                row["status"] = "stderr"
-        row["seconds"] = round(time.perf_counter() - t0, 1)
-        status[nb.stem] = row
-        print(f"[{args.profile}] {nb.name} {row['seconds']:.1f} s", flush=True)
+    if jobs == 1 or len(nbs) == 1:
+        rows = [_execute(nb, out, args.profile) for nb in nbs]
+    else:  # notebooks are independent (each reads the shipped data and writes its own figures)
+        with ProcessPoolExecutor(min(jobs, len(nbs)), mp_context=multiprocessing.get_context("spawn")) as pool:
+            rows = list(pool.map(_execute, nbs, [out] * len(nbs), [args.profile] * len(nbs)))
+    status = {nb.stem: row for nb, row in zip(nbs, rows)}
     total = round(time.perf_counter() - t_all, 1)
     failed = [name for name, row in status.items() if row["status"] != "ok"]
     result = {"profile": args.profile, "status": "failed" if failed else "ok", "failed": failed, "total": total,
@@ -316,6 +335,8 @@ def parser() -> argparse.ArgumentParser:
         help="smoke: make test's; full retrains the VAE",
     )
     r.add_argument("--only", nargs="*", help="notebook number prefixes, e.g. 03 04 (none: every notebook)")
+    r.add_argument("--jobs", type=int, help="notebooks run at once, each in its own kernel (default: 2, or 1 on one "
+                   "core); the figures do not depend on it")  # fmt: skip
     r.set_defaults(fn=_reproduce)
     c = add("collect", "render (or load from build/) the VAE training frames")
     c.add_argument("--frames", type=int, default=47_000, help="number of frames")

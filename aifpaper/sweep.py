@@ -31,7 +31,7 @@ from .agent import AgentParams, ModeSchedule
 from .plumbing import cache as caches
 from .plumbing import journal, paths
 from .plumbing.progress import bar as progress_bar
-from .trial import TrialSpec, run_trials
+from .trial import TrialSpec, _device, run_trials
 from .world import Timing
 
 PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(AgentParams) if f.name != "n_orders")
@@ -130,9 +130,9 @@ def summarize_log(log: pd.DataFrame) -> dict:
     return row | orig | {f"{k}_vector": v for k, v in vec.items()}
 
 
-def run_batch(specs: Sequence[TrialSpec], vae, focus) -> list[dict]:
-    """Run one batch of trials (in this process) and return one summary row per spec."""
-    logs = run_trials(specs, vae, focus, progress=False, on_divergence="mark")
+def run_batch(specs: Sequence[TrialSpec], vae, focus, device: torch.device | str = "cpu") -> list[dict]:
+    """Run one batch of trials (in this process, on `device`) and return one summary row per spec."""
+    logs = run_trials(specs, vae, focus, progress=False, on_divergence="mark", device=device)
     return [summarize_log(log) for log in logs]
 
 
@@ -147,6 +147,7 @@ def run_sweep(
     cache: bool = True,
     cache_dir: Path | None = None,
     progress: bool = True,
+    device: torch.device | str = "cpu",
 ) -> pd.DataFrame:
     """Run every cell of `grid` for every seed; one row per (cell, seed), in grid order then seed order.
 
@@ -154,7 +155,8 @@ def run_sweep(
     focus sets, default the shipped ones) replaces them for every cell. A grid may vary "condition".
     executor: any concurrent.futures.Executor (a ProcessPoolExecutor,
     a Dask ``client.get_executor()``); None runs the batches in this process. Every cell is validated
-    before any trial runs.
+    before any trial runs. device: where each batch's worlds, renderer and agents run (run_trials); results
+    are cached per device type too, since a GPU's rounding differs from the CPU's.
     """
     seeds = list(seeds)  # TrialSpec validates each (no silent coercion of 1.7, "3" or True)
     if not seeds:
@@ -174,7 +176,8 @@ def run_sweep(
         models = {c: (vae, focus) for c in names}
     folder = Path(cache_dir) if cache_dir else paths.build("sweeps")
     mhash = {c: model_hash(v) + focus_hash(f) for c, (v, f) in models.items()}
-    keys = [_key(spec, mhash[spec.condition]) for _, _, spec in jobs]
+    dtype = _device(device).type
+    keys = [_key(spec, mhash[spec.condition] + ("" if dtype == "cpu" else dtype)) for _, _, spec in jobs]
     results: dict[str, dict] = {}
     if cache:
         for k in dict.fromkeys(keys):
@@ -200,11 +203,11 @@ def run_sweep(
     try:
         if executor is None:
             for batch in batches:
-                done(batch, run_batch([jobs[i][2] for i in batch], *models[jobs[batch[0]][2].condition]))
+                done(batch, run_batch([jobs[i][2] for i in batch], *models[jobs[batch[0]][2].condition], device))
                 bar.update(len(batch))
         else:
             futures = {
-                executor.submit(run_batch, [jobs[i][2] for i in b], *models[jobs[b[0]][2].condition]): b
+                executor.submit(run_batch, [jobs[i][2] for i in b], *models[jobs[b[0]][2].condition], device): b
                 for b in batches
             }
             for fut in as_completed(futures):

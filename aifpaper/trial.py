@@ -276,7 +276,7 @@ def run_trials(
     for s in specs:
         if not isinstance(s, TrialSpec):
             raise TypeError(f"run_trials expects TrialSpec objects, got {type(s).__name__}")
-    device = torch.device(device)
+    device = _device(device)
     if focus is None and vae is not None:
         from .vae import load_focus
 
@@ -291,6 +291,17 @@ def run_trials(
         for i, log in zip(idx, out):
             logs[i] = log
     return logs
+
+
+def _device(device) -> torch.device:
+    """`device` as a torch.device; a ValueError naming what this machine has if torch cannot use it."""
+    try:
+        dev = torch.device(device)
+        torch.empty(1, device=dev)
+    except (RuntimeError, AssertionError, TypeError) as err:
+        have = ["cpu"] + [f"cuda:{i}" for i in range(torch.cuda.device_count())]
+        raise ValueError(f"device = {device!r} cannot be used here ({err}); valid here: {', '.join(have)}") from None
+    return dev
 
 
 def _one_torch_thread(fn):

@@ -136,6 +136,12 @@ def _hypot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 # -- the projection of camera.project_unclipped, batched --------------------------------------------------------
+def _hypot_host(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """math.hypot itself, element by element, for CPU tensors: cheaper than `_hypot`'s dozens of tensor
+    operations for the few hundred values of a step."""
+    return torch.tensor([math.hypot(x, y) for x, y in zip(a.tolist(), b.tolist())], dtype=torch.float64)
+
+
 def _project_np(pos: np.ndarray, pitch: np.ndarray, yaw: np.ndarray, cam: C.CameraConfig):
     """camera.project_unclipped for B worlds: pos (B, K, 3), pitch and yaw (B,) degrees -> (uv (B, K, 2) px,
     in_front (B, K)), with World's operations (libm trig, numpy's matmul per world)."""
@@ -256,6 +262,7 @@ class Worlds:
         self.scenes, self.cam, self.timings, self.seeds = scenes, cams[0], timings, [int(s) for s in seeds]
         self.B, self.K, self.device = B, K, torch.device(device)
         self._cpu = self.device.type == "cpu" and host_shortcuts is not False
+        self._hypot = _hypot_host if self._cpu else _hypot
         f64 = dict(dtype=torch.float64, device=self.device)
 
         def per(fn: Callable[[Timing], float]) -> torch.Tensor:
@@ -389,7 +396,7 @@ class Worlds:
         p = torch.minimum(torch.maximum(c[:, 0], -self._lim), self._lim)
         y = torch.minimum(torch.maximum(c[:, 1], -self._lim), self._lim)
         dp, dy = p - self.pitch, y - self.yaw
-        n = _hypot(dp, dy)
+        n = self._hypot(dp, dy)
         some = n > 0
         direction = torch.stack([torch.where(some, dp / n, 0.0), torch.where(some, dy / n, 0.0)], dim=1)
         self.target = torch.where(m[:, None], torch.stack([p, y], dim=1), self.target)
@@ -433,7 +440,7 @@ class Worlds:
         """_Controller.tick for the worlds in due: a fixed-speed move toward the target, or the snap onto it."""
         act = due & self.moving
         tp, ty = self.target[:, 0], self.target[:, 1]
-        far = _hypot(tp - self.pitch, ty - self.yaw) > self._snap
+        far = self._hypot(tp - self.pitch, ty - self.yaw) > self._snap
         go, snap = act & far, act & ~far
         self.pitch = torch.where(go, self.pitch + self._turn * self.direction[:, 0], torch.where(snap, tp, self.pitch))
         self.yaw = torch.where(go, self.yaw + self._turn * self.direction[:, 1], torch.where(snap, ty, self.yaw))

@@ -2,6 +2,7 @@
 
 import json
 
+import pytest
 import torch
 from torch import nn
 
@@ -20,7 +21,26 @@ def test_tiny_bench_writes_every_key(tmp_path):
     for key in ("agent_steps_per_s", "batched_speedup"):
         assert set(res[key]) == BATCH_KEYS, key
         assert all(v > 0 for v in res[key].values()), key
-    assert res["trial_steps_per_s"] and all(v > 0 for v in res["trial_steps_per_s"].values())
+    assert set(res["trial_steps_per_s"]) == set(res["page_faults_per_step"]) == {"1", "8"}  # the tiny sizes
+    assert all(v > 0 for v in res["trial_steps_per_s"].values())
+    assert all(v >= 0 for v in res["page_faults_per_step"].values())
+    assert res["trial_length"] == bench.SIZES["tiny"].trial_length
+    assert res["sweep"]["cells"] == 2 and res["sweep"]["steps"] == 3 and res["sweep"]["agent_steps_per_s"] > 0
+    assert res["sweep"]["diverged"] == 0
+    for path, prof in res["profile"].items():
+        assert set(prof["fractions"]) == set(bench.PROFILE_PARTS), path
+        assert all(f >= 0 for f in prof["fractions"].values()), path
+        assert 0.9 < sum(prof["fractions"].values()) <= 1.0 + 1e-9, path  # the parts cover the whole call
+    assert res["profile"]["autograd"]["fused"] is False
+    assert res["profile"]["autograd"]["fractions"]["decoder_forward"] > 0  # autograd runs the forward apart
+    if res["profile"]["fused"]["fused"]:
+        assert res["profile"]["fused"]["fractions"]["decoder_forward"] == 0  # one pass: no separate forward
+    assert set(res["growth"]["length"]) == {"2", "4"} and set(res["growth"]["objects"]) == {"1", "2"}
+    for K, r in res["growth"]["objects"].items():
+        assert r["K"] == int(K) and r["rows"] > 0 and r["agent_steps_per_s"] > 0
+    flops = res["decoder_flop_per_agent_step"]
+    assert res["ceiling_agent_steps_per_s"] == pytest.approx(res["matmul_peak_gflops"] * 1e9 / flops)
+    assert res["vjp"]["path"] in ("fused", "autograd") and res["vjp_autograd"]["path"] == "autograd"
     for key in ("render_fps", "collect_fps", "vjp_fraction_of_peak", "matmul_peak_gflops"):
         assert res[key] > 0, key
     assert res["threads"] == 1

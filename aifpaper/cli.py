@@ -99,6 +99,8 @@ def _reproduce(args) -> int:
     os.environ.update({"AIFPAPER_PROFILE": args.profile, "AIFPAPER_JOURNAL": str(jpath), progress.ENV: "0"})
     if args.profile != "smoke":  # the committed figures are the reproduce run's, never a run by hand
         os.environ[paths.FIGURES_ENV] = str(paths.committed_figures())
+    if jobs > 1:  # idle OpenMP threads sleep instead of spinning on the core the other notebook needs (measured:
+        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # 10 took 31 s beside 09 spinning, 7.9 s passive)
     t_all = time.perf_counter()
     if jobs == 1 or len(nbs) == 1:
         rows = [_execute(nb, out, args.profile) for nb in nbs]

@@ -41,7 +41,8 @@ def test_tiny_bench_writes_every_key(tmp_path):
     flops = res["decoder_flop_per_agent_step"]
     assert res["ceiling_agent_steps_per_s"] == pytest.approx(res["matmul_peak_gflops"] * 1e9 / flops)
     assert res["vjp"]["path"] in ("fused", "autograd") and res["vjp_autograd"]["path"] == "autograd"
-    for key in ("render_fps", "collect_fps", "vjp_fraction_of_peak", "matmul_peak_gflops"):
+    assert set(res["render_fps_batched"]) == {"1", "8"} and all(v > 0 for v in res["render_fps_batched"].values())
+    for key in ("render_fps", "render_fps_pybullet", "collect_fps", "vjp_fraction_of_peak", "matmul_peak_gflops"):
         assert res[key] > 0, key
     assert res["threads"] == 1
     assert res["machine"]["cpu_count"] >= 1 and res["machine"]["torch"] == torch.__version__

@@ -324,12 +324,12 @@ def trial_profile(B: int, length: int, fused_kernel: bool = True) -> dict:
             "fractions": {k: acc[k] / total for k in PROFILE_PARTS}}  # fmt: skip
 
 
-def render_fps(n: int, repeats: int) -> float:
-    """World.render() calls per second (one 32 x 32 TinyRenderer image, flat colours)."""
+def render_fps(n: int, repeats: int, renderer: str = "torch") -> float:
+    """World.render() calls per second (one 32 x 32 image of two balls at a time) with `renderer`."""
     from ..trial import INVISIBLE
     from ..world import World
 
-    with World(INVISIBLE) as w:
+    with World(dataclasses.replace(INVISIBLE, renderer=renderer)) as w:
         orient = [(float(p), float(y)) for p, y in np.random.default_rng(0).uniform(-30, 30, (n, 2))]
 
         def run():
@@ -338,6 +338,20 @@ def render_fps(n: int, repeats: int) -> float:
                 w.render()
 
         return n / _median_time(run, repeats)
+
+
+def batched_render_fps(B: int, repeats: int) -> float:
+    """Frames per second of aifpaper.render.render drawing B worlds of two balls in one call."""
+    from ..render import render
+    from ..trial import INVISIBLE
+
+    g = np.random.default_rng(0)
+    pos = torch.as_tensor(np.array([b.position for b in INVISIBLE.balls]))[None].expand(B, -1, -1).contiguous()
+    pitch, yaw = (torch.as_tensor(g.uniform(-30, 30, B)) for _ in range(2))
+    radius = torch.tensor([b.radius for b in INVISIBLE.balls], dtype=torch.float64)
+    color = torch.tensor([b.color for b in INVISIBLE.balls], dtype=torch.float32)
+    out = torch.empty(B, 3, 32, 32)
+    return B / _median_time(lambda: render(pos, pitch, yaw, radius, color, INVISIBLE.background, out=out), repeats)
 
 
 def collect_fps(n: int, repeats: int) -> float:
@@ -467,7 +481,10 @@ def _table(res: dict) -> str:
     rows.append((f"growth with length, B={g['batch']}", ", ".join(f"L={L}: {r:,.0f}" for L, r in g["length"].items())))
     rows.append((f"growth with K, B={g['batch']}",
                  ", ".join(f"K={K}: {r['agent_steps_per_s']:,.0f}" for K, r in g["objects"].items())))  # fmt: skip
-    rows.append(("render", f"{res['render_fps']:,.0f} frames/s"))
+    rows.append(("render, one world at a time", f"torch {res['render_fps']:,.0f} frames/s, pybullet "
+                 f"{res['render_fps_pybullet']:,.0f} frames/s"))  # fmt: skip
+    batched = ", ".join(f"B={B}: {r:,.0f}" for B, r in res["render_fps_batched"].items())
+    rows.append(("render, B worlds per call (torch)", batched + " frames/s"))
     rows.append(("collect", f"{res['collect_fps']:,.0f} frames/s"))
     for arch in ARCHS:
         label = f"train ({arch}, batch {res['train_batch'][arch]}, {res['train_threads']} threads)"
@@ -539,6 +556,8 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
         res["decoder_flop_per_agent_step"] = flops
         res["ceiling_agent_steps_per_s"] = res["matmul_peak_gflops"] * 1e9 / flops
         res["render_fps"] = render_fps(cfg.renders, cfg.repeats)
+        res["render_fps_pybullet"] = render_fps(cfg.renders, cfg.repeats, "pybullet")
+        res["render_fps_batched"] = {str(B): batched_render_fps(B, cfg.repeats) for B in cfg.trial_batches}
         res["collect_fps"] = collect_fps(cfg.collect_frames, max(1, cfg.repeats // 2))
 
         vjps = [vjp_rate(c_vae, B, cfg.repeats, cfg.matmul_n) | {"batch": B} for B in cfg.vjp_batches]

@@ -13,6 +13,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -31,10 +32,13 @@ def stderr_outputs(path: Path) -> list[str]:
     ]
 
 
+_STOP = threading.Event()  # set when a reproduce run is interrupted: running notebooks then claim nothing
+
+
 def _execute(nb: Path, out: Path, profile: str) -> dict:
     """Execute one notebook with papermill into out/<name>; its status row (status, stderr outputs, seconds).
 
-    A top-level function, so that a process pool can run it: each notebook gets its own kernel either way."""
+    Each notebook has its own kernel (a process), so several can run at once from threads of this one."""
     import papermill as pm
     from traitlets.config import Config
 
@@ -59,6 +63,9 @@ def _execute(nb: Path, out: Path, profile: str) -> dict:
     except BaseException:
         partial.unlink(missing_ok=True)  # interrupted: no half-executed copy under any name
         raise
+    if _STOP.is_set():  # the run was interrupted while this one ran: its kernel may have been stopped too
+        partial.unlink(missing_ok=True)
+        raise KeyboardInterrupt
     if partial.exists():
         os.replace(partial, out / nb.name)  # complete (or stopped at its failing cell, marked as such)
     if row["status"] == "ok" and (out / nb.name).exists():
@@ -77,8 +84,7 @@ def _reproduce(args) -> int:
     """Run the notebooks (`--jobs` at a time, each in its own kernel); build/reproduce-<profile>.json
     (per-notebook status and seconds) is written only when every notebook has run, and each executed copy
     gets its name only once complete."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ThreadPoolExecutor
 
     from .plumbing import atomic, journal, progress
 
@@ -102,11 +108,19 @@ def _reproduce(args) -> int:
     if jobs > 1:  # idle OpenMP threads sleep instead of spinning on the core the other notebook needs (measured:
         os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # 10 took 31 s beside 09 spinning, 7.9 s passive)
     t_all = time.perf_counter()
+    _STOP.clear()
     if jobs == 1 or len(nbs) == 1:
         rows = [_execute(nb, out, args.profile) for nb in nbs]
     else:  # notebooks are independent (each reads the shipped data and writes its own figures)
-        with ProcessPoolExecutor(min(jobs, len(nbs)), mp_context=multiprocessing.get_context("spawn")) as pool:
-            rows = list(pool.map(_execute, nbs, [out] * len(nbs), [args.profile] * len(nbs)))
+        pool = ThreadPoolExecutor(min(jobs, len(nbs)))
+        futures = [pool.submit(_execute, nb, out, args.profile) for nb in nbs]
+        try:
+            rows = [f.result() for f in futures]
+        except BaseException:
+            _STOP.set()  # the notebooks still running discard their copies; the queued ones never start
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown()
     status = {nb.stem: row for nb, row in zip(nbs, rows)}
     total = round(time.perf_counter() - t_all, 1)
     failed = [name for name, row in status.items() if row["status"] != "ok"]

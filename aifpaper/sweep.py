@@ -113,7 +113,7 @@ def _key(spec: TrialSpec, mhash: str, source: str | None = None) -> str:
             "vae": mhash,
             "source": source or caches.source_hash(),
             "kernel": kernel,
-        },  # fmt: skip
+        },
         sort_keys=True,
         default=str,
     )
@@ -176,8 +176,8 @@ def run_sweep(
         models = {c: (vae, focus) for c in names}
     folder = Path(cache_dir) if cache_dir else paths.build("sweeps")
     mhash = {c: model_hash(v) + focus_hash(f) for c, (v, f) in models.items()}
-    dtype = _device(device).type
-    keys = [_key(spec, mhash[spec.condition] + ("" if dtype == "cpu" else dtype)) for _, _, spec in jobs]
+    where = _device(device).type
+    keys = [_key(spec, mhash[spec.condition] + ("" if where == "cpu" else where)) for _, _, spec in jobs]
     results: dict[str, dict] = {}
     if cache:
         for k in dict.fromkeys(keys):

@@ -1,8 +1,9 @@
 """Trials: one spec per thesis run (Appendix A, chapter 5) and the lockstep runner.
 
-`run_trials(specs, vae)` steps one World per spec and one batched Agent for all of them, in lockstep, and
-returns one log (a pandas DataFrame, one row per step) per spec. A step is: sense (image and proprioception
-as last refreshed, needs), agent step, command the camera, advance the world.
+`run_trials(specs, vae)` steps the specs' worlds as one batch (aifpaper.worlds.Worlds, a row per spec) and one
+batched Agent for all of them, in lockstep, and returns one log (a pandas DataFrame, one row per step) per
+spec. A step is: sense (image and proprioception as last refreshed, needs), agent step, command the cameras,
+advance the worlds. On another device (`device=`) all of it stays there but each step's log rows.
 """
 
 from __future__ import annotations

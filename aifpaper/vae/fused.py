@@ -37,6 +37,7 @@ $AIFPAPER_FUSED=0 turns the kernel off: available() is False and callers fall ba
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import platform
@@ -90,9 +91,15 @@ def cpu_flags(cpuinfo: str | None = None) -> set[str]:
     return set()
 
 
+@functools.cache
+def _machine_flags() -> frozenset[str]:
+    """This machine's CPU feature flags, read once per process (every sweep cell's cache key names the ISA)."""
+    return frozenset(cpu_flags())
+
+
 def isa_flags(features: set[str] | None = None) -> tuple[str, ...]:
     """The ISA flags for a CPU's features (default: this machine's): AVX-512, else AVX2 + FMA, else none."""
-    f = cpu_flags() if features is None else features
+    f = _machine_flags() if features is None else features
     if {"avx512f", "avx512vl", "avx512bw", "avx512dq", "avx2", "fma"} <= f:
         return AVX512
     if {"avx2", "fma"} <= f:

@@ -330,13 +330,15 @@ def _on(vae, device: torch.device):
 
 
 def _needs(specs, device) -> Callable[[int, torch.Tensor], torch.Tensor]:
-    """s_n(step, truth) (B, K) float32 on the device: constant needs once, the others per step on the host."""
+    """s_n(step, truth) (B, K) float32 on the device: constant needs once, the others per step on the host (the
+    true projections come to the host only for needs that read them, SinusoidNeeds)."""
     if all(isinstance(s.needs, ConstantNeeds) for s in specs):
         const = torch.from_numpy(np.stack([s.needs(1) for s in specs])).to(device)
         return lambda step, truth: const
+    reads = any(isinstance(s.needs, SinusoidNeeds) for s in specs)
 
     def per_step(step, truth):
-        t = truth.cpu().numpy()
+        t = truth.cpu().numpy() if reads else [None] * len(specs)
         return torch.from_numpy(np.stack([s.needs(step, t[b]) for b, s in enumerate(specs)])).to(device)
 
     return per_step

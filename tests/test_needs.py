@@ -26,3 +26,21 @@ def test_sinusoid_in_unit_interval_and_seeded():
     near = SinusoidNeeds(seed=1)(10, proj=np.array([[16.0, 16.0], [40.0, 40.0]]))
     far = SinusoidNeeds(seed=1)(10)
     assert near[0] < far[0]
+
+
+def test_run_trials_logs_what_the_needs_sensor_gives():
+    """The runner's per-step needs: SwitchingNeeds by step alone, SinusoidNeeds from the true projections
+    sensed at that step (the log's true_u/true_v columns), both in one batch."""
+    import dataclasses
+
+    from aifpaper.trial import presets, run_trials
+
+    base = dataclasses.replace(presets["focus_static_invisible_red"], length=30)
+    switching, sinusoid = SwitchingNeeds(period=7), SinusoidNeeds(seed=3)
+    logs = run_trials([dataclasses.replace(base, needs=switching), dataclasses.replace(base, needs=sinusoid)],
+                      progress=False)  # fmt: skip
+    for log, needs in zip(logs, (switching, sinusoid)):
+        for _, row in log.iterrows():
+            proj = np.array([[row["true_u_0"], row["true_v_0"]], [row["true_u_1"], row["true_v_1"]]])
+            expected = needs(int(row["step"]), proj)
+            assert np.array_equal(row[["need_0", "need_1"]].to_numpy(dtype=np.float32), expected)

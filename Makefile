@@ -28,7 +28,7 @@ hooks:
 	then git config filter.nbstrip.clean "$(NBSTRIP)" && echo "git: notebooks are stored stripped (filter.nbstrip)"; fi
 
 lab: $(STAMP) hooks
-	AIFPAPER_PROFILE=$(PROFILE) $(BIN)/jupyter lab --notebook-dir=notebooks \
+	env $$($(BIN)/python -c "import aifpaper; print(aifpaper.numerics.shell())") AIFPAPER_PROFILE=$(PROFILE) $(BIN)/jupyter lab --notebook-dir=notebooks \
 	  --FileContentsManager.post_save_hook=aifpaper.plumbing.nbstrip.post_save
 
 reproduce: $(STAMP)

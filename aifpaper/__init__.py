@@ -7,6 +7,7 @@ logs = ap.run_trials([ap.presets["focus_static_invisible_red"]], vae=ap.load_vae
 
 __version__ = "0.1.0"
 
+from . import numerics  # first: it pins the arithmetic before numpy and torch load  # noqa: I001
 from . import calibration, camera, intentions, metrics, needs, reference, stability  # noqa: E402
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule  # noqa: E402
 from .camera import CameraConfig  # noqa: E402
@@ -18,6 +19,8 @@ from .sweep import run_sweep  # noqa: E402
 from .trial import TrialSpec, presets, run_trials, with_seeds  # noqa: E402
 from .vae import VAE, VAEConfig, load_focus, load_vae  # noqa: E402
 from .world import Ball, SceneConfig, Timing, World  # noqa: E402
+
+numerics.check()
 
 __all__ = [
     "AIFPolicy", "Agent", "AgentParams", "Attention", "Ball", "CameraConfig", "DatasetConfig", "DivergenceError",

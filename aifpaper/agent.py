@@ -33,8 +33,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from . import intentions
-from .camera import CameraConfig, latent_to_pixels, pixels_to_angles
+from . import intentions, numerics
+from .camera import CameraConfig, atan_deg, latent_to_pixels, pixels_to_angles
 from .plumbing.checks import integer, number
 from .vae import VAE, decoder_vjp
 from .vae.model import ROW_CHUNK
@@ -349,7 +349,10 @@ class Agent:
     def _noise(self) -> Tensor:
         if self._noise_at == self.noise_chunk:
             # a loop over agents once per chunk, so agent b's noise depends only on its own seed
-            z = torch.stack([torch.randn(self.noise_chunk, 2, generator=g) for g in self._gens])
+            # float64 draws, rounded: ATen samples float32 normals with build-specific SIMD code, float64 in
+            # scalar code alike in every build
+            z = torch.stack([torch.randn(self.noise_chunk, 2, generator=g, dtype=torch.float64) for g in self._gens])
+            z = z.float()
             self._noise_buf, self._noise_at = z.to(self.device), 0
         z = self._noise_buf[:, self._noise_at]
         self._noise_at += 1
@@ -383,7 +386,7 @@ class Agent:
         image (B, 3, H, W) in [0, 1]. mu = [s_n, s_p, encoder mean], mu' = 0, a = 0, step 1."""
         s_n, s_p, image = self._inputs(s_n, s_p, image)
         n = self.n_agents
-        with torch.no_grad():  # one image at a time, so that z does not depend on the batch (module docstring)
+        with torch.no_grad(), numerics.exact():  # one image at a time: z does not depend on the batch
             z = torch.cat([self.vae.encode(image[b : b + 1])[0] for b in range(n)]).to(self.device, torch.float32)
         if z.shape != (n, self.L):
             raise ValueError(f"vae.encode gave a mean of shape {tuple(z.shape)}: expected ({n}, {self.L})")
@@ -457,7 +460,7 @@ class Agent:
         half = cam.width / 2  # latent -> px scale; atan(x / f) = atan2(x, f) since f > 0
 
         def to_angles(g_u: Tensor, g_v: Tensor) -> tuple[Tensor, Tensor]:  # (pitch, yaw), degrees
-            return torch.rad2deg(torch.atan(half * g_v / cam.f)), torch.rad2deg(torch.atan(-half * g_u / cam.f))
+            return atan_deg(half * g_v, cam.f), atan_deg(-half * g_u, cam.f)
 
         pitch_v, yaw_v = _lanewise(to_angles, g[:, 0], g[:, 1])
         dt = p.dt[:, None]

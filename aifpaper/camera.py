@@ -131,6 +131,13 @@ def visible(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: CameraCon
     return in_front & inside
 
 
+def atan_deg(x: torch.Tensor, f: float) -> torch.Tensor:
+    """degrees(atan2(x, f)) for f > 0, in x's dtype. Computed in float64 and rounded once: ATen's DEFAULT,
+    AVX2 and AVX-512 builds (and a tensor's SIMD body and scalar tail) run different atan2 codes, whose last
+    float64 bits the rounding to float32 hides, so every build and batch gives the same float32 angle."""
+    return torch.rad2deg(torch.atan2(x.double(), torch.full_like(x, f, dtype=torch.float64))).to(x.dtype)
+
+
 def pixels_to_angles(u: Array, v: Array, cam: CameraConfig = DEFAULT) -> tuple[Array, Array]:
     """Pixel position -> (pitch, yaw) in degrees, relative to the optical axis, that would centre it.
 
@@ -138,8 +145,7 @@ def pixels_to_angles(u: Array, v: Array, cam: CameraConfig = DEFAULT) -> tuple[A
     """
     cu, cv = cam.c
     if isinstance(u, torch.Tensor):
-        f = torch.full_like(u, cam.f)
-        return torch.rad2deg(torch.atan2(v - cv, f)), torch.rad2deg(torch.atan2(-(u - cu), f))
+        return atan_deg(v - cv, cam.f), atan_deg(-(u - cu), cam.f)
     return np.rad2deg(np.arctan2(v - cv, cam.f)), np.rad2deg(np.arctan2(-(np.asarray(u) - cu), cam.f))
 
 

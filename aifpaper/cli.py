@@ -80,6 +80,15 @@ def _execute(nb: Path, out: Path, profile: str) -> dict:
     return row
 
 
+def _numerics() -> dict:
+    """The numerics of the default condition's model (aifpaper.numerics.record), as every notebook runs it."""
+    from . import numerics
+    from .vae import load_vae
+    from .vae.model import decoder_path
+
+    return numerics.record(decoder_path(load_vae().decoder), "torch")
+
+
 def _reproduce(args) -> int:
     """Run the notebooks (`--jobs` at a time, each in its own kernel); build/reproduce-<profile>.json
     (per-notebook status and seconds) is written only when every notebook has run, and each executed copy
@@ -125,7 +134,7 @@ def _reproduce(args) -> int:
     total = round(time.perf_counter() - t_all, 1)
     failed = [name for name, row in status.items() if row["status"] != "ok"]
     result = {"profile": args.profile, "status": "failed" if failed else "ok", "failed": failed, "total": total,
-              "notebooks": status}  # fmt: skip
+              "numerics": _numerics(), "notebooks": status}  # fmt: skip
     atomic.write_text(summary, json.dumps(result, indent=1) + "\n")
     events = journal.read(str(jpath))
     print(f"\nreproduce ({args.profile}): {len(nbs)} notebooks in {total:.0f} s; executed copies in {out}")

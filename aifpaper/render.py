@@ -116,7 +116,7 @@ def _geometry(cam: C.CameraConfig, device: torch.device, dtype) -> dict[str, tor
         cu, cv = cam.c
         d = torch.stack([torch.ones_like(uu), -(uu - cu) / cam.f, -(vv - cv) / cam.f], dim=-1).reshape(-1, 3)
         n, h = hull_planes()
-        norm = d.norm(dim=-1)
+        norm = (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]).sqrt()  # IEEE ops: alike in every build
         g = {"d": d, "unitT": (d / norm[:, None]).T.contiguous(), "inv": 1.0 / norm, "eye": torch.tensor(cam.position)}
         g |= {"n": torch.as_tensor(n.T.copy()), "h": torch.as_tensor(h)}
         _CACHE[key] = {k: t.to(device=device, dtype=dtype) for k, t in g.items()}

@@ -26,12 +26,13 @@ import pandas as pd
 import torch
 
 from . import condition as conditions
-from . import metrics
+from . import metrics, numerics
 from .agent import AgentParams, ModeSchedule
 from .plumbing import cache as caches
 from .plumbing import journal, paths
 from .plumbing.progress import bar as progress_bar
 from .trial import TrialSpec, _device, run_trials
+from .vae.model import decoder_path
 from .world import Timing
 
 PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(AgentParams) if f.name != "n_orders")
@@ -96,28 +97,34 @@ def focus_hash(focus) -> str:
     return h.hexdigest()[:16]
 
 
-REQUIRED = ("status", "error", "steps", *METRICS, *(f"{m}_vector" for m in METRICS))
+REQUIRED = ("status", "error", "steps", "numerics", *METRICS, *(f"{m}_vector" for m in METRICS))
 """Fields every cached row must have."""
 
 
-def _key(spec: TrialSpec, mhash: str, source: str | None = None) -> str:
+def _key(spec: TrialSpec, mhash: str, source: str | None = None, record: dict | None = None) -> str:
     """Cache key of one trial: its spec with the condition's sensing resolved, the model + focus-set hash, the
-    package's source hash (default: this process's, caches.source_hash()) and the decoder kernel this machine
-    runs (aifpaper.vae.fused: its instruction set rounds differently, or autograd where it is off)."""
-    from .vae import fused
-
-    kernel = list(fused.isa_flags()) if fused.available() else "autograd"
+    package's source hash (default: this process's, caches.source_hash()) and the numerics that compute it
+    (aifpaper.numerics.record: decoder path, kernel ISA, MKL branch, ATen build, torch, renderer...; default:
+    this process's for the shipped heatmap decoder), since each of them can change the last bits."""
+    if record is None:
+        record = numerics.record(_default_path(), spec.scene.renderer)
     blob = json.dumps(
         {
             "spec": conditions.resolve(spec).to_dict(),
             "vae": mhash,
             "source": source or caches.source_hash(),
-            "kernel": kernel,
+            "numerics": {k: record[k] for k in numerics.FIELDS},
         },
         sort_keys=True,
         default=str,
     )
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
+
+
+def _default_path() -> str:
+    from .vae import fused
+
+    return "fused" if fused.available() else f"autograd ({fused.why_unavailable()})"
 
 
 def summarize_log(log: pd.DataFrame) -> dict:
@@ -133,7 +140,7 @@ def summarize_log(log: pd.DataFrame) -> dict:
 def run_batch(specs: Sequence[TrialSpec], vae, focus, device: torch.device | str = "cpu") -> list[dict]:
     """Run one batch of trials (in this process, on `device`) and return one summary row per spec."""
     logs = run_trials(specs, vae, focus, progress=False, on_divergence="mark", device=device)
-    return [summarize_log(log) for log in logs]
+    return [summarize_log(log) | {"numerics": log.attrs["numerics"]} for log in logs]
 
 
 def run_sweep(
@@ -177,7 +184,10 @@ def run_sweep(
     folder = Path(cache_dir) if cache_dir else paths.build("sweeps")
     mhash = {c: model_hash(v) + focus_hash(f) for c, (v, f) in models.items()}
     where = _device(device).type
-    keys = [_key(spec, mhash[spec.condition] + ("" if where == "cpu" else where)) for _, _, spec in jobs]
+    paths_ = {c: decoder_path(v.decoder, device) for c, (v, _) in models.items()}
+    records = {(c, r): numerics.record(paths_[c], r) for c in names for r in {s.scene.renderer for _, _, s in jobs}}
+    keys = [_key(spec, mhash[spec.condition] + ("" if where == "cpu" else where), None,
+                 records[spec.condition, spec.scene.renderer]) for _, _, spec in jobs]  # fmt: skip
     results: dict[str, dict] = {}
     if cache:
         for k in dict.fromkeys(keys):
@@ -219,10 +229,14 @@ def run_sweep(
         raise
     finally:
         bar.close()
-    rows = []
+    rows, used = [], {}
     for (cell, seed, spec), k in zip(jobs, keys):
-        rows.append({**{n: _label(v) for n, v in cell.items()}, "seed": seed, "trial": spec.name, **results[k]})
-    return pd.DataFrame(rows)
+        row = dict(results[k])
+        used.setdefault(spec.condition, row.pop("numerics", None))
+        rows.append({**{n: _label(v) for n, v in cell.items()}, "seed": seed, "trial": spec.name, **row})
+    df = pd.DataFrame(rows)
+    df.attrs["numerics"] = used  # per condition: what computed its cells (aifpaper.numerics.record)
+    return df
 
 
 def _label(v):

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from . import __version__, intentions
+from . import __version__, intentions, numerics
 from . import camera as C
 from . import condition as conditions
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
@@ -27,6 +27,7 @@ from .plumbing import allocator
 from .plumbing.cache import jsonable
 from .plumbing.checks import index, integer
 from .plumbing.progress import bar
+from .vae.model import decoder_path
 from .world import SceneConfig, Timing
 from .worlds import Worlds
 
@@ -230,9 +231,10 @@ def _row(now: Mapping[str, np.ndarray | torch.Tensor], K: int) -> np.ndarray:
 
 
 def _log(data: np.ndarray, mode: np.ndarray, spec: TrialSpec, status: str = "ok", error: str | None = None,
-         pov: dict | None = None) -> pd.DataFrame:  # fmt: skip
+         pov: dict | None = None, numerics: dict | None = None) -> pd.DataFrame:  # fmt: skip
     """A trial's log: its rows `data` (T, len(_numeric(K))) and mode names (T,), the columns' dtypes, and the
-    attrs that carry the spec (every field, so a log says how it was made)."""
+    attrs that carry the spec (every field, so a log says how it was made) and the numerics that computed it
+    (aifpaper.numerics.record)."""
     K = len(spec.scene.balls)
     df = pd.DataFrame(data, columns=_numeric(K))
     for c in ["step", "attended"]:
@@ -245,6 +247,7 @@ def _log(data: np.ndarray, mode: np.ndarray, spec: TrialSpec, status: str = "ok"
         spec=spec.to_dict(), params=dataclasses.asdict(spec.params), seed=spec.seed, version=__version__,
         name=spec.name, status=status, error=error, pov={} if pov is None else pov, target=spec.target,
         other=spec.other, reference=spec.reference, condition=spec.condition, stale_prop_p=spec.timing.stale_prop_p,
+        numerics=dict(numerics or {}),
     )  # fmt: skip
     return df
 
@@ -364,6 +367,7 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence, device=None, clo
     device = torch.device("cpu" if device is None else device)
     tick = _noop if clock is None else clock
     specs = [conditions.resolve(s) for s in specs]
+    num = numerics.record(decoder_path(vae.decoder, device), specs[0].scene.renderer)
     worlds = Worlds([s.scene for s in specs], cam, [s.timing for s in specs], [s.seed for s in specs],
                     renderer=specs[0].scene.renderer, device=device)  # fmt: skip
     agent = Agent(_on(vae, device), focus, [s.params for s in specs], [s.modes for s in specs],
@@ -413,7 +417,8 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence, device=None, clo
             tick("world")
     finally:
         worlds.close()
-    logs = [_log(data[b, : r.rows], mode[b, : r.rows], r.spec, r.status, r.error, r.pov) for b, r in enumerate(recs)]
+    logs = [_log(data[b, : r.rows], mode[b, : r.rows], r.spec, r.status, r.error, r.pov, num)
+            for b, r in enumerate(recs)]  # fmt: skip
     tick("log")
     return logs
 

@@ -189,9 +189,15 @@ def test_repacks_after_update(decoders):
 
 
 def test_isa_flags():
-    assert fused.isa_flags({"avx512f", "avx512vl", "avx512bw", "avx512dq", "avx2", "fma"}) == fused.AVX512
-    assert fused.isa_flags({"avx512f", "avx2", "fma"}) == fused.AVX2
+    full = {"avx512f", "avx512vl", "avx512bw", "avx512dq", "avx2", "fma"}
+    assert fused.isa_flags(full, native=True) == fused.AVX512
+    assert fused.isa_flags(full, native=False) == fused.AVX2  # pinned: one target for every AVX2 + FMA CPU
+    assert fused.isa_flags(full) == fused.AVX2  # the tests run pinned
+    assert fused.isa_flags({"avx512f", "avx2", "fma"}, native=True) == fused.AVX2
+    assert fused.isa_flags({"avx2"}, native=False) == ()  # AVX2 without FMA: the generic build
     assert fused.isa_flags({"neon", "asimd"}) == ()
+    assert [fused.isa_name(f) for f in (fused.AVX512, fused.AVX2, ())] == ["avx512", "avx2+fma", "generic"]
+    assert "-ffp-contract=fast" in fused.BASE_FLAGS and "-march=native" not in fused.BASE_FLAGS
     assert fused.cpu_flags("processor : 0\nflags : fpu avx2 fma\n") == {"fpu", "avx2", "fma"}
 
 

@@ -40,8 +40,10 @@ import numpy as np
 import torch
 from torch import nn
 
+from .. import numerics
 from .. import vae as V
 from ..vae import fused
+from ..vae.model import decoder_path
 from . import paths
 
 BATCHES = (1, 8, 64, 256)
@@ -510,7 +512,8 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
     cfg = SIZES["tiny" if _tiny else "quick" if quick else "full"]
     threads_before = torch.get_num_threads()
     machine = {"cpu_count": os.cpu_count(), "torch": torch.__version__, "python": platform.python_version(),
-               "processor": platform.processor() or platform.machine()}  # fmt: skip
+               "processor": platform.processor() or platform.machine(),
+               "numerics": numerics.record(decoder_path(V.load_vae().decoder), "torch")}  # fmt: skip
     res: dict = {"quick": bool(quick), "machine": machine}
     t_start = time.perf_counter()
     try:

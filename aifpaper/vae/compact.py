@@ -90,9 +90,16 @@ class KeypointEncoder(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         h = self.trunk(self.coord(x))
-        p = torch.softmax(self.heat(h).flatten(2), dim=-1)  # (B, K, s*s)
-        kp = torch.stack([p @ self.cu.to(p), p @ self.cv.to(p)], dim=-1).flatten(1)  # (B, 2K) u0 v0 u1 v1
+        kp = soft_argmax(self.heat(h).flatten(2), self.cu, self.cv).flatten(1)  # (B, 2K) u0 v0 u1 v1
         return self.head(h) + torch.cat([kp, kp.new_zeros(len(x), self.n_pad)], dim=1)
+
+
+def soft_argmax(logits: torch.Tensor, cu: torch.Tensor, cv: torch.Tensor) -> torch.Tensor:
+    """The spatial-softmax expectation (B, K, 2) of grid positions (cu, cv) (N,) under logits (B, K, N), in the
+    logits' dtype. Computed in float64 and rounded once: the exp of ATen's DEFAULT, AVX2 and AVX-512 builds
+    and their sums' orders differ in the last float64 bits, which the rounding hides."""
+    p = torch.softmax(logits.double(), dim=-1)
+    return torch.stack([p @ cu.double(), p @ cv.double()], dim=-1).to(logits.dtype)
 
 
 @register_encoder("gated_keypoint", options=("width", "enc_hidden"))
@@ -133,9 +140,9 @@ class GatedKeypointEncoder(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         h = self.trunk(self.coord(x))
         logits = self.heat(h).flatten(2) * self.temp  # (B, K, H*W)
-        p = torch.softmax(logits, dim=-1)
-        kp = torch.stack([p @ self.cu, p @ self.cv], dim=-1)  # (B, K, 2) latent units
-        vis = torch.sigmoid(self.gate[0] * torch.logsumexp(logits, -1) + self.gate[1])  # (B, K)
+        kp = soft_argmax(logits, self.cu, self.cv)  # (B, K, 2) latent units
+        lse = torch.logsumexp(logits.double(), -1)  # float64, rounded once: alike in every ATen build
+        vis = torch.sigmoid(self.gate[0].double() * lse + self.gate[1].double()).to(logits.dtype)  # (B, K)
         out = self.head(h)
         coords = kp + (1 - vis)[..., None] * out[:, : 2 * self.K].reshape(-1, self.K, 2)
         return torch.cat([coords.flatten(1), out[:, 2 * self.K :]], dim=1)

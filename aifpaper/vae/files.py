@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from .. import camera as C
+from .. import numerics
 from ..plumbing import atomic, paths
 from ..plumbing.cache import jsonable
 from .config import VAEConfig, upgrade_config
@@ -198,6 +199,7 @@ def save_vae(
             "file": MODEL,
             "file_bytes": (tmp / MODEL).stat().st_size,
             "sha256": _sha256(tmp / MODEL),
+            "numerics": card.get("numerics") or numerics.record("autograd (training)", "pybullet"),
         }
         if history is not None:
             _write_json(

@@ -97,17 +97,27 @@ def _machine_flags() -> frozenset[str]:
     return frozenset(cpu_flags())
 
 
-def isa_flags(features: set[str] | None = None) -> tuple[str, ...]:
-    """The ISA flags for a CPU's features (default: this machine's): AVX-512, else AVX2 + FMA, else none."""
+def isa_flags(features: set[str] | None = None, native: bool | None = None) -> tuple[str, ...]:
+    """The ISA flags for a CPU's features (default: this machine's). Pinned numerics (native False, the default
+    unless $AIFPAPER_NUMERICS=native): AVX2 + FMA wherever the CPU lists both, so every such CPU computes the
+    same bits; else none. Native: AVX-512 where listed, else AVX2 + FMA, else none."""
+    from .. import numerics
+
     f = _machine_flags() if features is None else features
-    if {"avx512f", "avx512vl", "avx512bw", "avx512dq", "avx2", "fma"} <= f:
+    native = numerics.MODE == "native" if native is None else native
+    if native and {"avx512f", "avx512vl", "avx512bw", "avx512dq", "avx2", "fma"} <= f:
         return AVX512
     if {"avx2", "fma"} <= f:
         return AVX2
     return ()
 
 
-def _compiler() -> tuple[str, str]:
+def isa_name(flags: tuple[str, ...]) -> str:
+    """A short name for isa_flags' result: "avx512", "avx2+fma" or "generic"."""
+    return {AVX512: "avx512", AVX2: "avx2+fma"}.get(tuple(flags), "generic")
+
+
+def compiler() -> tuple[str, str]:
     """(path, first line of --version) of gcc, else cc; FileNotFoundError where neither runs."""
     for name in ("gcc", "cc"):
         exe = shutil.which(name)
@@ -119,7 +129,7 @@ def _compiler() -> tuple[str, str]:
 
 def library_path() -> tuple[Path, list[str]]:
     """Where the library for this source, compiler and CPU lives, and the compile command (source last)."""
-    exe, version = _compiler()
+    exe, version = compiler()
     flags = [*BASE_FLAGS, *isa_flags()]
     parts = [SOURCE.read_text(), " ".join(flags), version, platform.machine()]
     key = hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]

@@ -9,6 +9,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from .. import numerics
 from . import compact, fused, thesis  # noqa: F401  (importing them registers their networks)
 from .config import DECODERS, ENCODERS, VAEConfig
 
@@ -124,6 +125,24 @@ def decoder_vjp(
     return autograd_vjp(decoder, z, image, chunk)
 
 
+def decoder_path(decoder: nn.Module, device: torch.device | str = "cpu") -> str:
+    """Which path decoder_vjp takes for this decoder on this device: "fused", or "autograd (<why>)": the
+    kernel disabled ($AIFPAPER_FUSED=0), unavailable (no compiler, a failed build: the reason), an unsupported
+    decoder, or another device. A heatmap decoder that wanted the kernel and did not get it warns once,
+    naming the reason."""
+    if torch.device(device).type != "cpu":
+        return f"autograd ({torch.device(device).type} device)"
+    if not fused.supports(decoder):
+        return f"autograd (unsupported decoder {type(decoder).__name__})"
+    why = fused.why_unavailable()
+    if why is None:
+        return "fused"
+    if not fused._disabled():
+        numerics.warn_once("fused", f"aifpaper: the fused decoder kernel is not available ({why}); "
+                           "running autograd (slower, and other last bits)")  # fmt: skip
+    return f"autograd ({why})"
+
+
 def autograd_vjp(
     decoder: nn.Module, z: torch.Tensor, image: torch.Tensor, chunk: int | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -134,10 +153,11 @@ def autograd_vjp(
     it. Chunks also keep the full-resolution activations in the CPU cache (measured: 5x slower per agent at
     B = 256 in one piece). A fixed chunk gives a row its bits alone only where alone_chunk would allow it.
     """
-    c = alone_chunk(decoder, z, image) if chunk is None else chunk
-    if len(z) <= c:
-        return _vjp(decoder, z, image)
-    parts = [_vjp(decoder, z[i : i + c], image[i : i + c]) for i in range(0, len(z), c)]
+    with numerics.exact():
+        c = alone_chunk(decoder, z, image) if chunk is None else chunk
+        if len(z) <= c:
+            return _vjp(decoder, z, image)
+        parts = [_vjp(decoder, z[i : i + c], image[i : i + c]) for i in range(0, len(z), c)]
     return torch.cat([p for p, _ in parts]), torch.cat([g for _, g in parts])
 
 

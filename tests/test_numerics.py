@@ -1,0 +1,98 @@
+"""Pinned numerics: what aifpaper sets before numpy and torch load, what it verifies, what it records, and that
+every recorded field reaches the sweep cache key."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+import aifpaper as ap
+from aifpaper import numerics, sweep
+from aifpaper.vae import fused
+from aifpaper.vae.model import decoder_path
+
+
+def expected(name: str, pinned: str) -> str:
+    """What a pinned variable is here: the user's own value where CI or the user set one (it wins)."""
+    return numerics.USER_SET.get(name, pinned)
+
+
+def test_the_tests_run_pinned():
+    rec = numerics.record("fused", "torch")
+    assert list(rec) == list(numerics.FIELDS)
+    assert rec["numerics"] == "pinned"
+    assert rec["mkl"] == "COMPATIBLE"
+    assert rec["aten"] == expected("ATEN_CPU_CAPABILITY", "avx2").upper()
+    assert rec["numpy_simd"] in ("X86_V3", "AVX2")
+    assert rec["onednn"] == "off"
+    assert rec["kernel_isa"] == ("avx2+fma" if {"avx2", "fma"} <= fused.cpu_flags() else "generic")
+    assert rec["torch"] == torch.__version__
+    assert numerics.check() == []
+
+
+def test_exact_turns_onednn_off_only_inside():
+    assert torch.backends.mkldnn.enabled
+    with numerics.exact():
+        assert not torch.backends.mkldnn.enabled
+    assert torch.backends.mkldnn.enabled
+
+
+def run(code: str, **env) -> subprocess.CompletedProcess:
+    base = {k: v for k, v in os.environ.items() if k not in numerics.PINS and k != numerics.ENV}
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=base | env, timeout=120)
+
+
+def test_a_fresh_process_is_pinned_and_records_it():
+    out = run("import aifpaper as ap, json; print(json.dumps(ap.numerics.record('fused', 'torch')))")
+    assert out.returncode == 0 and "RuntimeWarning" not in out.stderr, out.stderr
+    rec = __import__("json").loads(out.stdout)
+    assert rec["mkl"] == "COMPATIBLE" and rec["aten"] == "AVX2" and rec["numpy_simd"] in ("X86_V3", "AVX2")
+
+
+def test_mkl_that_ran_first_is_named_in_one_warning():
+    out = run("import torch; torch.ones(64, 64) @ torch.ones(64, 64); import aifpaper")
+    assert out.returncode == 0
+    lines = [line for line in out.stderr.splitlines() if "RuntimeWarning" in line]
+    mkl = [line for line in lines if "MKL" in line]
+    assert len(mkl) == 1 and "import aifpaper first" in mkl[0] and "MKL_CBWR=COMPATIBLE" in mkl[0]
+
+
+def test_torch_imported_first_without_a_product_is_still_pinned():
+    out = run("import torch; import aifpaper as ap; print(ap.numerics.mkl_mode())")
+    assert out.returncode == 0 and out.stdout.strip() == "COMPATIBLE", out.stderr
+
+
+def test_native_says_so_and_a_bad_mode_is_one_error():
+    out = run("import aifpaper as ap; print(ap.numerics.record('fused')['numerics'], ap.numerics.kernel_isa())",
+              AIFPAPER_NUMERICS="native")  # fmt: skip
+    assert out.returncode == 0
+    mode, isa = out.stdout.split()
+    assert mode == "native" and isa == fused.isa_name(fused.isa_flags(native=True))
+    assert "AIFPAPER_NUMERICS=native" in out.stderr
+    bad = run("import aifpaper", AIFPAPER_NUMERICS="fast")
+    assert bad.returncode != 0 and "valid: pinned, native" in bad.stderr
+
+
+def test_decoder_path_names_the_reason(monkeypatch):
+    vae = ap.load_vae()
+    assert decoder_path(vae.decoder) == ("fused" if fused.available() else decoder_path(vae.decoder))
+    assert decoder_path(torch.nn.Linear(4, 3)) == "autograd (unsupported decoder Linear)"
+    monkeypatch.setenv(fused.ENV, "0")
+    assert decoder_path(vae.decoder) == "autograd (disabled by $AIFPAPER_FUSED=0)"
+
+
+def test_a_trial_log_records_its_numerics():
+    spec = ap.presets["focus_moving"]
+    log = ap.run_trials([spec.__class__(**{**spec.__dict__, "length": 3})], progress=False)[0]
+    assert log.attrs["numerics"] == numerics.record(decoder_path(ap.load_vae().decoder), spec.scene.renderer)
+
+
+@pytest.mark.parametrize("field", numerics.FIELDS)
+def test_every_numerics_field_is_in_the_sweep_key(field):
+    spec = sweep.apply(ap.presets["precision_baseline"], {"alpha": 0.3}, 0)
+    rec = numerics.record("fused", "torch")
+    changed = dict(rec, **{field: rec[field] + "-other"})
+    assert sweep._key(spec, "m", record=changed) != sweep._key(spec, "m", record=rec)
+    assert sweep._key(spec, "m", record=dict(rec)) == sweep._key(spec, "m", record=rec)

@@ -42,6 +42,9 @@ test: $(STAMP) hooks
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/pytest -q tests
+	@# the same bits whatever ATen's capability dispatch (aifpaper pins AVX2; a user's setting wins)
+	ATEN_CPU_CAPABILITY=avx2 $(BIN)/pytest -q -p no:cacheprovider tests/test_batch_invariance.py tests/test_golden.py
+	ATEN_CPU_CAPABILITY=default $(BIN)/pytest -q -p no:cacheprovider tests/test_batch_invariance.py tests/test_golden.py
 	$(BIN)/aifpaper reproduce --profile smoke
 	$(BIN)/aifpaper book --profile smoke --out build/book-smoke
 	AIFPAPER_BOOK=build/book-smoke $(BIN)/pytest -q -p no:cacheprovider tests/test_book.py -k real_book

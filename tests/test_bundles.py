@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from aifpaper import analysis, cli, dataset
+from aifpaper import analysis, cli, dataset, numerics
 from aifpaper import vae as V
 from aifpaper.plumbing import profiles
 
@@ -220,7 +220,9 @@ def test_full_profile_writes_a_complete_card_then_replaces_the_bundle(tmp_path, 
     shipped = V.read_card(copy)
     fake_full_training(monkeypatch)
     vae, history, card = analysis.vae_for_profile(profiles.PROFILES["full"], bundle=copy)
-    assert set(card) == set(shipped)  # the same fields as the shipped card
+    # the same fields as the shipped card, and the numerics it was trained under (cards written since they exist)
+    assert set(card) - {"numerics"} == set(shipped) - {"numerics"}
+    assert list(card["numerics"]) == list(numerics.FIELDS) and card["numerics"]["decoder"] == "autograd (training)"
     assert all(card[k] == shipped[k] for k in V.CARRIED_CARD_FIELDS)
     assert card["dataset"]["train"]["n_frames"] == 200 and card["epochs_run"] == 1
     assert set(card["mean_intention"]) == set(shipped["mean_intention"]) == {"focus_0", "focus_1"}

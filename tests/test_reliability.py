@@ -203,4 +203,6 @@ def test_killed_reproduce_claims_nothing(tmp_path, monkeypatch):
     assert cli.main(["reproduce", "--profile", "smoke"]) == 130
     assert not (tmp_path / "build" / "reproduce-smoke.json").exists()
     out = tmp_path / "build" / "notebooks" / "smoke"
-    assert sorted(p.name for p in out.iterdir()) == ["01_a.ipynb"]  # no 02 under any name
+    names = sorted(p.name for p in out.iterdir())
+    # no 02 under any name; 03 may have run to its end on the other thread before 02 was interrupted
+    assert names in (["01_a.ipynb"], ["01_a.ipynb", "03_c.ipynb"])

@@ -19,17 +19,12 @@ Build: on first use gcc compiles fused.c into build("kernels")/fused-<hash>.so (
 $AIFPAPER_BUILD relocates it; a few seconds). The hash covers the source, the flags, `gcc --version` and the
 machine type, and the library is written to a temporary file and renamed, so a stale or half-written library
 is never loaded. Flags: -O3 -std=gnu11 -fPIC -shared -ffp-contract=fast (a * b + c becomes one fused
-multiply-add wherever the ISA has one, decided at compile time, hence alike for every row) plus the ISA picked
-from the flags in /proc/cpuinfo: AVX-512 (-mavx512f -mavx512vl -mavx512bw -mavx512dq -mavx2 -mfma) where it
-lists avx512f, avx512vl, avx512bw, avx512dq, avx2 and fma; else AVX2 + FMA (-mavx2 -mfma) where it lists avx2
-and fma; else none (the compiler's default target, e.g. SSE2 or NEON). fused.c sets its vector width from the
-ISA (16, 8 or 4 floats). No -ffast-math and no -march=native: IEEE arithmetic in the source's order, and the
-same flags on every machine that reports the same features. A row's bits may differ between ISAs, never between
-rows or batches on one machine.
-
-Measured on one thread of a Xeon (Sapphire Rapids), K = 2, B = 256: 0.042 ms per row with AVX-512 (125 GFLOP/s
-by flops_per_row, 78 % of torch.mm's 160 GFLOP/s), against 0.40-0.45 ms for autograd in chunks of 15 rows;
-0.064 ms at B = 1 (about 20 us of it in Python). K = 3: 0.046 (AVX-512), 0.077 (AVX2), 0.22 ms (generic).
+multiply-add wherever the ISA has one, decided at compile time, hence alike for every row) plus the ISA of
+`isa_flags`. Under pinned numerics (the default, aifpaper.numerics) that is AVX2 + FMA (-mavx2 -mfma) on
+every CPU that lists both, AVX-512 ones included, so they all compute the same bits; else none (the
+compiler's default target). Under AIFPAPER_NUMERICS=native it is AVX-512 where the CPU lists avx512f,
+avx512vl, avx512bw and avx512dq, else the same. fused.c sets its vector width, and with it the order of its
+sums over lanes, from the ISA (16, 8 or 4 floats). No -ffast-math and no -march=native.
 
 $AIFPAPER_FUSED=0 turns the kernel off: available() is False and callers fall back to autograd.
 """

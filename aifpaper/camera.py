@@ -133,8 +133,8 @@ def visible(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: CameraCon
 
 def atan_deg(x: torch.Tensor, f: float) -> torch.Tensor:
     """degrees(atan2(x, f)) for f > 0, in x's dtype. Computed in float64 and rounded once: ATen's DEFAULT,
-    AVX2 and AVX-512 builds (and a tensor's SIMD body and scalar tail) run different atan2 codes, whose last
-    float64 bits the rounding to float32 hides, so every build and batch gives the same float32 angle."""
+    AVX2 and AVX-512 builds run different atan2 codes, whose last float64 bits the rounding to float32 hides,
+    so every build gives the same float32 angle."""
     return torch.rad2deg(torch.atan2(x.double(), torch.full_like(x, f, dtype=torch.float64))).to(x.dtype)
 
 

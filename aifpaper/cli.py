@@ -80,13 +80,13 @@ def _execute(nb: Path, out: Path, profile: str) -> dict:
     return row
 
 
-def _numerics() -> dict:
-    """The numerics of the default condition's model (aifpaper.numerics.record), as every notebook runs it."""
-    from . import numerics
+def _shipped_numerics() -> dict:
+    """The numerics the notebooks run under: the shipped model with the default renderer."""
     from .vae import load_vae
-    from .vae.model import decoder_path
+    from .vae.model import numerics_of
+    from .world import SceneConfig
 
-    return numerics.record(decoder_path(load_vae().decoder), "torch")
+    return numerics_of(load_vae().decoder, SceneConfig.renderer)
 
 
 def _reproduce(args) -> int:
@@ -134,7 +134,7 @@ def _reproduce(args) -> int:
     total = round(time.perf_counter() - t_all, 1)
     failed = [name for name, row in status.items() if row["status"] != "ok"]
     result = {"profile": args.profile, "status": "failed" if failed else "ok", "failed": failed, "total": total,
-              "numerics": _numerics(), "notebooks": status}  # fmt: skip
+              "numerics": _shipped_numerics(), "notebooks": status}  # fmt: skip
     atomic.write_text(summary, json.dumps(result, indent=1) + "\n")
     events = journal.read(str(jpath))
     print(f"\nreproduce ({args.profile}): {len(nbs)} notebooks in {total:.0f} s; executed copies in {out}")

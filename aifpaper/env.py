@@ -46,10 +46,10 @@ import torch
 from gymnasium import spaces
 
 from . import condition as conditions
-from . import intentions, numerics
+from . import intentions
 from .agent import Agent, AgentParams
 from .trial import SEED_END, TrialSpec, _log, _one_torch_thread, _row, presets
-from .vae.model import decoder_path
+from .vae.model import numerics_of
 from .world import World
 
 ENV_ID = "aifpaper/Camera-v0"
@@ -272,8 +272,8 @@ class AIFPolicy:
         if self.agent is None:
             raise RuntimeError("AIFPolicy.logs: no episode yet (call the policy on an observation of step 1)")
         data, mode = np.stack(self._rows, 1), np.stack(self._modes, 1)
-        path = decoder_path(self.agent.vae.decoder)
-        return [_log(data[b], mode[b], spec, numerics=numerics.record(path, spec.scene.renderer))
+        decoder = self.agent.vae.decoder
+        return [_log(data[b], mode[b], spec, numerics=numerics_of(decoder, spec.scene.renderer))
                 for b, spec in enumerate(self._specs)]  # fmt: skip
 
     def log(self) -> pd.DataFrame:

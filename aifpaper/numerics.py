@@ -39,7 +39,6 @@ import ctypes
 import functools
 import os
 import platform
-import sys
 import warnings
 from collections.abc import Iterator
 from importlib import metadata
@@ -105,8 +104,6 @@ def _pin_environment() -> dict[str, str]:
 
 USER_SET = _pin_environment()
 """Pinned variables the user had set to something else (their value wins and is recorded)."""
-PRELOADED = sorted(m for m in ("numpy", "torch") if m in sys.modules)
-"""Libraries imported before aifpaper (numpy reads its pin when it loads, so it kept its own choice)."""
 
 
 def _torch_lib() -> ctypes.CDLL | None:

@@ -32,7 +32,7 @@ from .plumbing import cache as caches
 from .plumbing import journal, paths
 from .plumbing.progress import bar as progress_bar
 from .trial import TrialSpec, _device, run_trials
-from .vae.model import decoder_path
+from .vae.model import numerics_of
 from .world import Timing
 
 PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(AgentParams) if f.name != "n_orders")
@@ -105,9 +105,9 @@ def _key(spec: TrialSpec, mhash: str, source: str | None = None, record: dict | 
     """Cache key of one trial: its spec with the condition's sensing resolved, the model + focus-set hash, the
     package's source hash (default: this process's, caches.source_hash()) and the numerics that compute it
     (aifpaper.numerics.record: decoder path, kernel ISA, MKL branch, ATen build, torch, renderer...; default:
-    this process's for the shipped heatmap decoder), since each of them can change the last bits."""
+    this process's for the spec's condition), since each of them can change the last bits."""
     if record is None:
-        record = numerics.record(_default_path(), spec.scene.renderer)
+        record = numerics_of(conditions.load(spec.condition)[0].decoder, spec.scene.renderer)
     blob = json.dumps(
         {
             "spec": conditions.resolve(spec).to_dict(),
@@ -119,12 +119,6 @@ def _key(spec: TrialSpec, mhash: str, source: str | None = None, record: dict | 
         default=str,
     )
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
-
-
-def _default_path() -> str:
-    from .vae import fused
-
-    return "fused" if fused.available() else f"autograd ({fused.why_unavailable()})"
 
 
 def summarize_log(log: pd.DataFrame) -> dict:
@@ -184,8 +178,8 @@ def run_sweep(
     folder = Path(cache_dir) if cache_dir else paths.build("sweeps")
     mhash = {c: model_hash(v) + focus_hash(f) for c, (v, f) in models.items()}
     where = _device(device).type
-    paths_ = {c: decoder_path(v.decoder, device) for c, (v, _) in models.items()}
-    records = {(c, r): numerics.record(paths_[c], r) for c in names for r in {s.scene.renderer for _, _, s in jobs}}
+    renderers = {s.scene.renderer for _, _, s in jobs}
+    records = {(c, r): numerics_of(models[c][0].decoder, r, device) for c in names for r in renderers}
     keys = [_key(spec, mhash[spec.condition] + ("" if where == "cpu" else where), None,
                  records[spec.condition, spec.scene.renderer]) for _, _, spec in jobs]  # fmt: skip
     results: dict[str, dict] = {}

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from . import __version__, intentions, numerics
+from . import __version__, intentions
 from . import camera as C
 from . import condition as conditions
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
@@ -27,7 +27,7 @@ from .plumbing import allocator
 from .plumbing.cache import jsonable
 from .plumbing.checks import index, integer
 from .plumbing.progress import bar
-from .vae.model import decoder_path
+from .vae.model import numerics_of
 from .world import SceneConfig, Timing
 from .worlds import Worlds
 
@@ -367,7 +367,7 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence, device=None, clo
     device = torch.device("cpu" if device is None else device)
     tick = _noop if clock is None else clock
     specs = [conditions.resolve(s) for s in specs]
-    num = numerics.record(decoder_path(vae.decoder, device), specs[0].scene.renderer)
+    num = numerics_of(vae.decoder, specs[0].scene.renderer, device)
     worlds = Worlds([s.scene for s in specs], cam, [s.timing for s in specs], [s.seed for s in specs],
                     renderer=specs[0].scene.renderer, device=device)  # fmt: skip
     agent = Agent(_on(vae, device), focus, [s.params for s in specs], [s.modes for s in specs],

@@ -40,10 +40,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from .. import numerics
 from .. import vae as V
 from ..vae import fused
-from ..vae.model import decoder_path
+from ..vae.model import numerics_of
+from ..world import SceneConfig
 from . import paths
 
 BATCHES = (1, 8, 64, 256)
@@ -237,7 +237,6 @@ def objects_rate(K: int, B: int, length: int) -> dict:
     from .. import colors
     from ..needs import ConstantNeeds
     from ..trial import TrialSpec, run_trials, with_seeds
-    from ..world import SceneConfig
 
     torch.manual_seed(K)
     vae = V.VAE(V.VAEConfig(**V.ARCHS["compact"], n_objects=K)).eval()
@@ -513,7 +512,7 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
     threads_before = torch.get_num_threads()
     machine = {"cpu_count": os.cpu_count(), "torch": torch.__version__, "python": platform.python_version(),
                "processor": platform.processor() or platform.machine(),
-               "numerics": numerics.record(decoder_path(V.load_vae().decoder), "torch")}  # fmt: skip
+               "numerics": numerics_of(V.load_vae().decoder, SceneConfig.renderer)}  # fmt: skip
     res: dict = {"quick": bool(quick), "machine": machine}
     t_start = time.perf_counter()
     try:

@@ -143,6 +143,11 @@ def decoder_path(decoder: nn.Module, device: torch.device | str = "cpu") -> str:
     return f"autograd ({why})"
 
 
+def numerics_of(decoder: nn.Module, renderer: str, device: torch.device | str = "cpu") -> dict[str, str]:
+    """aifpaper.numerics.record for a run of this decoder, on this device, drawn by this renderer."""
+    return numerics.record(decoder_path(decoder, device), renderer)
+
+
 def autograd_vjp(
     decoder: nn.Module, z: torch.Tensor, image: torch.Tensor, chunk: int | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:

@@ -70,6 +70,9 @@ class AgentParams:
     """Variance of the Gaussian noise added to a before the command, deg^2 (per unit time^2); >= 0."""
     n_orders: int = 2
     """Temporal orders stored: mu and mu' (mu'' = 0). Only 2 is supported, as in the original code."""
+    vjp_scale: float = 1.0
+    """Factor on every step's decoder VJP J_D(z)^T (s_v - D(z)), unitless, > 0. 1 is the model; 1 + 1e-7 (one
+    float32 ulp above 1) is the last-bit perturbation of the fragility check (aifpaper.analysis.fragility)."""
 
     def __post_init__(self):
         o = "AgentParams"
@@ -82,6 +85,7 @@ class AgentParams:
         number(o, "dt", self.dt, 0.0, lo_open=True)
         number(o, "a_max", self.a_max, 0.0, lo_open=True)
         number(o, "noise_var", self.noise_var, 0.0)
+        number(o, "vjp_scale", self.vjp_scale, 0.0, lo_open=True)
         if self.n_orders != 2 or isinstance(self.n_orders, bool):
             raise ValueError(f"AgentParams.n_orders = {self.n_orders!r} is not supported: only 2 (mu, mu')")
 
@@ -98,6 +102,7 @@ class BatchedParams:
     k: Tensor
     dt: Tensor
     a_max: Tensor
+    vjp_scale: Tensor
     noise_std: Tensor
     """sqrt(noise_var), degrees per unit time."""
 
@@ -320,6 +325,7 @@ class Agent:
             return torch.tensor(values, dtype=dtype, device=dev)
 
         self.p = BatchedParams.of(self.params, dev)
+        self._perturbed = any(q.vjp_scale != 1.0 for q in self.params)  # x * 1.0 is exact, but costs a pass
         self._modes = tuple(col(v) for v in zip(*(m._indices() for m in self.modes)))  # kind, fixed, base, alt
         self._mode_n = col([m.n for m in self.modes])
         self._mode_block = col([m.block for m in self.modes])
@@ -419,6 +425,8 @@ class Agent:
         # 1. predictions (Alg. 1 line 3): identity for needs and prop, the decoder for vision
         p_n, p_p = mu[:, :K], mu[:, K : K + 2]
         P_v, JTe_v = decoder_vjp(self.vae.decoder, z, s_v, self._vjp_chunk)  # D(z), J_D(z)^T (s_v - D(z))
+        if self._perturbed:
+            JTe_v = JTe_v * p.vjp_scale[:, None]
 
         # 2. intentions h (Alg. 1 line 4), (B, K, D)
         px = latent_to_pixels(z[:, : 2 * K].reshape(n, K, 2), cam)  # extract_pixels: (u, v) of each object

@@ -18,7 +18,8 @@ import numpy as np
 import pandas as pd
 
 from . import camera, colors, metrics
-from .analysis.conclusions import joined, num
+from .analysis.conclusions import fragile, joined, num
+from .analysis.fragility import FRAGILE, counted, shown
 from .dataset import DatasetConfig
 from .plumbing import paths
 from .world import SceneConfig
@@ -350,15 +351,16 @@ def growing_table(logs_by_K: Mapping[int, Sequence[pd.DataFrame]], errors: pd.Da
     return pd.DataFrame(rows)
 
 
-def run_modes(profile) -> pd.DataFrame:
+def run_modes(profile, vjp_scale: float = 1.0) -> pd.DataFrame:
     """Mean vs closest for K = 2 (the thesis presets modes_<layout>_<mode>, ideal) and K = 3 (mode_specs,
-    ideal3), the profile's seeds: trial_table's rows with K, layout and mode columns."""
-    from .analysis import run_presets
+    ideal3), the profile's seeds: trial_table's rows with K, layout and mode columns. vjp_scale: the agents'
+    AgentParams.vjp_scale (analysis.LAST_BIT for the perturbed replicate of mode_claims' verdicts)."""
+    from .analysis import perturbed, run_presets
     from .trial import run_trials
 
     names = [f"modes_{v}_{m}" for v in ("visible", "invisible") for m in ("mean", "closest")]
-    two = run_presets(names, profile, n_seeds=profile.seeds, condition="ideal")
-    specs = mode_specs(profile, seeds=profile.seeds)
+    two = run_presets(names, profile, n_seeds=profile.seeds, condition="ideal", vjp_scale=vjp_scale)
+    specs = [perturbed(s, vjp_scale) for s in mode_specs(profile, seeds=profile.seeds)]
     three: dict[str, list] = {}
     for spec, log in zip(specs, run_trials(specs, progress=False)):
         three.setdefault(spec.name, []).append(log)
@@ -491,11 +493,17 @@ def modes_text(claims: pd.DataFrame, table: pd.DataFrame, mean_pixels: np.ndarra
     lines = []
     for (K, layout), g in claims.groupby(["K", "layout"], sort=False):
         parts = [f"{r.claim.split(': ')[1]}: {_px(r.mean_mean)} (mean) vs {_px(r.closest_mean)} (closest), "
-                 f"{r.verdict}" for r in g.itertuples()]  # fmt: skip
+                 f"{shown(r.verdict, getattr(r, 'fragile', False), getattr(r, 'verdict_perturbed', ''))}"
+                 for r in g.itertuples()]  # fmt: skip
         lines.append(f"- K = {K}, {layout}: " + "; ".join(parts) + ".")
-    two, three = (claims[claims["K"] == K].set_index(["layout", "claim"])["verdict"] for K in (2, 3))
-    same = int((two == three.reindex(two.index)).sum())
-    lines.append(f"\nWith three balls {same} of the {len(two)} verdicts are the same as with two.")
+    sure = claims.assign(verdict=[counted(r["verdict"], r.get("fragile", False)) for r in claims.to_dict("records")])
+    two, three = (sure[sure["K"] == K].set_index(["layout", "claim"])["verdict"] for K in (2, 3))
+    same = int(((two == three.reindex(two.index)) & (two != FRAGILE)).sum())
+    checked = "fragile" in claims
+    lines.append(f"\nWith three balls {same} of the {len(two)} verdicts are the same as with two"
+                 f"{' (fragile ones not counted)' if checked else ''}.")  # fmt: skip
+    if checked:
+        lines.append("\n" + fragile(claims))
     hidden = [float(np.linalg.norm(mean_pixels[0, k] - mean_pixels[0, 0])) for k in (1, 2)]
     return (
         "\n".join(lines) + "\n\n"

@@ -35,6 +35,7 @@ AGENT = {
     "dt": (st.floats(1e-4, 10), st.floats(-10, 0) | bad_float),
     "a_max": (st.floats(1e-3, 100), st.floats(-100, 0) | bad_float),
     "noise_var": (st.floats(0, 1), st.floats(-1, -1e-9) | bad_float),
+    "vjp_scale": (st.floats(1e-3, 10), st.floats(-10, 0) | bad_float),
 }
 CAMERA = {
     "fov_rad": (st.floats(0.01, 3.1), st.floats(3.1416, 100) | st.floats(-10, 0) | bad_float),

@@ -2,7 +2,8 @@
 
 runs (a preset over seeds and conditions, metrics beside the original log), claims (the verdict rule),
 chapter4 (the VAE), focus (§5.1-5.2: focus and attention shifts), modes (§5.3, Table 5.1, Appendix B.1),
-precisions (§5.4, Appendix B.2) and factors (notebook 08: which ingredient brings which claim back).
+precisions (§5.4, Appendix B.2), fragility (each verdict again on a last-bit-perturbed replicate)
+and factors (notebook 08: which ingredient brings which claim back).
 Every public name of the chapter modules is also available here, as `analysis.<name>`.
 """
 
@@ -23,6 +24,7 @@ from .claims import (
     verdict,
 )  # fmt: skip
 from .focus import focus_checks, shift_checks, steps_to_reach
+from .fragility import FRAGILE, LAST_BIT, counted, fragile_rows, is_fragile, mark_fragile, perturbed, shown
 from .modes import (
     BEST_RATIO,
     MODE_CLAIMS,
@@ -75,7 +77,8 @@ from .runs import (
 )  # fmt: skip
 
 __all__ = [
-    "APPENDIX_B2", "AUTHOR", "BEST_RATIO", "CONDITIONS", "FAIL_PX", "FAILURE_CLAIMS", "GRIDS", "KEY_RTOL",
+    "APPENDIX_B2", "AUTHOR", "BEST_RATIO", "CONDITIONS", "FAIL_PX", "FAILURE_CLAIMS", "FRAGILE", "GRIDS",
+    "KEY_RTOL", "LAST_BIT", "counted", "fragile_rows", "is_fragile", "mark_fragile", "perturbed", "shown",
     "MIN_SEEDS", "MODE_CLAIMS", "RATIO_CLAIMS", "RATIOS", "SPREAD_RULE", "SWEEP_METRICS", "SWEEP_PARAMS",
     "TABLE_5_1", "TABLE_5_1_LABELS", "TABLE_5_1_RUNS", "TABLE_5_1_SCENES", "THESIS_METRICS", "UNITS", "VERDICTS",
     "SeedStats", "at", "baseline_band", "beyond_spread", "by_condition", "claims_modes", "claims_precisions",

@@ -25,6 +25,7 @@ from ..metrics import CENTER, REACH_PX
 from ..vae.workflow import colour_centroid
 from .claims import at
 from .focus import FINAL_PX, MAX_REACH_STEPS, PURSUIT_PX, UNSEEN_PX, UNSEEN_WINDOW, shift_checks
+from .fragility import FRAGILE, LAST_BIT, counted, is_fragile
 from .modes import BEST_RATIO, MODE_CLAIMS
 from .precisions import FAIL_PX, failed, rel_spread, sweep_reference
 
@@ -189,6 +190,60 @@ def _word(df: pd.DataFrame, col: str, **where) -> str:
     """df[col] in the first row matching `where`, as text ("" where there is none)."""
     r = _rows(df, **where)
     return "" if r.empty or col not in r or pd.isna(r[col].iloc[0]) else str(r[col].iloc[0])
+
+
+FRAGILE_TAG = f" ({FRAGILE})"
+"""Appended to a verdict that differs on the perturbed replicate (analysis.fragility)."""
+
+
+def _flag(df: pd.DataFrame, col: str, **where) -> bool:
+    return is_fragile(_word(df, col, **where))
+
+
+def _verdict(df: pd.DataFrame, col: str = "verdict", **where) -> str:
+    """_word(df, col, **where) with FRAGILE_TAG where that verdict is fragile (its flag: the `fragile` column
+    for a claims table's `verdict`, "<col> fragile" for a condition's column of factors.verdicts). So a fragile
+    verdict never equals a plain one, and no sentence counts it as one."""
+    v = _word(df, col, **where)
+    return v + FRAGILE_TAG if v and _flag(df, "fragile" if col == "verdict" else f"{col} fragile", **where) else v
+
+
+def _plain(v: str) -> str:
+    """A verdict without FRAGILE_TAG."""
+    return v.removesuffix(FRAGILE_TAG)
+
+
+def fragile(claims: pd.DataFrame, cols: Sequence[str] = ("verdict",)) -> str:
+    """The verdicts of a table marked by analysis.mark_fragile that differ on the perturbed replicate, as a
+    Markdown bullet ("" where the table was not checked). cols: its verdict columns ("verdict" of a claims
+    table, whose rows name their condition; the condition columns of factors.verdicts)."""
+    if "fragile" not in claims:
+        return ""
+    found, n = [], 0
+    for r in claims.to_dict("records"):
+        for col in cols:
+            if pd.isna(r.get(col)) or r.get(col) == "":
+                continue
+            n += 1
+            if col != "verdict":
+                where = f" under `{col}`"
+            elif "condition" in r:
+                where = f" under `{r['condition']}`"
+            else:  # notebook 09's rows: K objects, a layout
+                where = "".join(f", {k} = {r[k]}" if k == "K" else f", {r[k]}" for k in ("K", "layout") if k in r)
+                where = f" ({where[2:]})" if where else ""
+            twin = "verdict_perturbed" if col == "verdict" else f"{col} perturbed"
+            flag = r.get("fragile") if col == "verdict" else r.get(f"{col} fragile")
+            if is_fragile(flag):
+                found.append(f'"{r["claim"]}"{where} ({r[col]}; {r[twin]} on the replicate)')
+    text = (
+        f"* **Fragile verdicts: {_count(len(found))} of {_count(n)}.** Every verdict was decided again on a "
+        f"replicate with the same trials and seeds and every step's VJP × (1 + {LAST_BIT - 1:.0e}) (the last bit "
+        "of float32)".replace("e-0", "e-")
+    )
+    if not found:
+        return text + ": none changed."
+    return text + f". These changed, are marked {FRAGILE}, and count toward no verdict: {joined(found)}."
 
 
 def _conditions(df: pd.DataFrame) -> list[str]:
@@ -801,7 +856,7 @@ def modes(t51: pd.DataFrame, claims: pd.DataFrame, runs_by: Mapping) -> str:
     first, *rest = conds
 
     def verdict(name: str, c: str) -> str:
-        return _word(claims, "verdict", condition=c, claim=name)
+        return _verdict(claims, "verdict", condition=c, claim=name)
 
     def claim(name: str, c: str, col: str) -> float:
         return _get(claims, col, condition=c, claim=name)
@@ -869,13 +924,13 @@ def modes(t51: pd.DataFrame, claims: pd.DataFrame, runs_by: Mapping) -> str:
         f"{pct(claim(name, first, 'effect_ratio'))} of the thesis's."
     )
     for c in rest:
-        order = "the opposite order" if v[c] == "not reproduced" else "the same order"
+        order = "the opposite order" if _plain(v[c]) == "not reproduced" else "the same order"
         text += (
             f" Under `{c}` it is {num(claim(name, c, 'larger_mean'))} vs {num(claim(name, c, 'smaller_mean'))}, {order}"
         )
         text += (
             ": OPM averages 1 / error over near-zero errors while blue is still in view."
-            if v[c] == "not reproduced"
+            if _plain(v[c]) == "not reproduced"
             else "."
         )
     lines.append(text)
@@ -932,7 +987,8 @@ def modes(t51: pd.DataFrame, claims: pd.DataFrame, runs_by: Mapping) -> str:
         f"{span([cell(first, r, 'reach_time', 'thesis') for r in runs], 0)} in the thesis, and visible < "
         f"invisible {'holds in both modes' if order else 'does not hold in every mode'}."
     )
-    return "\n".join(lines)
+    lines.append(fragile(claims))
+    return "\n".join(filter(None, lines))
 
 
 # --- notebook 06 -------------------------------------------------------------------------------------------
@@ -945,8 +1001,11 @@ _CLAUSES = (
     ("direction only", "is", "are", "in its direction but within the spread"),
     ("not reproduced", "goes", "go", "the other way"),
     ("undecided", "is", "are", "undecided (fewer than two seeds)"),
+    (FRAGILE, "is", "are", "fragile (another verdict on the perturbed replicate)"),
 )
 """Verdict -> how a count of comparisons with it is said (verb for one, for several, what they are)."""
+_NAMED = ("reproduced", "not reproduced", FRAGILE)
+"""The verdicts whose comparisons are named (when there are at most three)."""
 
 
 def _comparisons(rows: pd.DataFrame) -> str:
@@ -954,11 +1013,12 @@ def _comparisons(rows: pd.DataFrame) -> str:
     said: dict[str, list[str]] = {}
     for r in rows.itertuples():
         other = r.smaller if r.larger == f"m = {BEST_RATIO:g}" else r.larger
-        said.setdefault(r.verdict, []).append(f"{_METRIC_WORDS.get(r.metric, r.metric)} against {other}")
+        kind = counted(r.verdict, getattr(r, "fragile", False))
+        said.setdefault(kind, []).append(f"{_METRIC_WORDS.get(r.metric, r.metric)} against {other}")
     clauses = []
     for verdict, one, many, words in _CLAUSES:
         found = said.get(verdict, [])
-        named = f" ({joined(found)})" if verdict in ("reproduced", "not reproduced") and len(found) <= 3 else ""
+        named = f" ({joined(found)})" if verdict in _NAMED and len(found) <= 3 else ""
         if found:
             clauses.append(f"{_count(len(found))} {one if len(found) == 1 else many} {words}{named}")
     return f" Of the {_count(len(rows))} comparisons of m = {BEST_RATIO:g} with the other ratios, {joined(clauses)}."
@@ -978,7 +1038,7 @@ def ratios(df: pd.DataFrame, claims: pd.DataFrame) -> str:
         return [float(means.loc[(c, m), metric]) if (c, m) in means.index else np.nan for m in ms]
 
     lines = [_seed_line(df.groupby(["condition", "m"]).seed.nunique(), "ratio")]
-    combined = {c: _word(claims, "verdict", condition=c, metric="all of the above") for c in conds}
+    combined = {c: _verdict(claims, "verdict", condition=c, metric="all of the above") for c in conds}
     opm, other, target = (series(first, k) for k in ("opm", "perception_error_other", "perception_error"))
     trend = _trend(opm)
     text = (
@@ -1018,7 +1078,7 @@ def ratios(df: pd.DataFrame, claims: pd.DataFrame) -> str:
         "of its own four baseline repeats for several metrics (OPM 0.109-0.143, reach time 82-102). Its m = 0.5 "
         "point is partly an aborted-run artefact: `change_50.csv` holds two runs."
     )
-    if all(v == "not reproduced" for v in combined.values()):
+    if all(v == "not reproduced" for v in combined.values()):  # fragile ones: not said
         text += " With seeds, no ratio stands out as a compromise."
         if t == "rises":
             text += (
@@ -1026,7 +1086,8 @@ def ratios(df: pd.DataFrame, claims: pd.DataFrame) -> str:
                 f"the unseen ball) shows under `{first}` as a monotone trend in m, with no optimum."
             )
     lines.append(text)
-    return "\n".join(lines)
+    lines.append(fragile(claims))
+    return "\n".join(filter(None, lines))
 
 
 # --- notebook 07 -------------------------------------------------------------------------------------------
@@ -1126,7 +1187,7 @@ def precisions(df: pd.DataFrame, claims: pd.DataFrame, outliers: pd.DataFrame, l
     rest = [c for c in conds if c != first]
 
     def verdicts(claim: str) -> dict[str, str]:
-        return {c: _word(claims, "verdict", condition=c, claim=claim) for c in conds}
+        return {c: _verdict(claims, "verdict", condition=c, claim=claim) for c in conds}
 
     lines = [
         _seed_line(
@@ -1295,7 +1356,8 @@ def precisions(df: pd.DataFrame, claims: pd.DataFrame, outliers: pd.DataFrame, l
                 f"{joined(per)}."
             )
         lines.append(text)
-    return "\n".join(lines)
+    lines.append(fragile(claims))
+    return "\n".join(filter(None, lines))
 
 
 # --- notebook 08 -------------------------------------------------------------------------------------------
@@ -1356,7 +1418,7 @@ def factors(
         return _get(cal, f"{c} mean" if c != "original" else "original", statistic=statistic)
 
     def verdict(claim: str, c: str) -> str:
-        return _word(verdicts, c, claim=claim)
+        return _verdict(verdicts, c, claim=claim)
 
     def ratio(claim: str, c: str) -> float:
         return _get(verdicts, f"{c} ratio", claim=claim)
@@ -1545,4 +1607,5 @@ def factors(
             "by about 2 px through the saccade (docs/calibration.md)."
         )
     lines.append(text)
-    return "\n".join(lines)
+    lines.append(fragile(verdicts, conds))
+    return "\n".join(filter(None, lines))

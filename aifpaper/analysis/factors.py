@@ -19,6 +19,7 @@ from .. import analysis, calibration, reference
 from ..plumbing.profiles import Profile
 from ..sweep import run_sweep
 from ..trial import presets
+from . import fragility
 
 CONDITIONS = ("ideal", "ideal+vae", "ideal+focus", "ideal+async", "thesis")
 """The factor analysis's conditions, from ideal to thesis (aifpaper.conditions)."""
@@ -30,18 +31,22 @@ CELLS = ({"alpha": 0.5}, {"alpha": 1.0}, {"pi_vis": 1e-4}, {"pi_vis": 6e-3}, {"p
 """Baseline-trial cells of the failure claims (alpha = 0.5 and pi_vis = 6e-3 are the baseline itself)."""
 
 
-def run(profile: Profile, conditions=CONDITIONS) -> dict:
+def run(profile: Profile, conditions=CONDITIONS, vjp_scale: float = 1.0) -> dict:
     """Run every trial of the factor analysis; returns {"t51": {condition: table_5_1}, "baseline": {condition:
-    [logs]}, "sweep": run_sweep DataFrame (a "condition" column), "moving": {condition: [logs]}}."""
+    [logs]}, "sweep": run_sweep DataFrame (a "condition" column), "moving": {condition: [logs]}}. vjp_scale:
+    the agents' AgentParams.vjp_scale (analysis.fragility.LAST_BIT for the perturbed replicate)."""
     t51, baseline = {}, {}
     for c in conditions:
-        runs = analysis.run_presets([*T51, "precision_baseline"], profile, n_seeds=profile.seeds_table, condition=c)
+        runs = analysis.run_presets([*T51, "precision_baseline"], profile, n_seeds=profile.seeds_table, condition=c,
+                                    vjp_scale=vjp_scale)  # fmt: skip
         baseline[c] = runs.pop("precision_baseline")
         t51[c] = analysis.table_5_1(runs)
-    base = dataclasses.replace(presets["precision_baseline"], length=profile.length(400))
+    base = fragility.perturbed(presets["precision_baseline"], vjp_scale)
+    base = dataclasses.replace(base, length=profile.length(400))
     grid = [{"condition": c, **cell} for c in conditions for cell in CELLS]
     sweep = run_sweep(base, grid, seeds=range(profile.seeds_table), batch_size=256, progress=False)
-    moving = {c: analysis.run_presets(["focus_moving"], profile, condition=c)["focus_moving"] for c in conditions}
+    moving = {c: analysis.run_presets(["focus_moving"], profile, condition=c, vjp_scale=vjp_scale)["focus_moving"]
+              for c in conditions}  # fmt: skip
     return {"t51": t51, "baseline": baseline, "sweep": sweep, "moving": moving}
 
 
@@ -97,47 +102,70 @@ def quantities(res: Mapping) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def verdicts(res: Mapping) -> pd.DataFrame:
-    """One row per claim: the verdict under each condition, the factors under which a claim that ideal does not
-    reproduce is reproduced ("brought back by"), and those under which one that ideal reproduces is not
-    ("lost by")."""
-    conds = list(res["t51"])
+def _claims(res: Mapping) -> dict[str, pd.DataFrame]:
     per = {}
-    for c in conds:
+    for c in res["t51"]:
         modes = analysis.claims_modes(res["t51"][c])
         sw = res["sweep"][res["sweep"].condition == c].drop(columns="condition")
         prec = analysis.claims_precisions(sw)
         prec = prec[prec["claim"].str.contains("fail|unstable")]
         per[c] = pd.concat([modes, prec], ignore_index=True)
+    return per
+
+
+def verdicts(res: Mapping, replicate: Mapping | None = None) -> pd.DataFrame:
+    """One row per claim: the verdict under each condition, the factors under which a claim that ideal does not
+    reproduce is reproduced ("brought back by"), and those under which one that ideal reproduces is not
+    ("lost by"). replicate: run()'s results with vjp_scale = fragility.LAST_BIT; with it each condition's
+    verdict gets "<condition> perturbed" and "<condition> fragile" columns (fragility.mark_fragile), a row a
+    `fragile` column, and a fragile verdict brings back nothing and loses nothing."""
+    per = _claims(res)
+    if replicate is not None:
+        rep = _claims(replicate)
+        per = {c: fragility.mark_fragile(per[c], rep[c]) for c in per}
     return merge(per)
 
 
 def merge(per: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     """The claim tables of each condition (same claims, same order: columns claim, metric, verdict and
-    optionally effect_ratio) side by side, with "brought back by" and "lost by" (see verdicts)."""
+    optionally effect_ratio, verdict_perturbed and fragile) side by side, with "brought back by" and "lost by"
+    (see verdicts)."""
     conds = list(per)
     first = per[conds[0]]
     keys = list(zip(first["claim"], first["metric"] if "metric" in first else [""] * len(first)))
     out = []
     for i, (claim, metric) in enumerate(keys):
         row = {"claim": claim, "metric": metric}
+        sure = {}
         for c in conds:
             row[c] = per[c]["verdict"].iloc[i]
             if "effect_ratio" in per[c]:
                 row[f"{c} ratio"] = per[c]["effect_ratio"].iloc[i]
-        ideal_ok = row.get("ideal") == "reproduced"
-        back = [FACTOR[c] for c in conds if c in FACTOR and row[c] == "reproduced" and not ideal_ok]
-        lost = [FACTOR[c] for c in conds if c in FACTOR and row[c] != "reproduced" and ideal_ok]
+            flag = False
+            if "fragile" in per[c]:
+                row[f"{c} perturbed"] = per[c]["verdict_perturbed"].iloc[i]
+                row[f"{c} fragile"] = flag = bool(per[c]["fragile"].iloc[i])
+            sure[c] = fragility.counted(row[c], flag)
+        ideal_ok = sure.get("ideal") == "reproduced"
+        back = [FACTOR[c] for c in conds if c in FACTOR and sure[c] == "reproduced" and not ideal_ok]
+        lost = [FACTOR[c] for c in conds if c in FACTOR and sure[c] != "reproduced" and ideal_ok]
         row["brought back by"] = ", ".join(back) if back else "(reproduced in ideal)" if ideal_ok else "none"
         row["lost by"] = ", ".join(lost)
+        if any("fragile" in per[c] for c in conds):
+            row["fragile"] = any(row.get(f"{c} fragile", False) for c in conds)
         out.append(row)
     return pd.DataFrame(out)
 
 
 def counts(v: pd.DataFrame) -> pd.DataFrame:
-    """Verdict counts per condition (columns) from a verdicts() table."""
+    """Verdict counts per condition (columns) from a verdicts() table; a fragile verdict counts as "fragile"
+    (fragility.counted), not as its own."""
     conds = [c for c in CONDITIONS if c in v]
-    return pd.DataFrame({c: v[c].value_counts() for c in conds}).fillna(0).astype(int)
+    per = {}
+    for c in conds:
+        flags = v[f"{c} fragile"] if f"{c} fragile" in v else pd.Series(False, index=v.index)
+        per[c] = pd.Series([fragility.counted(x, f) for x, f in zip(v[c], flags)]).value_counts()
+    return pd.DataFrame(per).fillna(0).astype(int)
 
 
 def calibration_table(res: Mapping) -> pd.DataFrame:

@@ -18,9 +18,14 @@ THESIS_METRICS = ("reach_error", "reach_time", "reach_stability", "perception_er
 """The eight metrics of thesis Table 5.1 (its rows, in order) and of the panels of Fig. B.1-B.7."""
 
 
-def specs_for(name: str, profile: Profile, n_seeds: int | None = None, **changes) -> list[TrialSpec]:
-    """The preset `name` shortened for the profile, one spec per seed (seeds 0 .. n-1)."""
+def specs_for(
+    name: str, profile: Profile, n_seeds: int | None = None, vjp_scale: float = 1.0, **changes
+) -> list[TrialSpec]:
+    """The preset `name` shortened for the profile, one spec per seed (seeds 0 .. n-1); vjp_scale: the agent's
+    AgentParams.vjp_scale (analysis.fragility.LAST_BIT for the perturbed replicate)."""
     spec = presets[name]
+    if vjp_scale != 1.0:
+        spec = dataclasses.replace(spec, params=dataclasses.replace(spec.params, vjp_scale=vjp_scale))
     n = profile.seeds if n_seeds is None else n_seeds
     length = changes.pop("length", profile.length(spec.length))
     if spec.attention.kind == "timer" and "attention" not in changes:  # shortened trials keep their phases
@@ -32,7 +37,8 @@ def specs_for(name: str, profile: Profile, n_seeds: int | None = None, **changes
 def run_presets(
     names: Sequence[str], profile: Profile, n_seeds=None, pov_steps=(), condition: str = "thesis", **changes
 ):
-    """Run several presets x seeds in one batch under one condition; returns {name: [log per seed]}."""
+    """Run several presets x seeds in one batch under one condition; returns {name: [log per seed]}. `changes`:
+    TrialSpec fields, and vjp_scale (specs_for)."""
     specs = [s for n in names for s in specs_for(n, profile, n_seeds, condition=condition, **changes)]
     logs = run_trials(specs, pov_steps=pov_steps, progress=False)
     out: dict[str, list[pd.DataFrame]] = {n: [] for n in names}

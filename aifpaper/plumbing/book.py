@@ -22,6 +22,7 @@ import nbformat
 import pandas as pd
 
 from ..analysis.claims import VERDICTS
+from ..analysis.fragility import FRAGILE, LAST_BIT, counted, shown
 from . import paths, profiles
 
 THUMBNAILS = {
@@ -66,6 +67,7 @@ td.num { text-align: right; font-variant-numeric: tabular-nums; }
 .verdict { font-weight: 600; white-space: nowrap; }
 .v-reproduced { background: #dff3e0; } .v-not-reproduced { background: #fbe0e0; }
 .v-direction-only { background: #fdf3d6; } .v-undecided { background: #e8e8e8; }
+.v-fragile { background: #e6e0f3; }
 """
 
 _NAV_CSS = """
@@ -273,10 +275,12 @@ def claims_html(df: pd.DataFrame) -> str:
                 cells.append('<td class="num">—</td><td class="verdict">—</td>')
                 continue
             r = hit.iloc[0]
-            cls = "v-" + re.sub(r"\W+", "-", str(r["verdict"]).lower())
+            flag = r.get("fragile", False)
+            cls = "v-" + re.sub(r"\W+", "-", counted(r["verdict"], flag).lower())
+            text = shown(r["verdict"], flag, r.get("verdict_perturbed"))
             cells.append(
                 f'<td class="num">{_num(r["ours_effect"])}</td>'
-                f'<td class="verdict {cls}" data-condition="{html.escape(c)}">{html.escape(str(r["verdict"]))}</td>'
+                f'<td class="verdict {cls}" data-condition="{html.escape(c)}">{html.escape(text)}</td>'
             )
         rows.append(
             f'<tr data-claim="{html.escape(str(claim))}"><td>{html.escape(str(claim))}</td>'
@@ -290,10 +294,13 @@ def claims_html(df: pd.DataFrame) -> str:
 
 
 def _tally(df: pd.DataFrame) -> str:
+    """Verdict counts per condition; a fragile verdict counts as fragile, not as its own."""
     parts = []
     for c in _conditions(df):
-        counts = df[df["condition"] == c]["verdict"].value_counts()
-        order = [v for v in VERDICTS if v in counts] + [v for v in counts.index if v not in VERDICTS]
+        rows = df[df["condition"] == c]
+        counts = pd.Series([counted(r["verdict"], r.get("fragile", False)) for _, r in rows.iterrows()]).value_counts()
+        known = (*VERDICTS, FRAGILE)
+        order = [v for v in known if v in counts] + [v for v in counts.index if v not in known]
         parts.append(f"{html.escape(c)}: " + ", ".join(f"{counts[v]} {html.escape(str(v))}" for v in order))
     return "; ".join(parts)
 
@@ -398,7 +405,9 @@ below is one of its notebooks, executed in the profile <code>{html.escape(profil
 each condition (<code>thesis</code>: the calibrated perception of the original; <code>ideal</code>: the sharp
 model) and the verdict on our seeds: <em>reproduced</em> when our effect goes the thesis's way by more than the
 seed spread, <em>direction only</em> when it goes its way within the spread, <em>not reproduced</em> when it does
-not go its way, <em>undecided</em> with too few seeds.</p>{claims_text}
+not go its way, <em>undecided</em> with too few seeds. Each verdict is decided again on a replicate with the
+same trials and seeds and every step's VJP &times; {LAST_BIT:.7f} (the last bit of float32): where the two
+differ the verdict is <em>{FRAGILE}</em>, shown with both, and counted as neither.</p>{claims_text}
 <h2 id="figures">Figures and the notebooks that wrote them</h2>
 <table class="figure-map"><thead><tr><th>file</th><th>notebook</th></tr></thead><tbody>{map_rows}</tbody></table>
 </body></html>

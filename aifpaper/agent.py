@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from . import intentions, numerics
+from . import actions, intentions, numerics
 from .camera import CameraConfig, atan_deg, latent_to_pixels, pixels_to_angles
 from .plumbing.checks import integer, number
 from .vae import VAE, decoder_vjp
@@ -73,6 +73,14 @@ class AgentParams:
     vjp_scale: float = 1.0
     """Factor on every step's decoder VJP J_D(z)^T (s_v - D(z)), unitless, > 0. 1 is the model; 1 + 1e-7 (one
     float32 ulp above 1) is the last-bit perturbation of the fragility check (aifpaper.analysis.fragility)."""
+    action_rule: str = "attended"
+    """Whose visual prediction error turns the camera (aifpaper.actions.RULES): "attended" (the thesis),
+    "largest_error" (bottom-up attention), "smallest_error" or "mean" (the original code's commented-out
+    choices)."""
+    intentions: bool = True
+    """False: no intentions, f = 0 instead of k (h - mu) (Eq. 3.6), so mu' only relaxes to 0."""
+    prop_action: bool = True
+    """False: no proprioceptive action term, a_dot = dt [pitch_v, yaw_v] without - dt eps_p (Eq. 3.1)."""
 
     def __post_init__(self):
         o = "AgentParams"
@@ -86,6 +94,10 @@ class AgentParams:
         number(o, "a_max", self.a_max, 0.0, lo_open=True)
         number(o, "noise_var", self.noise_var, 0.0)
         number(o, "vjp_scale", self.vjp_scale, 0.0, lo_open=True)
+        actions.index(self.action_rule)  # raises, naming the registered rules
+        for name in ("intentions", "prop_action"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{o}.{name} = {getattr(self, name)!r} is not a bool (True or False)")
         if self.n_orders != 2 or isinstance(self.n_orders, bool):
             raise ValueError(f"AgentParams.n_orders = {self.n_orders!r} is not supported: only 2 (mu, mu')")
 
@@ -103,16 +115,23 @@ class BatchedParams:
     dt: Tensor
     a_max: Tensor
     vjp_scale: Tensor
+    intentions: Tensor
+    """1.0 with intentions, 0.0 without."""
+    prop_action: Tensor
+    """1.0 with the proprioceptive action term, 0.0 without."""
+    action_rule: Tensor
+    """(B,) long: index into actions.RULES."""
     noise_std: Tensor
     """sqrt(noise_var), degrees per unit time."""
 
     @classmethod
     def of(cls, params: Sequence[AgentParams], device: torch.device) -> BatchedParams:
         def col(name: str) -> Tensor:
-            return torch.tensor([getattr(p, name) for p in params], dtype=torch.float32, device=device)
+            return torch.tensor([float(getattr(p, name)) for p in params], dtype=torch.float32, device=device)
 
-        names = [f.name for f in fields(cls) if f.name != "noise_std"]
-        return cls(**{n: col(n) for n in names}, noise_std=col("noise_var").sqrt())
+        names = [f.name for f in fields(cls) if f.name not in ("noise_std", "action_rule")]
+        rule = torch.tensor([actions.index(p.action_rule) for p in params], dtype=torch.long, device=device)
+        return cls(**{n: col(n) for n in names}, action_rule=rule, noise_std=col("noise_var").sqrt())
 
 
 _MODE_KINDS = {"fixed": 0, "ratio": 1, "toggle": 2}
@@ -266,7 +285,10 @@ class Agent:
     After `reset` and each `step`, read: `mu` (B, 2, D) belief, `a` (B, 2) action (deg / unit time),
     `command` (B, 2) commanded orientation (deg), `pred` (B, 3, H, W) visual prediction P_v, `h` (B, K, D)
     intentions, `attended` (B,) long object index j, `mode` (B,) long index into intentions.MODES of the
-    mode this step used (`mode_names()` gives the names), `diverged` (B,) bool, `step_no` (the 1-based number
+    mode this step used (`mode_names()` gives the names), `focus_row` (B, K) long the focus-set row each
+    object's intention took (-1 under a mode that takes none), `du_intention` and `du_vision` (B, 2K) what moved
+    each object's believed (u, v) this step, dt mu' and dt eps_v (latent units; their sum is the step's
+    change of those latents), `diverged` (B,) bool, `step_no` (the 1-based number
     of the next step). The per-agent parameters are `p` (BatchedParams: one (B,) tensor per AgentParams
     field) and the focus sets `focus` (intentions.FocusSets).
     """
@@ -433,7 +455,7 @@ class Agent:
         pitch, yaw = _lanewise(lambda u, v: pixels_to_angles(u, v, cam), px[..., 0], px[..., 1])
         h_n = p_n[:, None].expand(n, K, K)  # Eq. 3.12
         h_p = p_p[:, None] + torch.stack([pitch, yaw], -1)  # Eq. 3.13
-        h_v = intentions.visual(z, self.focus, mode)  # (B, K, L), Eq. 3.14 (mean) / Eq. 3.15 (closest)
+        h_v, rows = intentions.visual_rows(z, self.focus, mode)  # (B, K, L), Eq. 3.14 (mean) / 3.15 (closest)
         h = torch.cat([h_n, h_p, h_v], -1)
 
         # 3. attention (Alg. 1 line 5): one-hot Gamma on j, row j of B = [1]*K, [1, 1], [beta]*L
@@ -447,7 +469,7 @@ class Agent:
 
         # 5. dynamics errors (Alg. 1 lines 6-7)
         e_i = h - mu[:, None]  # Eq. 3.5
-        E_f = mu1[:, None] - p.k[:, None, None] * e_i  # Eq. 3.8 with f = k e_i (Eq. 3.6)
+        E_f = mu1[:, None] - (p.k * p.intentions)[:, None, None] * e_i  # Eq. 3.8 with f = k e_i (Eq. 3.6)
 
         # 6. likelihood terms, precisions [1, alpha, 1 - alpha] * [pi_need, pi_prop, pi_vis] (Alg. 1 line 9)
         eps_n = p.pi_need[:, None] * e_n  # Eq. 3.10
@@ -463,8 +485,8 @@ class Agent:
             gE_sum = gE_sum + gE[:, i]
         mu1_dot = -gE_sum  # Eq. 3.9: mu'' - E_f gamma^T with mu'' = 0
 
-        # 8. action derivative (Alg. 1 line 13): the attended object's latent gradient mapped to angles
-        g = eps_v.gather(1, torch.stack([2 * j, 2 * j + 1], 1))  # (g_u, g_v), latent units
+        # 8. action derivative (Alg. 1 line 13): the attended object's latent gradient (or the action rule's)
+        g = actions.visual(eps_v[:, : 2 * K].reshape(n, K, 2), j, p.action_rule)  # (g_u, g_v), latent units
         half = cam.width / 2  # latent -> px scale; atan(x / f) = atan2(x, f) since f > 0
 
         def to_angles(g_u: Tensor, g_v: Tensor) -> tuple[Tensor, Tensor]:  # (pitch, yaw), degrees
@@ -472,7 +494,10 @@ class Agent:
 
         pitch_v, yaw_v = _lanewise(to_angles, g[:, 0], g[:, 1])
         dt = p.dt[:, None]
-        a_dot = dt * torch.stack([pitch_v, yaw_v], 1) - dt * eps_p  # Eq. 3.1, inverse models Eq. 3.3-3.4
+        a_dot = dt * torch.stack([pitch_v, yaw_v], 1) - dt * (p.prop_action[:, None] * eps_p)  # Eq. 3.1, 3.3-3.4
+
+        # what moves each object's believed (u, v), latent units: dt mu' (the intention) + dt eps_v (vision)
+        du_intention, du_vision = dt * mu1[:, K + 2 : 3 * K + 2], dt * eps_v[:, : 2 * K]
 
         # 9. Euler integration, derivatives from the old values (Alg. 1 lines 14-15)
         mu = mu + dt * mu_dot
@@ -482,7 +507,8 @@ class Agent:
         command = s_p + dt * (a + self._noise())  # decision 11: the agent's own a stays noise-free
 
         self.mu, self.a, self.command = torch.stack([mu, mu1], 1), a, command
-        self.pred, self.h, self.attended, self.mode = P_v, h, j, mode
+        self.pred, self.h, self.attended, self.mode, self.focus_row = P_v, h, j, mode, rows
+        self.du_intention, self.du_vision = du_intention, du_vision
         self._flag_divergence()
 
         # 11. mode switch and attention timer for the next step

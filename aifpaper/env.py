@@ -48,7 +48,7 @@ from gymnasium import spaces
 from . import condition as conditions
 from . import intentions
 from .agent import Agent, AgentParams
-from .trial import SEED_END, TrialSpec, _log, _one_torch_thread, _row, presets
+from .trial import SEED_END, TrialSpec, _log, _of_agent, _one_torch_thread, _row, presets
 from .vae.model import numerics_of
 from .world import World
 
@@ -325,12 +325,10 @@ class AIFPolicy:
         dt = np.array([s.timing.sim_dt_per_step for s in self._specs])
         now = {
             "step": np.full((B, 1), step), "t": (int(step) * dt)[:, None], "needs": s_n.numpy(),
-            "est": a.believed_pixels().numpy().reshape(B, -1),
             "true": np.asarray(info["projections"]).reshape(B, -1),
             "visible": np.asarray(info["visible"]).reshape(B, K),
             "prop_stale": np.asarray(info["prop_stale"], dtype=float).reshape(B, 1), "sensed": s_p.numpy(),
-            "mu_p": a.mu[:, 0, K : K + 2].numpy(), "a": a.a.numpy(), "cmd": cmd,
-            "attended": a.attended.numpy()[:, None],
+            "cmd": cmd, **{g: x.numpy() for g, x in _of_agent(a, self._specs[0].cam).items()},
         }  # fmt: skip
         self._rows.append(_row(now, K))
         self._modes.append(self._names[a.mode.numpy()])

@@ -48,13 +48,22 @@ IntentionMode = Callable[[Tensor, FocusSets], Tensor]
 """(z (B, L), focus) -> visual intentions (B, K, L)."""
 
 
-def closest(z: Tensor, focus: FocusSets) -> Tensor:
-    """Eq. 3.15: for each object i, the member of focus set i nearest to z (squared Euclidean distance)."""
+def closest_rows(z: Tensor, focus: FocusSets) -> Tensor:
+    """(B, K) long: for each object i, the row of focus set i nearest to z (squared Euclidean distance)."""
     K = focus.padded.shape[0]
     d2 = torch.zeros(z.shape[0], K, focus.padded.shape[1], device=z.device)  # (B, K, N_max)
     for z_l, c_l in zip(z.T[:, :, None, None], focus.columns):  # summed latent by latent, in order
         d2 += (z_l - c_l) ** 2
-    return focus.padded[torch.arange(K, device=z.device), d2.argmin(2)]
+    return d2.argmin(2)
+
+
+def _rows(focus: FocusSets, rows: Tensor) -> Tensor:
+    return focus.padded[torch.arange(focus.padded.shape[0], device=rows.device), rows]
+
+
+def closest(z: Tensor, focus: FocusSets) -> Tensor:
+    """Eq. 3.15: for each object i, the member of focus set i nearest to z (squared Euclidean distance)."""
+    return _rows(focus, closest_rows(z, focus))
 
 
 def mean(z: Tensor, focus: FocusSets) -> Tensor:
@@ -64,18 +73,26 @@ def mean(z: Tensor, focus: FocusSets) -> Tensor:
 
 MODES: dict[str, IntentionMode] = {"closest": closest, "mean": mean}
 """The intention modes by name; a mode's index is its position (the order of registration)."""
+PICKERS: dict[str, Callable[[Tensor, FocusSets], Tensor]] = {"closest": closest_rows}
+"""The modes that take one row of each focus set, by name: (z, focus) -> (B, K) long, the rows they take
+(visual_rows reports them; the logs' focus_row columns)."""
 
 
-def register(name: str, fn: IntentionMode) -> None:
+def register(name: str, fn: IntentionMode, rows: Callable[[Tensor, FocusSets], Tensor] | None = None) -> None:
     """Add the intention mode `name`; its index is len(MODES) before the call. Names are never replaced, so
-    indices stay valid for every agent already built."""
+    indices stay valid for every agent already built. rows: for a mode that takes one row of each focus set,
+    the function (z, focus) -> (B, K) long of the rows it takes (fn must agree with it)."""
     if not isinstance(name, str) or not name:
         raise ValueError(f"an intention mode needs a non-empty string name, got {name!r}")
     if name in MODES:
         raise ValueError(f"intention mode {name!r} is already registered; registered: {', '.join(MODES)}")
     if not callable(fn):
         raise ValueError(f"intention mode {name!r}: expected a function (z, focus) -> (B, K, L), got {fn!r}")
+    if rows is not None and not callable(rows):
+        raise ValueError(f"intention mode {name!r}: rows must be a function (z, focus) -> (B, K), got {rows!r}")
     MODES[name] = fn
+    if rows is not None:
+        PICKERS[name] = rows
 
 
 def index(name: str) -> int:
@@ -93,13 +110,25 @@ def names() -> list[str]:
 def visual(z: Tensor, focus: FocusSets, mode: Tensor) -> Tensor:
     """Each agent's visual intentions (B, K, L) under its mode index mode (B,): every mode used by some
     agent is computed for all of them, then each agent takes its own (an exact selection)."""
+    return visual_rows(z, focus, mode)[0]
+
+
+def visual_rows(z: Tensor, focus: FocusSets, mode: Tensor) -> tuple[Tensor, Tensor]:
+    """visual() and, per agent and object, the focus-set row its mode took (B, K) long: -1 under a mode that
+    takes no row (mean)."""
     h = None
-    for i, fn in enumerate(MODES.values()):
+    rows = torch.full((z.shape[0], focus.padded.shape[0]), -1, dtype=torch.long, device=z.device)
+    for i, (name, fn) in enumerate(MODES.items()):
         use = mode == i
         if not bool(use.any()):
             continue
-        h_i = fn(z, focus)
+        if name in PICKERS:
+            r = PICKERS[name](z, focus)
+            h_i = _rows(focus, r) if fn is closest else fn(z, focus)
+            rows = torch.where(use[:, None], r, rows)
+        else:
+            h_i = fn(z, focus)
         h = h_i if h is None else torch.where(use[:, None, None], h_i, h)
     if h is None:
         raise ValueError(f"mode indices {sorted(set(mode.tolist()))} are outside the registry ({len(MODES)} modes)")
-    return h
+    return h, rows

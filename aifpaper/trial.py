@@ -164,6 +164,8 @@ def _presets() -> dict[str, TrialSpec]:
             reference=f"{ex6}change_{label}",
         )
     add("precision_baseline", INVISIBLE, length=400, reference="ex8-precisions/alpha/alpha0.5")
+    for rule in ("attended", "largest_error", "smallest_error", "mean"):  # the original code's action rules
+        add(f"action_{rule}", INVISIBLE, length=400, params=AgentParams(action_rule=rule))
     for k, ball in enumerate(THREE.names):  # beyond the thesis (no original log): aifpaper.objects
         add(f"three_focus_{ball}", THREE, length=305, needs=ConstantNeeds(tuple(float(i == k) for i in range(3))),
             target=k, other=(k + 1) % 3, condition="ideal3")  # fmt: skip
@@ -205,7 +207,9 @@ def _layout(K: int) -> dict[str, list[str]]:
         "true": [c for k in range(K) for c in (f"true_u_{k}", f"true_v_{k}")],
         "visible": per("visible_{k}"), "prop_stale": ["prop_stale"], "sensed": ["pitch", "yaw"],
         "mu_p": ["mu_pitch", "mu_yaw"], "a": ["a_pitch", "a_yaw"], "cmd": ["cmd_pitch", "cmd_yaw"],
-        "attended": ["attended"], "mode": ["mode"],
+        "attended": ["attended"], "focus_row": per("focus_row_{k}"),
+        "du_int": [c for k in range(K) for c in (f"du_int_{k}", f"dv_int_{k}")],
+        "du_vis": [c for k in range(K) for c in (f"du_vis_{k}", f"dv_vis_{k}")], "mode": ["mode"],
     }  # fmt: skip
 
 
@@ -217,6 +221,14 @@ def _columns(K: int) -> list[str]:
 def _numeric(K: int) -> list[str]:
     """The log's columns but the mode names, in order: the columns of the rows `_row` builds."""
     return [c for g, cols in _layout(K).items() if g != "mode" for c in cols]
+
+
+def _of_agent(agent: Agent, cam: C.CameraConfig) -> dict[str, torch.Tensor]:
+    """The log's column groups that the agent fills after a step (tensors on its device; px where pixels)."""
+    K, B, half = agent.K, agent.n_agents, cam.width / 2  # half: latent units -> px
+    return {"est": agent.believed_pixels().reshape(B, -1), "mu_p": agent.mu[:, 0, K : K + 2], "a": agent.a,
+            "attended": agent.attended[:, None], "focus_row": agent.focus_row,
+            "du_int": agent.du_intention * half, "du_vis": agent.du_vision * half}  # fmt: skip
 
 
 def _row(now: Mapping[str, np.ndarray | torch.Tensor], K: int) -> np.ndarray:
@@ -237,7 +249,7 @@ def _log(data: np.ndarray, mode: np.ndarray, spec: TrialSpec, status: str = "ok"
     (aifpaper.numerics.record)."""
     K = len(spec.scene.balls)
     df = pd.DataFrame(data, columns=_numeric(K))
-    for c in ["step", "attended"]:
+    for c in ["step", "attended", *(f"focus_row_{k}" for k in range(K))]:
         df[c] = df[c].astype(int)
     for k in range(K):
         df[f"visible_{k}"] = df[f"visible_{k}"].astype(bool)
@@ -398,10 +410,9 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence, device=None, clo
             _check_divergence(agent, recs, alive, on_divergence, step)
             live = alive & (step <= lengths)
             now = {"step": torch.full((B, 1), float(step), dtype=torch.float64, device=device),
-                   "t": (step * dt)[:, None], "needs": s_n, "est": agent.believed_pixels().reshape(B, -1),
-                   "true": truth.reshape(B, -1), "visible": visible, "prop_stale": worlds.prop_stale[:, None],
-                   "sensed": s_p, "mu_p": agent.mu[:, 0, K : K + 2], "a": agent.a, "cmd": cmd,
-                   "attended": agent.attended[:, None]}  # fmt: skip
+                   "t": (step * dt)[:, None], "needs": s_n, "true": truth.reshape(B, -1), "visible": visible,
+                   "prop_stale": worlds.prop_stale[:, None], "sensed": s_p, "cmd": cmd,
+                   **_of_agent(agent, cam)}  # fmt: skip
             row = _row(now, K)  # one copy to the host per step: the log
             idx = np.flatnonzero(live)
             data[idx, step - 1] = row[idx]

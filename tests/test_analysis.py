@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import aifpaper as ap
 from aifpaper import analysis as A
 from aifpaper import reference
 from aifpaper.trial import presets
@@ -44,6 +45,27 @@ def test_seed_stats_over_defined_seeds():
 )
 def test_verdict(larger, smaller, expected):
     assert A.verdict(S.of(larger), S.of(smaller)) == expected
+
+
+@pytest.mark.parametrize(
+    "thesis_effect, expected",
+    [
+        (9.0, "reproduced"),  # ours 9: ratio 1
+        (4.5, "reproduced"),  # ratio 2, the band's edge
+        (18.0, "reproduced"),  # ratio 0.5, the other edge
+        (4.4, "sign only"),  # ratio 2.05: the thesis's sign, not its size
+        (18.5, "sign only"),  # ratio 0.49
+        (-9.0, "sign only"),  # the thesis's own runs went the other way
+        (0.0, "sign only"),  # no size to compare against
+        (np.nan, "sign only"),
+        (None, "reproduced"),  # a claim without a thesis size: direction and spread alone
+    ],
+)
+def test_verdict_weighs_the_size(thesis_effect, expected):
+    ours = S.of([10, 11, 12]), S.of([1, 2, 3])  # effect 9, well beyond the spread
+    assert A.verdict(*ours, thesis_effect) == expected
+    assert A.verdict(S.of([2, 4, 6]), S.of([1, 3, 5]), thesis_effect) == "direction only"  # size never rescues
+    assert A.verdict(S.of([1, 2, 3]), S.of([10, 11, 12]), thesis_effect) == "not reproduced"
 
 
 def test_spread_rule_is_strict_and_combines_both_sds():
@@ -89,16 +111,17 @@ THESIS_MODES = [  # (metric, scenario, the mode the thesis finds larger), from t
 ]
 
 
-def t51_table(n: int = 5, cells: dict | None = None) -> pd.DataFrame:
+def t51_table(n: int = 5, cells: dict | None = None, thesis: dict | None = None) -> pd.DataFrame:
     """A hand-built Table 5.1: every cell 1 ± 0.1 px over n seeds (thesis 1), except `cells`:
-    (mode, scenario, metric) -> (mean, sd)."""
+    (mode, scenario, metric) -> (mean, sd), and `thesis`: (mode, scenario, metric) -> the thesis's value."""
     rows = []
     for mode, vis in A.TABLE_5_1_RUNS:
         for key in A.TABLE_5_1:
             mean, sd = (cells or {}).get((mode, vis, key), (1.0, 0.1))
+            t = (thesis or {}).get((mode, vis, key), 1.0)
             rows.append({"run": f"{mode}, {vis}", "mode": mode, "scenario": vis, "metric": key, "ours_mean": mean,
-                         "ours_sd": sd, "n": n, "thesis": 1.0, "original_log": 1.0, "ours_vector_mean": mean,
-                         "ours_vector_sd": sd, "n_vector": n, "original_vector": 1.0})  # fmt: skip
+                         "ours_sd": sd, "n": n, "thesis": t, "original_log": t, "ours_vector_mean": mean,
+                         "ours_vector_sd": sd, "n_vector": n, "original_vector": t})  # fmt: skip
     return pd.DataFrame(rows)
 
 
@@ -111,9 +134,16 @@ def mode_rows(claims: pd.DataFrame, metric: str, vis: str) -> pd.DataFrame:
 @pytest.mark.parametrize("metric, vis, larger", THESIS_MODES)
 def test_claims_modes_both_ways(metric, vis, larger):
     smaller = "mean" if larger == "closest" else "closest"
-    ok = A.claims_modes(t51_table(cells={(larger, vis, metric): (3.0, 0.1), (smaller, vis, metric): (1.0, 0.1)}))
+    cells = {(larger, vis, metric): (3.0, 0.1), (smaller, vis, metric): (1.0, 0.1)}
+    sized = {(larger, vis, metric): 4.0, (smaller, vis, metric): 1.5}  # the thesis's effect 2.5: ratio 0.8
+    ok = A.claims_modes(t51_table(cells=cells, thesis=sized))
     assert (mode_rows(ok, metric, vis).verdict == "reproduced").all()
     assert mode_rows(ok, metric, vis).ours_effect.tolist() == pytest.approx([2.0] * len(mode_rows(ok, metric, vis)))
+    assert mode_rows(ok, metric, vis).effect_ratio.tolist() == pytest.approx([0.8] * len(mode_rows(ok, metric, vis)))
+    big = A.claims_modes(t51_table(cells=cells, thesis={(larger, vis, metric): 9.0}))  # thesis's effect 8
+    assert (mode_rows(big, metric, vis).verdict == "sign only").all()
+    equal = A.claims_modes(t51_table(cells=cells))  # the thesis's cells equal: no size to match
+    assert (mode_rows(equal, metric, vis).verdict == "sign only").all()
     bad = A.claims_modes(t51_table(cells={(larger, vis, metric): (1.0, 0.1), (smaller, vis, metric): (3.0, 0.1)}))
     assert (mode_rows(bad, metric, vis).verdict == "not reproduced").all()
     near = A.claims_modes(t51_table(cells={(larger, vis, metric): (1.2, 0.5), (smaller, vis, metric): (1.0, 0.5)}))
@@ -177,6 +207,21 @@ def test_table_5_1_of_the_original_logs_reproduces_the_thesis():
     claims = A.claims_modes(t51)
     assert (claims.verdict == "reproduced").all()
     np.testing.assert_allclose(claims.effect_ratio, 1.0, rtol=0.03)
+    # ours = the original with no seed spread: each band is the original ± 2 sd of its baseline repeats
+    repeats = ap.reference.reference_metrics()["baseline_replicates"]["stats"]
+    author = {v: k for k, v in A.AUTHOR.items()}
+    sd = t51.metric.map(lambda m: repeats[author[m]]["sd"])
+    np.testing.assert_allclose(t51.original_sd, sd)
+    np.testing.assert_allclose(t51.band_hi - t51.band_lo, 4 * sd)
+    assert t51.in_band.all() and A.in_band_counts(t51) == {"": (32, 32)}
+
+
+def test_band_combines_both_sds_and_counts_per_condition():
+    assert A.band(10.0, 3.0, 4.0) == (0.0, 20.0)  # 2 sqrt(3^2 + 4^2) = 10
+    lo, hi = A.band(1.0, 0.1, np.nan)
+    assert np.isnan(lo) and np.isnan(hi)  # one seed: no band, so never inside
+    t = pd.DataFrame({"condition": ["thesis"] * 3 + ["ideal"] * 2, "in_band": [True, False, True, False, False]})
+    assert A.in_band_counts(t) == {"thesis": (2, 3), "ideal": (0, 2)}
 
 
 def test_table_5_1_thesis_layout():
@@ -208,25 +253,40 @@ def ratio_frame(opm: dict, pe: dict, sd: float = 0.01, n: int = 3) -> pd.DataFra
     return pd.DataFrame(rows)
 
 
+def _thesis_sized(scale: float = 1.0) -> tuple[dict, dict]:
+    """OPM and perception error per m whose differences from m = 0.2 are `scale` times the original runs'."""
+    ref = A.mode_ratio_reference().set_index("m")
+    best = ref.index[np.isclose(ref.index, 0.2)][0]
+    opm = {m: 2.0 - scale * (ref.opm[best] - ref.opm[r]) for m, r in zip(A.RATIOS, ref.index)}
+    pe = {m: 0.5 - scale * (ref.perception_error[best] - ref.perception_error[r]) for m, r in zip(A.RATIOS, ref.index)}
+    return opm, pe
+
+
 def test_claims_ratios_best_at_0_2():
-    c = A.claims_ratios(ratio_frame(opm={0.2: 2.0}, pe={0.2: 0.5}))
+    opm_at, pe_at = _thesis_sized()
+    c = A.claims_ratios(ratio_frame(opm=opm_at, pe=pe_at))
     assert len(c) == 9
     assert (c.verdict == "reproduced").all()
+    assert c.effect_ratio.iloc[:-1].tolist() == pytest.approx([1.0] * 8)
     opm = c[c.metric == "opm"]
-    assert (opm.larger == "m = 0.2").all() and opm.ours_effect.tolist() == pytest.approx([1.0] * 4)
+    assert (opm.larger == "m = 0.2").all()
     pe = c[c.metric == "perception_error"]
-    assert (pe.smaller == "m = 0.2").all() and pe.ours_effect.tolist() == pytest.approx([0.5] * 4)
+    assert (pe.smaller == "m = 0.2").all()
     # the thesis's effects: its single runs at m = 0.2 against m = 0.1
     assert opm.thesis_effect.iloc[0] == pytest.approx(0.5658 - 0.1753, abs=1e-3)
     assert pe.thesis_effect.iloc[0] == pytest.approx(0.7188 - 0.1037, abs=1e-3)
+    assert opm.ours_effect.iloc[0] == pytest.approx(0.5658 - 0.1753, abs=1e-3)
+    triple = A.claims_ratios(ratio_frame(*_thesis_sized(3.0)))  # the right sign, three times the size
+    assert (triple.verdict.iloc[:-1] == "sign only").all() and triple.verdict.iloc[-1] == "sign only"
 
 
 def test_claims_ratios_each_direction():
-    low_opm = A.claims_ratios(ratio_frame(opm={0.2: 0.5}, pe={0.2: 0.5}))
+    opm_at, pe_at = _thesis_sized()
+    low_opm = A.claims_ratios(ratio_frame(opm={0.2: 0.5}, pe=pe_at))
     assert (low_opm[low_opm.metric == "opm"].verdict == "not reproduced").all()
     assert (low_opm[low_opm.metric == "perception_error"].verdict == "reproduced").all()
     assert low_opm.verdict.iloc[-1] == "not reproduced"
-    high_pe = A.claims_ratios(ratio_frame(opm={0.2: 2.0}, pe={0.2: 2.0}))
+    high_pe = A.claims_ratios(ratio_frame(opm=opm_at, pe={0.2: 2.0}))
     assert (high_pe[high_pe.metric == "perception_error"].verdict == "not reproduced").all()
     assert (high_pe[high_pe.metric == "opm"].verdict == "reproduced").all()
 
@@ -312,7 +372,8 @@ def test_beta_k_permanence_both_ways(var):
     wide = [[1, 2, 3, 4], [1, 2.2, 3, 4.2], [1.1, 2, 3.1, 4]]  # relative spread ~1.2-1.3
     flat = [[1, 1.01, 1.02, 1.0], [1, 1.0, 1.03, 1.0], [1.01, 1, 1, 1.02]]  # ~0.02-0.03
     r = claim(sweep_frame(var, grid(var, wide, flat)), text)
-    assert r.verdict == "reproduced" and r.larger_n == 3 and r.ours_effect > 1
+    assert r.larger_n == 3 and r.ours_effect > 1 and r.ours_effect > r.ours_spread  # beyond the spread
+    assert r.verdict == ("reproduced" if 0.5 <= r.ours_effect / r.thesis_effect <= 2 else "sign only")
     assert claim(sweep_frame(var, grid(var, flat, wide)), text).verdict == "not reproduced"
     noisy = [[1, 2, 3, 4], [1, 1.01, 1.0, 1.02], [1, 1, 1, 1.01]]
     assert claim(sweep_frame(var, grid(var, noisy, flat)), text).verdict == "direction only"

@@ -327,3 +327,14 @@ def test_real_book_in_chromium(chromium):
     assert all(f'href="{name}"' in index for name in seen if name != "index.html")
     seconds, images = (sum(x) for x in zip(*seen.values(), strict=True))
     print(f"\n{len(seen)} pages, {images} images in {seconds:.1f} s; screenshot {site / 'landing.png'}")
+
+
+def test_band_counts_of_table_5_1(tmp_path):
+    assert book.band_html(tmp_path) == ""  # no table: nothing said
+    pd.DataFrame({"condition": ["thesis", "thesis", "ideal"], "in_band": [True, False, False]}).to_csv(
+        tmp_path / "table_5_1.csv", index=False
+    )
+    text = book.band_html(tmp_path)
+    assert "thesis: 1 of 2; ideal: 0 of 1" in text and 'href="figures/table_5_1.csv"' in text
+    pd.DataFrame({"condition": ["thesis"], "ours_mean": [1.0]}).to_csv(tmp_path / "table_5_1.csv", index=False)
+    assert book.band_html(tmp_path) == ""  # an older table without the band

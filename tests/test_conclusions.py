@@ -334,10 +334,12 @@ def test_modes():
     text = C.modes(t51, claims, runs_by)
     assert text.startswith("*This run: 10 seeds per cell and condition.*")
     forget = claims[(claims.condition == "thesis") & claims.claim.str.startswith("mean mode forgets")].iloc[0]
-    assert '"Mean mode forgets the unseen ball, closest keeps it": reproduced under both conditions' in text
+    # thesis's effect 22.37 - 0.09 = 22.28 px; ours 24.1 - 8.43 (ratio 0.70) and 8.47 - 8.43 (ratio 0.002)
+    assert '"Mean mode forgets the unseen ball, closest keeps it": reproduced under `thesis`, sign only under' in text
     assert f"at {C.pct(forget.effect_ratio)} of the thesis's effect" in text and "24.1 px in mean mode" in text
     assert "(thesis 22.37 vs 0.09 px)" in text and "near the image centre, at (15.9, 14.0) px" in text
-    assert '"Closest has the higher object permanence": reproduced under `thesis`, not reproduced under `ideal`' in text
+    # OPM 0.69 - 0.12 in the thesis; ours 0.53 - 0.47: beyond the spread (sd 0.01) at a tenth of the size
+    assert '"Closest has the higher object permanence": sign only under `thesis`, not reproduced under `ideal`' in text
     assert "the opposite order" in text and "visible < invisible holds in both modes" in text
     t51s["thesis"] = _t51(forget=8.0)
     claims = analysis.by_condition({c: analysis.claims_modes(t) for c, t in t51s.items()})

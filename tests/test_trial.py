@@ -18,14 +18,16 @@ modes_invisible_closest ratio_10 ratio_14 ratio_20 ratio_25 ratio_50 precision_b
 
 
 def test_every_preset_of_the_design_exists_and_names_its_original_log():
-    thesis = [name for name, p in presets.items() if len(p.scene.balls) == 2]
+    thesis = [name for name, p in presets.items() if len(p.scene.balls) == 2 and not name.startswith("action_")]
     assert sorted(thesis) == sorted(ARCH_PRESETS)
     names = set(reference.names())
     for name in thesis:
         assert presets[name].reference in names
-    beyond = {name: p for name, p in presets.items() if name not in thesis}  # K = 3 (aifpaper.objects)
-    assert sorted(beyond) == ["three_cycle", "three_focus_blue", "three_focus_green", "three_focus_red"]
-    assert all(p.reference is None and len(p.scene.balls) == 3 for p in beyond.values())
+    beyond = {name: p for name, p in presets.items() if name not in thesis}  # no original log
+    assert sorted(beyond) == ["action_attended", "action_largest_error", "action_mean", "action_smallest_error",
+                              "three_cycle", "three_focus_blue", "three_focus_green", "three_focus_red"]  # fmt: skip
+    assert all(p.reference is None for p in beyond.values())
+    assert all(len(p.scene.balls) == 3 for n, p in beyond.items() if n.startswith("three_"))
 
 
 def test_preset_layouts_match_the_original_first_rows():

@@ -11,6 +11,7 @@ from ..vae.workflow import mean_intentions  # noqa: E402
 from . import conclusions as conclusions
 from .chapter4 import history_frame, layer_table, traversal_images, vae_for_profile
 from .claims import (
+    EFFECT_RATIO,
     KEY_RTOL,
     MIN_SEEDS,
     SPREAD_RULE,
@@ -26,6 +27,7 @@ from .claims import (
 from .focus import focus_checks, shift_checks, steps_to_reach
 from .fragility import FRAGILE, LAST_BIT, counted, fragile_rows, is_fragile, mark_fragile, perturbed, shown
 from .modes import (
+    BAND_SDS,
     BEST_RATIO,
     MODE_CLAIMS,
     RATIO_CLAIMS,
@@ -34,8 +36,10 @@ from .modes import (
     TABLE_5_1_LABELS,
     TABLE_5_1_RUNS,
     TABLE_5_1_SCENES,
+    band,
     claims_modes,
     claims_ratios,
+    in_band_counts,
     mode_ratio_cells,
     mode_ratio_reference,
     ratio_of,
@@ -77,15 +81,15 @@ from .runs import (
 )  # fmt: skip
 
 __all__ = [
-    "APPENDIX_B2", "AUTHOR", "BEST_RATIO", "CONDITIONS", "FAIL_PX", "FAILURE_CLAIMS", "FRAGILE", "GRIDS",
-    "KEY_RTOL", "LAST_BIT", "counted", "fragile_rows", "is_fragile", "mark_fragile", "perturbed", "shown",
-    "MIN_SEEDS", "MODE_CLAIMS", "RATIO_CLAIMS", "RATIOS", "SPREAD_RULE", "SWEEP_METRICS", "SWEEP_PARAMS",
-    "TABLE_5_1", "TABLE_5_1_LABELS", "TABLE_5_1_RUNS", "TABLE_5_1_SCENES", "THESIS_METRICS", "UNITS", "VERDICTS",
-    "SeedStats", "at", "baseline_band", "beyond_spread", "by_condition", "claims_modes", "claims_precisions",
-    "claims_ratios", "combined", "comparison", "condition_cells", "failed", "focus_checks", "history_frame",
-    "layer_table", "mean_intentions", "metrics_frame", "mode_ratio_cells", "mode_ratio_reference",
-    "original_metrics", "outliers", "per_trial", "ratio_of", "rel_spread", "run_conditions", "run_presets",
-    "shift_checks", "specs_for", "steps_to_reach", "summarize_log", "summary_row", "sweep_cells",
-    "sweep_reference", "sweep_references", "table_5_1", "table_5_1_run", "table_5_1_thesis_layout",
-    "traversal_images", "vae_for_profile", "verdict", "versus_original",
+    "APPENDIX_B2", "AUTHOR", "BAND_SDS", "BEST_RATIO", "CONDITIONS", "EFFECT_RATIO", "FAILURE_CLAIMS", "FAIL_PX",
+    "FRAGILE", "GRIDS", "KEY_RTOL", "LAST_BIT", "MIN_SEEDS", "MODE_CLAIMS", "RATIOS", "RATIO_CLAIMS", "SPREAD_RULE",
+    "SWEEP_METRICS", "SWEEP_PARAMS", "TABLE_5_1", "TABLE_5_1_LABELS", "TABLE_5_1_RUNS", "TABLE_5_1_SCENES",
+    "THESIS_METRICS", "UNITS", "VERDICTS", "SeedStats", "at", "band", "baseline_band", "beyond_spread", "by_condition",
+    "claims_modes", "claims_precisions", "claims_ratios", "combined", "comparison", "condition_cells", "counted",
+    "failed", "focus_checks", "fragile_rows", "history_frame", "in_band_counts", "is_fragile", "layer_table",
+    "mark_fragile", "mean_intentions", "metrics_frame", "mode_ratio_cells", "mode_ratio_reference", "original_metrics",
+    "outliers", "per_trial", "perturbed", "ratio_of", "rel_spread", "run_conditions", "run_presets", "shift_checks",
+    "shown", "specs_for", "steps_to_reach", "summarize_log", "summary_row", "sweep_cells", "sweep_reference",
+    "sweep_references", "table_5_1", "table_5_1_run", "table_5_1_thesis_layout", "traversal_images", "vae_for_profile",
+    "verdict", "versus_original"
 ]  # fmt: skip

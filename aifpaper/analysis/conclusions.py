@@ -26,7 +26,7 @@ from ..vae.workflow import colour_centroid
 from .claims import at
 from .focus import FINAL_PX, MAX_REACH_STEPS, PURSUIT_PX, UNSEEN_PX, UNSEEN_WINDOW, shift_checks
 from .fragility import FRAGILE, LAST_BIT, counted, is_fragile
-from .modes import BEST_RATIO, MODE_CLAIMS
+from .modes import BAND_SDS, BEST_RATIO, MODE_CLAIMS, in_band_counts
 from .precisions import FAIL_PX, failed, rel_spread, sweep_reference
 
 NEAR_CENTRE_PX = 4.0
@@ -987,6 +987,13 @@ def modes(t51: pd.DataFrame, claims: pd.DataFrame, runs_by: Mapping) -> str:
         f"{span([cell(first, r, 'reach_time', 'thesis') for r in runs], 0)} in the thesis, and visible < "
         f"invisible {'holds in both modes' if order else 'does not hold in every mode'}."
     )
+    if "in_band" in t51:
+        counts = in_band_counts(t51)
+        said = [f"{k} of {n} under `{c}`" for c, (k, n) in counts.items()]
+        lines.append(
+            f"* **Table 5.1 cells inside the original's band** (its value ± {BAND_SDS:g} combined sd, with the sd of "
+            f"its four baseline repeats as its noise): {joined(said)}."
+        )
     lines.append(fragile(claims))
     return "\n".join(filter(None, lines))
 
@@ -998,6 +1005,7 @@ _METRIC_WORDS = {"opm": "OPM", "perception_error": "perception error"}
 
 _CLAUSES = (
     ("reproduced", "is", "are", "beyond the seed spread in the thesis's direction"),
+    ("sign only", "is", "are", "beyond the spread in its direction but not within 0.5-2 times its size"),
     ("direction only", "is", "are", "in its direction but within the spread"),
     ("not reproduced", "goes", "go", "the other way"),
     ("undecided", "is", "are", "undecided (fewer than two seeds)"),
@@ -1609,3 +1617,33 @@ def factors(
     lines.append(text)
     lines.append(fragile(verdicts, conds))
     return "\n".join(filter(None, lines))
+
+
+def rules(table: pd.DataFrame) -> str:
+    """Notebook 08's bottom-up section: which action rules reach the target, and how each moves the belief
+    about the unseen ball. table: analysis.rules.table."""
+    from .rules import reaching
+
+    conds = _conditions(table)
+    lines = []
+    for c in conds:
+        t = table[table.condition == c]
+        ok = reaching(table, c)
+        every = [r.rule for r in t.itertuples() if str(r.reached).split("/")[0] == str(r.reached).split("/")[1]]
+        none = [r for r in t.rule if r not in ok]
+        who = joined([f"`{r}`" for r in ok]) if ok else "no rule"
+        text = f"* **Under `{c}` {who} reach{'es' if len(ok) <= 1 else ''} the target"
+        text += f"{' in every seed' if ok and set(ok) == set(every) else ''}.**"
+        if none:
+            far = [f"`{r.rule}` {num(r.final_radius_px)} px" for r in t.itertuples() if r.rule in none]
+            text += f" The target ends {joined(far)} from the centre (mean over seeds) without a reach."
+        times = [f"`{r.rule}` {num(r.reach_time_median, 0)}" for r in t.itertuples() if r.rule in ok]
+        if times:
+            text += f" Median reach time (steps): {joined(times)}."
+        text += (
+            f" The belief about the unseen ball drifts {span(t.other_drift_px)} px from its first value and travels "
+            f"{span(t.other_path_px)} px in all; the target's final believed radius is "
+            f"{span(t.final_believed_radius_px)} px."
+        )
+        lines.append(text)
+    return "\n".join(lines)

@@ -49,11 +49,25 @@ def table_5_1_run(spec: Mapping) -> tuple[str, str]:
     raise ValueError(f"ball positions {pos.tolist()} are none of the Table 5.1 scenes {list(TABLE_5_1_SCENES)}")
 
 
+BAND_SDS = 2.0
+"""Half-width of a Table 5.1 cell's band around the original's value, in combined sds (band())."""
+
+
+def band(original: float, original_sd: float, ours_sd: float) -> tuple[float, float]:
+    """The band of a Table 5.1 cell: original ± BAND_SDS sqrt(ours_sd^2 + original_sd^2). The original ran
+    each cell once, so its noise is the sd of its four baseline repeats (original_sd); NaN without ours_sd."""
+    half = BAND_SDS * float(np.hypot(ours_sd, original_sd))
+    return original - half, original + half
+
+
 def table_5_1(runs: Mapping[str, Sequence[pd.DataFrame]]) -> pd.DataFrame:
     """Thesis Table 5.1 reproduced: per exclusive-mode run and metric, ours over seeds (mean, sd with
     ddof = 1, n = seeds with the metric defined) under the author's and the vector definitions, beside the
-    thesis value and the original log's values. Each run's mode and scenario come from its logs' spec."""
+    thesis value and the original log's values. Each run's mode and scenario come from its logs' spec.
+    original_sd: the sd of the original's four baseline repeats for the metric; band_lo, band_hi: band()
+    around the thesis value (the original log's where it printed none); in_band: ours_mean inside it."""
     ref = reference.table_5_1()
+    repeats = reference.reference_metrics()["baseline_replicates"]["stats"]
     rows = []
     for logs in runs.values():
         mode, vis = table_5_1_run(logs[0].attrs["spec"])
@@ -70,7 +84,18 @@ def table_5_1(runs: Mapping[str, Sequence[pd.DataFrame]]) -> pd.DataFrame:
                          "original_log": rr.value.iloc[0] if len(rr) else np.nan, "ours_vector_mean": sv.mean,
                          "ours_vector_sd": sv.sd, "n_vector": sv.n,
                          "original_vector": rr.vector_L2.iloc[0] if len(rr) else np.nan})  # fmt: skip
+            row = rows[-1]
+            original = row["thesis"] if pd.notna(row["thesis"]) else row["original_log"]
+            osd = repeats.get(author, {}).get("sd", np.nan)
+            lo, hi = band(float(original), float(osd), so.sd)
+            row |= {"original_sd": osd, "band_lo": lo, "band_hi": hi, "in_band": bool(lo <= so.mean <= hi)}
     return pd.DataFrame(rows)
+
+
+def in_band_counts(t51: pd.DataFrame) -> dict[str, tuple[int, int]]:
+    """Per condition (a "condition" column; else one "") the Table 5.1 cells inside their band and all cells."""
+    groups = t51.groupby("condition", sort=False) if "condition" in t51 else [("", t51)]
+    return {c: (int(g["in_band"].astype(bool).sum()), len(g)) for c, g in groups}
 
 
 def _mean_sd_thesis(mean: float, sd: float, thesis: float) -> str:

@@ -21,8 +21,9 @@ from pathlib import Path
 import nbformat
 import pandas as pd
 
-from ..analysis.claims import VERDICTS
-from ..analysis.fragility import FRAGILE, LAST_BIT, counted, shown
+from ..analysis.claims import EFFECT_RATIO, VERDICTS
+from ..analysis.fragility import FRAGILE, counted, shown
+from ..analysis.modes import BAND_SDS, in_band_counts
 from . import paths, profiles
 
 THUMBNAILS = {
@@ -67,7 +68,7 @@ td.num { text-align: right; font-variant-numeric: tabular-nums; }
 .verdict { font-weight: 600; white-space: nowrap; }
 .v-reproduced { background: #dff3e0; } .v-not-reproduced { background: #fbe0e0; }
 .v-direction-only { background: #fdf3d6; } .v-undecided { background: #e8e8e8; }
-.v-fragile { background: #e6e0f3; }
+.v-fragile { background: #e6e0f3; } .v-sign-only { background: #e3eefb; }
 """
 
 _NAV_CSS = """
@@ -361,12 +362,31 @@ def _thumbnail(ch: Chapter, owned: list[str], figures: Path, site: Path) -> str:
     return f'<img src="thumbs/{name}" alt="{html.escape(alt)}">'
 
 
+def band_html(figures: Path) -> str:
+    """How many Table 5.1 cells lie inside the original's band, per condition (figures/table_5_1.csv with an
+    in_band column), as a paragraph; "" where the table is missing or has no band."""
+    path = Path(figures) / "table_5_1.csv"
+    if not path.is_file():
+        return ""
+    t51 = pd.read_csv(path)
+    if "in_band" not in t51:
+        return ""
+    counts = in_band_counts(t51.assign(in_band=[str(x).lower() in ("true", "1") for x in t51["in_band"]]))
+    said = "; ".join(f"{html.escape(str(c)) or 'all'}: {k} of {n}" for c, (k, n) in counts.items())
+    return (
+        f'<h3 id="table_5_1">Table 5.1</h3><p>From <a href="figures/table_5_1.csv">table_5_1.csv</a>: the cells '
+        f"whose mean over our seeds lies inside the original's band (its value ± {BAND_SDS:g} combined sd, with the "
+        f"sd of its four baseline repeats as its own noise). {said}.</p>"
+    )
+
+
 def index_page(
     chs: list[Chapter],
     fmap: dict[str, list[str]],
     tables: dict[str, pd.DataFrame],
     thumbs: dict[str, str],
     profile: str,
+    band: str = "",
 ) -> str:
     """The landing page: what the thesis is, the chapters, what reproduces, and the figure -> notebook map."""
     pages = {ch.stem: ch for ch in chs}
@@ -381,7 +401,7 @@ def index_page(
             f'<h3 id="{name.removesuffix(".csv")}">{section(name)}</h3>'
             f'<p>From <a href="figures/{name}">{name}</a> ({source}). {_tally(df)}.</p>{claims_html(df)}'
         )
-    claims_text = "".join(claims_parts) or "<p>No claims tables in this run's figures folder.</p>"
+    claims_text = ("".join(claims_parts) or "<p>No claims tables in this run's figures folder.</p>") + band
     map_rows = "".join(
         f'<tr><td><a href="figures/{html.escape(f)}">{html.escape(f)}</a></td><td>'
         + (", ".join(_link(pages[nb], html.escape(pages[nb].title)) for nb in nbs if nb in pages) or "—")
@@ -404,9 +424,11 @@ below is one of its notebooks, executed in the profile <code>{html.escape(profil
 <p>Each claim of the thesis, checked with numbers: the thesis's effect (the difference it reports), ours under
 each condition (<code>thesis</code>: the calibrated perception of the original; <code>ideal</code>: the sharp
 model) and the verdict on our seeds: <em>reproduced</em> when our effect goes the thesis's way by more than the
-seed spread, <em>direction only</em> when it goes its way within the spread, <em>not reproduced</em> when it does
-not go its way, <em>undecided</em> with too few seeds. Each verdict is decided again on a replicate with the
-same trials and seeds and every step's VJP &times; {LAST_BIT:.7f} (the last bit of float32): where the two
+seed spread and is within {EFFECT_RATIO[0]:g}-{EFFECT_RATIO[1]:g} times the thesis's, <em>sign only</em> when it goes
+its way beyond the spread but is not of its size, <em>direction only</em> when it goes its way within the spread,
+<em>not reproduced</em> when it does not go its way, <em>undecided</em> with too few seeds. Each verdict is
+decided again on a replicate with the same trials and seeds and every step's VJP &times; (1 + 1e-7) (the last
+bit of float32): where the two
 differ the verdict is <em>{FRAGILE}</em>, shown with both, and counted as neither.</p>{claims_text}
 <h2 id="figures">Figures and the notebooks that wrote them</h2>
 <table class="figure-map"><thead><tr><th>file</th><th>notebook</th></tr></thead><tbody>{map_rows}</tbody></table>
@@ -437,7 +459,8 @@ def build(profile: str = "default", root: Path | None = None, out: Path | None =
         (tmp / ch.page).write_text(chapter_page(exporter, ch, prev, nxt), encoding="utf-8")
     owned = {ch.stem: [f for f, nbs in fmap.items() if ch.stem in nbs] for ch in chs}
     thumbs = {ch.stem: _thumbnail(ch, owned[ch.stem], figures, tmp) for ch in chs}
-    page = index_page(chs, fmap, claims(figures) if figures.is_dir() else {}, thumbs, profile)
+    page = index_page(chs, fmap, claims(figures) if figures.is_dir() else {}, thumbs, profile,
+                      band_html(figures) if figures.is_dir() else "")  # fmt: skip
     (tmp / "index.html").write_text(page, encoding="utf-8")
     shutil.rmtree(out, ignore_errors=True)
     tmp.rename(out)

@@ -7,12 +7,18 @@ They describe how the original agent moved, not how well it did (that is aifpape
 * camera_motion, stall_fraction, session_stall_fractions: the camera rotation per sensor refresh, inferred
   from the true projections of the balls of a static scene, and how often a refresh shows no rotation during
   the saccade to the target (a stale proprioceptive reading; the original refreshes its sensors every 2nd row);
-* focus_stats: the author's focus (centred-latent) sets.
+* focus_stats: the author's focus (centred-latent) sets;
+* relaxation_profile, period2_onset, first_encoding, saccade_lag, unattended_path: the perception statistics
+  that statistics_vector gathers into one flat dict of named numbers over a group of logs.
 
-original_statistics() gathers all of them for the original data (data/reference/README.md). Logs are DataFrames
-in the package's log format (aifpaper.reference.load); positions are in px of the 32 x 32 image, rows are agent
-steps, object k = 0 is red and 1 blue. Reads logs only; imports no model code.
+original_statistics() gathers the first four for the original data (data/reference/README.md), original_vector()
+the statistics vector of its fit set (FIT_SET, the logs a fit may use) and of its check set (CHECK_SET). Logs are
+DataFrames in the package's log format (aifpaper.reference.load); positions are in px of the 32 x 32 image, rows
+are agent steps, object k = 0 is red and 1 blue. Reads logs only; imports no model code.
 """
+
+import math
+from collections.abc import Mapping
 
 import numpy as np
 import pandas as pd
@@ -31,6 +37,20 @@ BASELINES = (
 )  # four independent runs of the baseline configuration
 FIRST_ROW = {"ex6-mean_vs_closest/change_50": 93}  # rows before are an aborted run (data/reference/README.md)
 MOVING_LOG = "ex4-focus_on_moving/red"
+ERROR_BINS = (0.0, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0, 20.0)
+"""Edges of the belief-error bins of relaxation_profile, px: [0, 1), [1, 2), ..., [12, 20)."""
+PERIOD2_PX = 0.2
+"""A period-2 amplitude (period2) above this is an alternation (period2_onset), px."""
+BORDER_PX = 8.0
+"""A true position further than this from the image centre (16, 16) is a border one (first_encoding), px."""
+SACCADE_PX = DEFAULT.f * math.tan(math.radians(MOVING_DEG))
+"""Smallest step of a true projection that saccade_lag counts, px: what a camera turn of MOVING_DEG moves the
+image centre by, f tan(0.4 deg) = 0.133 px for the thesis camera (more off the centre)."""
+PI_SWEEP = "ex8-precisions/pi/pi"  # prefix of the pi_vis sweep logs; the name ends with the value of pi_vis
+FIT_SET = ("ex8-", "ex4-")
+"""Name prefixes of the original logs a fit may use: the precision sweeps and the moving ball."""
+CHECK_SET = ("ex1-", "ex2-", "ex3-", "ex5-", "ex6-")
+"""Name prefixes of the original logs used only to check a fit, never to make one."""
 
 # -----------------------------------------------------------------------------
 # helpers
@@ -305,3 +325,277 @@ def original_statistics() -> dict:
             "focus": focus_stats(reference.original_focus()).to_dict("records"),
         }
     )
+
+
+# -----------------------------------------------------------------------------
+# perception statistics
+
+
+def _roles(name: str, log: pd.DataFrame) -> tuple[int, list[int]]:
+    """The target of a log (attrs["target"], else target(name)) and its other objects (attrs["other"], else
+    all the log's other objects)."""
+    k = int(log.attrs["target"]) if "target" in log.attrs else target(name)
+    others = [int(log.attrs["other"])] if "other" in log.attrs else [o for o in _objects(log) if o != k]
+    return k, others
+
+
+def _mean(values) -> float:
+    """Mean of the finite values, NaN if there are none."""
+    x = np.asarray(list(values), dtype=np.float64)
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if x.size else float("nan")
+
+
+def _relaxation_sums(log: pd.DataFrame, k: int, bins, cam: CameraConfig) -> tuple[np.ndarray, ...]:
+    """Per error bin of relaxation_profile: rows n, sum of the motions m_t (px) and sum of the errors |e_t| (px)."""
+    true, est = metrics.position(log, k, "true"), metrics.position(log, k, "est")
+    inside = _inside(log, k, cam)
+    e = (true - est)[:-1]
+    dist = np.linalg.norm(e, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m = np.sum(np.diff(est, axis=0) * e, axis=1) / dist
+    edges = np.asarray(bins, dtype=np.float64)
+    nb = len(edges) - 1
+    which = np.searchsorted(edges, dist, side="right") - 1  # edges[i] <= dist < edges[i + 1]
+    ok = inside[:-1] & inside[1:] & (dist > 0) & (which >= 0) & (which < nb)
+    n = np.bincount(which[ok], minlength=nb)
+    return n, np.bincount(which[ok], m[ok], minlength=nb), np.bincount(which[ok], dist[ok], minlength=nb)
+
+
+def _gains(bins, n: np.ndarray, motion: np.ndarray, error: np.ndarray) -> pd.DataFrame:
+    """The lo, hi, n, gain table of relaxation_profile from the per-bin sums."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        gain = np.where(n > 0, motion / error, np.nan)
+    edges = np.asarray(bins, dtype=np.float64)
+    return pd.DataFrame({"lo": edges[:-1], "hi": edges[1:], "n": n.astype(np.int64), "gain": gain})
+
+
+def relaxation_profile(log: pd.DataFrame, k: int, bins=ERROR_BINS, cam: CameraConfig = DEFAULT) -> pd.DataFrame:
+    """Belief motion of object k toward the truth per step, by size of the belief error.
+
+    Over the rows t at which k's true projection is inside the image at t and at t + 1: the error e_t = true_t -
+    est_t (px), its size |e_t| (px; rows with |e_t| = 0 are left out) and the motion toward the truth m_t =
+    (est_{t+1} - est_t) . e_t / |e_t| (px per step, positive toward the truth). One row per bin [lo, hi) of
+    |e_t| (bins: the edges, px, ERROR_BINS by default): lo, hi (px), n (rows) and gain = sum(m_t) / sum(|e_t|)
+    (the fraction of the error taken up per step, 1 / step; NaN where n is 0). A log in which est += r (true -
+    est) at every row gives r in every bin with rows.
+    """
+    return _gains(bins, *_relaxation_sums(log, k, bins, cam))
+
+
+def relaxation_profiles(logs: Mapping[str, pd.DataFrame], bins=ERROR_BINS, cam: CameraConfig = DEFAULT) -> pd.DataFrame:
+    """relaxation_profile pooled over logs (name -> log), for the target, the other objects and both together.
+
+    The target of a log is attrs["target"] if set, else target(name); the other objects are attrs["other"] if
+    set, else all the log's other objects. Pooled gain = sum of m_t over sum of |e_t| over the bin's rows of all
+    logs (1 / step). Columns: role ("target", "other", "all": target and other pooled), lo, hi (px), n (rows), gain.
+    """
+    nb = len(bins) - 1
+    sums = {role: np.zeros((3, nb)) for role in ("target", "other")}
+    for name, log in logs.items():
+        k, others = _roles(name, log)
+        sums["target"] += np.array(_relaxation_sums(log, k, bins, cam))
+        for o in others:
+            sums["other"] += np.array(_relaxation_sums(log, o, bins, cam))
+    sums["all"] = sums["target"] + sums["other"]
+    parts = [_gains(bins, *s).assign(role=role) for role, s in sums.items()]
+    return pd.concat(parts, ignore_index=True)[["role", "lo", "hi", "n", "gain"]]
+
+
+def period2_onset(
+    logs_by_pi: Mapping[float, pd.DataFrame], k: int = 0, threshold_px: float = PERIOD2_PX, cam: CameraConfig = DEFAULT
+) -> dict:
+    """The period-2 alternation of object k's belief over a sweep of the visual precision pi_vis.
+
+    logs_by_pi: pi_vis -> log. Returns pi_vis (sorted), amplitude (period2(log, k)["amplitude"] of each, px) and
+    onset: the smallest pi_vis whose amplitude exceeds threshold_px (px; PERIOD2_PX by default), NaN if none.
+    """
+    pis = sorted(float(p) for p in logs_by_pi)
+    amplitude = [period2(logs_by_pi[p], k, cam)["amplitude"] for p in pis]
+    above = [p for p, a in zip(pis, amplitude) if a > threshold_px]
+    return {"pi_vis": pis, "amplitude": amplitude, "onset": above[0] if above else float("nan")}
+
+
+def ex8_pi_sweep() -> dict[float, pd.DataFrame]:
+    """The original's pi_vis sweep: pi_vis -> log (load) of the 11 ex8-precisions/pi/pi<value> logs."""
+    return {float(n.removeprefix(PI_SWEEP)): load(n) for n in reference.names() if n.startswith(PI_SWEEP)}
+
+
+def first_encoding(log: pd.DataFrame, k: int, cam: CameraConfig = DEFAULT) -> dict | None:
+    """The first belief error of object k: at row 0, if k's true projection is inside the image there, else None.
+
+    du, dv: est - true (px, signed); error: its size (px); radius: distance of the true position from the image
+    centre (px); border: radius > BORDER_PX.
+    """
+    if len(log) == 0 or not _inside(log, k, cam)[0]:
+        return None
+    true = metrics.position(log, k, "true")[0]
+    du, dv = metrics.position(log, k, "est")[0] - true
+    radius = float(np.hypot(*(true - np.asarray(cam.c))))
+    return {
+        "du": float(du),
+        "dv": float(dv),
+        "error": float(np.hypot(du, dv)),
+        "radius": radius,
+        "border": radius > BORDER_PX,
+    }
+
+
+def first_encodings(logs: Mapping[str, pd.DataFrame], cam: CameraConfig = DEFAULT) -> pd.DataFrame:
+    """first_encoding of every object in view at row 0 of every log (name -> log).
+
+    Columns: name, k, du, dv, error, radius (px), border (bool); one row per log and object in view.
+    """
+    rows = []
+    for name, log in logs.items():
+        for k in _objects(log):
+            first = first_encoding(log, k, cam)
+            if first is not None:
+                rows.append({"name": name, "k": k} | first)
+    return pd.DataFrame(rows, columns=["name", "k", "du", "dv", "error", "radius", "border"])
+
+
+def encoder_error_model(table: pd.DataFrame) -> dict:
+    """Bias and spread of first belief errors (a first_encodings table), for the centre rows, the border rows and
+    all rows.
+
+    {"centre" | "border" | "all": {n, bias_u, bias_v (mean du, dv), sd_u, sd_v (their sd, ddof 1; NaN below 2
+    rows), median, p90 (of error, linear interpolation)}}, px; NaN where a group has no rows.
+    """
+    border = table["border"].to_numpy(dtype=bool)
+    out = {}
+    for group, rows in (("centre", table[~border]), ("border", table[border]), ("all", table)):
+        du, dv, err = (rows[c].to_numpy(dtype=np.float64) for c in ("du", "dv", "error"))
+        n = len(rows)
+        nan = float("nan")
+        out[group] = {
+            "n": n,
+            "bias_u": float(du.mean()) if n else nan,
+            "bias_v": float(dv.mean()) if n else nan,
+            "sd_u": float(du.std(ddof=1)) if n > 1 else nan,
+            "sd_v": float(dv.std(ddof=1)) if n > 1 else nan,
+            "median": float(np.median(err)) if n else nan,
+            "p90": float(np.percentile(err, 90)) if n else nan,
+        }
+    return out
+
+
+def saccade_lag(log: pd.DataFrame, k: int, min_deg: float = MOVING_DEG, cam: CameraConfig = DEFAULT) -> float:
+    """Mean belief error of object k along the motion of its true projection while that moves (px).
+
+    Over the rows t at which k's true projection is inside the image at t - 1 and at t and moved by at least
+    f tan(min_deg) px (what a camera turn of min_deg deg moves the image centre by; SACCADE_PX for MOVING_DEG):
+    d_t = (true_t - true_{t-1}) / |true_t - true_{t-1}| and lag_t = (est_t - true_t) . d_t. Negative: the belief
+    trails behind the truth's motion; positive: it leads. The truth only changes at sensor refreshes (every 2nd
+    row in the original), so the rows counted are refresh rows and t - 1 holds the previous refresh. NaN if no
+    row moves.
+    """
+    true, est = metrics.position(log, k, "true"), metrics.position(log, k, "est")
+    inside = _inside(log, k, cam)
+    step = np.diff(true, axis=0)
+    size = np.linalg.norm(step, axis=1)
+    ok = inside[:-1] & inside[1:] & (size >= cam.f * math.tan(math.radians(min_deg)))
+    if not ok.any():
+        return float("nan")
+    d = step[ok] / size[ok, None]
+    return float(np.mean(np.sum((est[1:][ok] - true[1:][ok]) * d, axis=1)))
+
+
+def unattended_path(log: pd.DataFrame, k: int, cam: CameraConfig = DEFAULT) -> dict:
+    """How the belief about object k (meant for the unattended one) wanders.
+
+    path_px: sum over the rows of |est_{t+1} - est_t| (px); drift_px: |est_last - est_first| (px);
+    visible_error_px: mean |est - true| over the rows at which k's true projection is inside the image (px, NaN
+    if none).
+    """
+    true, est = metrics.position(log, k, "true"), metrics.position(log, k, "est")
+    inside = _inside(log, k, cam)
+    err = np.linalg.norm(est - true, axis=1)[inside]
+    return {
+        "path_px": float(np.sum(np.linalg.norm(np.diff(est, axis=0), axis=1))),
+        "drift_px": float(np.linalg.norm(est[-1] - est[0])) if len(est) else float("nan"),
+        "visible_error_px": float(err.mean()) if err.size else float("nan"),
+    }
+
+
+# -----------------------------------------------------------------------------
+# the statistics vector
+
+
+def split(names) -> tuple[list[str], list[str]]:
+    """(fit names, check names) of log names: those starting with a FIT_SET or a CHECK_SET prefix, in order.
+
+    Raises ValueError for a name of neither set.
+    """
+    fit = [n for n in names if n.startswith(FIT_SET)]
+    check = [n for n in names if n.startswith(CHECK_SET)]
+    stray = [n for n in names if not n.startswith(FIT_SET + CHECK_SET)]
+    if stray:
+        raise ValueError(f"logs of neither FIT_SET nor CHECK_SET: {', '.join(stray)}")
+    return fit, check
+
+
+def _bin_key(lo: float, hi: float) -> str:
+    return f"{lo:g}-{hi:g}"
+
+
+def statistics_vector(
+    logs: Mapping[str, pd.DataFrame],
+    pi_sweep: Mapping[float, pd.DataFrame] | None = None,
+    cam: CameraConfig = DEFAULT,
+) -> dict[str, float]:
+    """The perception statistics of a group of logs (name -> log) as one flat dict of named numbers.
+
+    The target and the other object of a log as in relaxation_profiles. Keys, in this order:
+    relaxation_rate: mean over logs of relaxation_rate of the target (1 / step);
+    relax_target_<lo>-<hi>, relax_other_<lo>-<hi> for the ERROR_BINS (0-1, 1-2, 2-3, 3-5, 5-8, 8-12, 12-20):
+    pooled gain of relaxation_profiles (1 / step);
+    first_error_median_px, first_error_p90_px, first_bias_u_px, first_bias_v_px, first_sd_u_px, first_sd_v_px:
+    median and p90 of the first belief error, its mean du and dv and their sd, over every object in view at row 0
+    of every log (encoder_error_model "all", px);
+    saccade_lag_px: mean over logs of the target's saccade_lag (px, negative = trailing);
+    other_path_px, other_drift_px, other_visible_error_px: means over logs and other objects of unattended_path
+    (px);
+    with pi_sweep (pi_vis -> log) also period2_onset_pi (period2_onset of red, pi_vis) and
+    period2_amplitude_at_<pi_vis> (px, pi_vis written with format g, e.g. period2_amplitude_at_0.02).
+    Means skip NaN (NaN if all are). Reads only the logs given.
+    """
+    out = {"relaxation_rate": _mean(relaxation_rate(log, _roles(name, log)[0], cam) for name, log in logs.items())}
+    prof = relaxation_profiles(logs, cam=cam)
+    for role in ("target", "other"):
+        for row in prof[prof["role"] == role].itertuples():
+            out[f"relax_{role}_{_bin_key(row.lo, row.hi)}"] = float(row.gain)
+    first = encoder_error_model(first_encodings(logs, cam))["all"]
+    for key, field in (("error_median", "median"), ("error_p90", "p90"), ("bias_u", "bias_u"), ("bias_v", "bias_v")):
+        out[f"first_{key}_px"] = first[field]
+    out["first_sd_u_px"], out["first_sd_v_px"] = first["sd_u"], first["sd_v"]
+    out["saccade_lag_px"] = _mean(saccade_lag(log, _roles(name, log)[0], cam=cam) for name, log in logs.items())
+    paths = [unattended_path(log, o, cam) for name, log in logs.items() for o in _roles(name, log)[1]]
+    for key in ("path_px", "drift_px", "visible_error_px"):
+        out[f"other_{key}"] = _mean(p[key] for p in paths)
+    if pi_sweep is not None:
+        p2 = period2_onset(pi_sweep, 0, cam=cam)
+        out["period2_onset_pi"] = p2["onset"]
+        for pi, amplitude in zip(p2["pi_vis"], p2["amplitude"]):
+            out[f"period2_amplitude_at_{pi:g}"] = amplitude
+    return out
+
+
+def _unit(statistic: str) -> str:
+    """The unit of a statistics_vector key."""
+    if statistic.startswith("relax"):
+        return "1/step"
+    return "1" if statistic == "period2_onset_pi" else "px"
+
+
+def original_vector() -> pd.DataFrame:
+    """statistics_vector of the original's fit set (with ex8_pi_sweep()) and of its check set (no pi sweep).
+
+    One row per statistic (statistics_vector order): statistic, fit (FIT_SET logs), check (CHECK_SET logs; NaN
+    for the period-2 entries), unit. Logs are read with load (change_50 from CSV row 93 on).
+    """
+    fit, check = split(reference.names())
+    vfit = statistics_vector({n: load(n) for n in fit}, ex8_pi_sweep())
+    vcheck = statistics_vector({n: load(n) for n in check})
+    rows = [{"statistic": s, "fit": v, "check": vcheck.get(s, float("nan")), "unit": _unit(s)} for s, v in vfit.items()]
+    return pd.DataFrame(rows)

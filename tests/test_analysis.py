@@ -399,3 +399,20 @@ def test_beta_k_leave_out_failing_values():
 def test_claims_precisions_without_data_is_undecided():
     c = A.claims_precisions(sweep_frame("alpha", {0.5: OK, 1.0: FAILS}).iloc[:0])
     assert (c.verdict == "undecided").all() and len(c) == 5
+
+
+def test_belief_terms_split_the_pull_toward_the_truth():
+    T = 10
+    log = pd.DataFrame({"true_u_0": np.full(T, 20.0), "true_v_0": np.full(T, 16.0),
+                        "est_u_0": np.full(T, 17.0), "est_v_0": np.full(T, 16.0),  # 3 px left of the truth
+                        "du_int_0": np.full(T, -0.05), "dv_int_0": np.full(T, 0.3),  # away, and across
+                        "du_vis_0": np.full(T, 0.08), "dv_vis_0": np.zeros(T)})  # fmt: skip
+    t = A.belief_terms(log, 0)
+    assert t["error_px"] == pytest.approx(3.0)
+    assert t["intention_px"] == pytest.approx(-0.05) and t["vision_px"] == pytest.approx(0.08)
+    assert t["intention_abs_px"] == pytest.approx(np.hypot(0.05, 0.3)) and t["vision_abs_px"] == pytest.approx(0.08)
+    log.loc[: T // 2 - 1, "du_vis_0"] = 10.0  # the first half is left out
+    assert A.belief_terms(log, 0)["vision_px"] == pytest.approx(0.08)
+    table = A.belief_terms_table({"thesis": {"trial": [log, log]}})
+    assert table.loc[0, "vision_px"] == pytest.approx(0.08) and list(table[["condition", "trial"]].iloc[0]) == [
+        "thesis", "trial"]  # fmt: skip

@@ -187,3 +187,244 @@ def test_original_statistics_is_json():
     assert set(stats["relaxation_rate"]) == set(reference.names())
     assert set(stats["baseline"]["rates"]) == set(cal.BASELINES)
     assert set(stats["period2"]) == {cal.MOVING_LOG} and len(stats["focus"]) == 2
+
+
+# -----------------------------------------------------------------------------
+# perception statistics on hand-built logs
+
+
+def test_relaxation_profile_gain_is_the_relaxation_factor():
+    r, T = 0.1, 60
+    true = np.tile([16.0, 16.0], (T, 1))
+    true[30] = [50.0, 16.0]  # out of view: rows 29 and 30 are left out
+    est = np.empty_like(true)
+    est[0] = [2.0, 16.0]  # 14 px off, relaxing by 0.9 per row through every bin down to 0-1
+    for t in range(T - 1):
+        est[t + 1] = est[t] + r * (true[t] - est[t]) if t not in (29, 30) else est[t]
+    p = cal.relaxation_profile(make_log(true, est), 0)
+    assert list(p.columns) == ["lo", "hi", "n", "gain"]
+    assert list(zip(p["lo"], p["hi"])) == list(zip(cal.ERROR_BINS[:-1], cal.ERROR_BINS[1:]))
+    t = np.concatenate([np.arange(29), np.arange(31, T - 1)])  # rows 29 and 30 left out, the belief held there
+    dist = 14 * 0.9 ** np.where(t < 29, t, t - 2)  # the error before each step counted
+    want_n = [np.sum((dist >= lo) & (dist < hi)) for lo, hi in zip(cal.ERROR_BINS[:-1], cal.ERROR_BINS[1:])]
+    assert list(p["n"]) == want_n and min(want_n) > 0
+    np.testing.assert_allclose(p["gain"], r, atol=1e-12)
+
+
+def test_relaxation_profile_closed_form_and_empty_bins():
+    # one step: error (3, 4), |e| = 5; the belief moves by (1, 0): 3 / 5 px toward the truth, gain 0.6 / 5
+    log = make_log([[10.0, 10.0], [10.0, 10.0]], [[7.0, 6.0], [8.0, 6.0]])
+    p = cal.relaxation_profile(log, 0).set_index("lo")
+    assert p.loc[5.0, "n"] == 1 and p.loc[5.0, "gain"] == pytest.approx(0.12)
+    assert p.drop(index=5.0)["n"].eq(0).all() and p.drop(index=5.0)["gain"].isna().all()
+    away = make_log([[10.0, 10.0], [10.0, 10.0]], [[7.0, 6.0], [6.0, 6.0]])  # 3 / 5 px away from the truth
+    assert cal.relaxation_profile(away, 0).set_index("lo").loc[5.0, "gain"] == pytest.approx(-0.12)
+
+
+def test_relaxation_profiles_pool_target_and_other():
+    # log a (target 0 from attrs): red e = (3, 4), m = 0.6; blue e = (0, -6), moves 1 px toward the truth
+    a = make_log(
+        [[10.0, 10.0]] * 2, [[7.0, 6.0], [8.0, 6.0]], true1=[[20.0, 16.0]] * 2, est1=[[20.0, 22.0], [20.0, 21.0]]
+    )
+    a.attrs["target"] = 0
+    # log b, an ex1 blue log (target 1 by name): blue e = (6, 0), m = 3; red without error (left out)
+    b = make_log([[10.0, 10.0]] * 2, true1=[[20.0, 16.0]] * 2, est1=[[14.0, 16.0], [17.0, 16.0]])
+    p = cal.relaxation_profiles({"a": a, "ex1-focus_on_static/ex1_blue-in": b})
+    assert list(p.columns) == ["role", "lo", "hi", "n", "gain"]
+    row = p[p["lo"] == 5.0].set_index("role")
+    assert row.loc["target", "n"] == 2 and row.loc["target", "gain"] == pytest.approx((0.6 + 3) / (5 + 6))
+    assert row.loc["other", "n"] == 1 and row.loc["other", "gain"] == pytest.approx(1 / 6)
+    assert row.loc["all", "n"] == 3 and row.loc["all", "gain"] == pytest.approx(4.6 / 17)
+    assert p[p["lo"] != 5.0]["n"].eq(0).all()
+
+
+def alternating(A: float, T: int = 100):
+    """A static red ball at (16, 16) and a belief alternating around it with amplitude A px."""
+    true = np.tile([16.0, 16.0], (T, 1))
+    return make_log(true, true + A * (-1.0) ** np.arange(T)[:, None])
+
+
+def test_period2_onset():
+    sweep = {0.05: alternating(0.5), 0.01: alternating(0.1), 0.02: alternating(0.3), 0.001: alternating(0.0)}
+    p = cal.period2_onset(sweep)
+    assert p["pi_vis"] == [0.001, 0.01, 0.02, 0.05]
+    np.testing.assert_allclose(p["amplitude"], [0.0, 0.1, 0.3, 0.5], atol=1e-12)
+    assert p["onset"] == 0.02
+    assert cal.period2_onset(sweep, threshold_px=0.4)["onset"] == 0.05
+    assert math.isnan(cal.period2_onset(sweep, threshold_px=1.0)["onset"])
+
+
+def test_ex8_pi_sweep():
+    sweep = cal.ex8_pi_sweep()
+    names = [n for n in reference.names() if n.startswith("ex8-precisions/pi/")]
+    assert len(sweep) == len(names) == 11
+    assert {0.0001, 0.006, 0.02, 0.1} <= set(sweep)
+    assert sweep[0.02].equals(cal.load("ex8-precisions/pi/pi0.02"))
+
+
+def test_first_encoding_and_error_model():
+    T = 3
+    centre = make_log([[19.0, 20.0]] * T, [[20.0, 18.0]] * T, true1=[[28.0, 16.0]] * T, est1=[[31.0, 20.0]] * T)
+    e = cal.first_encoding(centre, 0)
+    assert e["du"] == 1.0 and e["dv"] == -2.0 and e["error"] == pytest.approx(math.sqrt(5))
+    assert e["radius"] == pytest.approx(5.0) and e["border"] is False
+    b = cal.first_encoding(centre, 1)
+    assert (b["du"], b["dv"], b["error"], b["radius"], b["border"]) == (3.0, 4.0, 5.0, 12.0, True)
+    out = make_log([[-3.0, 16.0], [2.0, 16.0], [2.0, 16.0]], true1=[[16.0, 13.0]] * T, est1=[[15.0, 13.0]] * T)
+    assert cal.first_encoding(out, 0) is None  # red enters the image only at row 1
+    table = cal.first_encodings({"one": centre, "two": out})
+    assert list(table.columns) == ["name", "k", "du", "dv", "error", "radius", "border"]
+    assert list(zip(table["name"], table["k"])) == [("one", 0), ("one", 1), ("two", 1)]
+    m = cal.encoder_error_model(table)
+    # centre rows: (1, -2) and (-1, 0); border row: (3, 4)
+    assert m["centre"]["n"] == 2 and m["border"]["n"] == 1 and m["all"]["n"] == 3
+    assert (m["centre"]["bias_u"], m["centre"]["bias_v"]) == (0.0, -1.0)
+    assert m["centre"]["sd_u"] == pytest.approx(math.sqrt(2)) and m["centre"]["sd_v"] == pytest.approx(math.sqrt(2))
+    assert m["centre"]["median"] == pytest.approx((math.sqrt(5) + 1) / 2)
+    assert m["border"]["bias_u"] == 3.0 and math.isnan(m["border"]["sd_u"]) and m["border"]["p90"] == 5.0
+    assert m["all"]["bias_u"] == 1.0 and m["all"]["bias_v"] == pytest.approx(2 / 3)
+    assert m["all"]["median"] == pytest.approx(math.sqrt(5))
+    assert m["all"]["p90"] == pytest.approx(math.sqrt(5) + 0.8 * (5 - math.sqrt(5)))  # linear interpolation
+
+
+def held(steps, T: int = 40, start=(6.0, 6.0)) -> np.ndarray:
+    """A truth that moves by steps[j] (px, (u, v)) at the refresh rows 1, 3, 5, ... and is held in between."""
+    true = np.tile(np.asarray(start), (T, 1))
+    for j, t in enumerate(range(1, T, 2)):
+        true[t:] += steps[j % len(steps)]
+    return true
+
+
+def test_saccade_lag_sign_and_direction():
+    true = held([[0.5, 0.0]])  # moves right by 0.5 px every 2nd row
+    assert cal.saccade_lag(make_log(true, true + [-1.5, 0.7]), 0) == pytest.approx(-1.5)  # trails; v is across
+    assert cal.saccade_lag(make_log(true, true + [1.5, 0.7]), 0) == pytest.approx(1.5)  # leads
+    diag = held([[0.3, 0.4]])  # d = (0.6, 0.8): (1, 2) . d = 2.2
+    assert cal.saccade_lag(make_log(diag, diag + [1.0, 2.0]), 0) == pytest.approx(2.2)
+
+
+def test_saccade_lag_counts_only_moving_rows_in_view():
+    true = held([[0.5, 0.0], [0.05, 0.0]])  # every other refresh moves less than SACCADE_PX
+    assert cal.SACCADE_PX == pytest.approx(0.1331, abs=1e-4)
+    est = true.copy()
+    est[1::4, 0] -= 2.0  # the 0.5 px refreshes (rows 1, 5, 9, ...) trail by 2 px
+    est[3::4, 0] += 5.0  # the 0.05 px refreshes lead by 5 px: not counted
+    assert cal.saccade_lag(make_log(true, est), 0) == pytest.approx(-2.0)
+    assert cal.saccade_lag(make_log(true, est), 0, min_deg=0.1) == pytest.approx((-2.0 * 10 + 5.0 * 10) / 20)
+    outside = held([[0.5, 0.0]], start=(-1.0, 6.0))  # inside from row 5 (u = 0.5) on; row 5 is counted, row 3 not
+    est = outside.copy()
+    est[3] += [9.0, 0.0]
+    est[5:] -= [1.0, 0.0]
+    assert cal.saccade_lag(make_log(outside, est), 0) == pytest.approx(-1.0)
+    assert math.isnan(cal.saccade_lag(make_log(np.tile([16.0, 16.0], (10, 1))), 0))
+
+
+def test_unattended_path():
+    est = [[10.0, 10.0], [13.0, 14.0], [13.0, 10.0]]  # steps of 5 and 4 px, net (3, 0)
+    true = [[10.0, 10.0], [10.0, 10.0], [40.0, 10.0]]  # out of view at the last row
+    p = cal.unattended_path(make_log(np.tile([16.0, 16.0], (3, 1)), true1=true, est1=est), 1)
+    assert p == {"path_px": 9.0, "drift_px": 3.0, "visible_error_px": 2.5}
+    gone = cal.unattended_path(make_log(np.tile([16.0, 16.0], (3, 1)), true1=[[40.0, 10.0]] * 3, est1=est), 1)
+    assert math.isnan(gone["visible_error_px"]) and gone["path_px"] == 9.0
+
+
+# -----------------------------------------------------------------------------
+# the statistics vector
+
+
+def test_split_original_logs():
+    names = reference.names()
+    fit, check = cal.split(names)
+    assert fit == [n for n in names if n.startswith(("ex8-", "ex4-"))] and len(fit) == 45
+    assert check == [n for n in names if not n.startswith(("ex8-", "ex4-"))] and len(check) == 17
+    assert all(n.startswith(cal.CHECK_SET) for n in check)
+    with pytest.raises(ValueError, match="neither"):
+        cal.split(["ex7-new/log"])
+
+
+KEYS = (
+    ["relaxation_rate"]
+    + [
+        f"relax_{role}_{b}"
+        for role in ("target", "other")
+        for b in ("0-1", "1-2", "2-3", "3-5", "5-8", "8-12", "12-20")
+    ]
+    + ["first_error_median_px", "first_error_p90_px", "first_bias_u_px", "first_bias_v_px"]
+    + ["first_sd_u_px", "first_sd_v_px", "saccade_lag_px", "other_path_px", "other_drift_px", "other_visible_error_px"]
+)
+
+
+def test_statistics_vector_keys_and_values(monkeypatch):
+    true = held([[0.5, 0.0]], T=20)
+    a = make_log(true, true + [-1.5, 0.0], true1=[[20.0, 16.0]] * 20, est1=[[20.0, 16.0], [23.0, 20.0]] * 10)
+    a.attrs |= {"target": 0, "other": 1}
+    b = make_log(true, true + [-0.5, 0.0])
+    b.attrs |= {"target": 0, "other": 1}
+    monkeypatch.setattr(cal, "load", None)  # it must read only the logs it is given
+    monkeypatch.setattr(reference, "load", None)
+    v = cal.statistics_vector({"a": a, "b": b})
+    assert list(v) == KEYS
+    assert v["saccade_lag_px"] == pytest.approx(-1.0)  # mean of -1.5 and -0.5
+    # first errors of the four balls in view at row 0: (-1.5, 0), 0, (-0.5, 0), 0
+    assert v["first_error_median_px"] == pytest.approx(0.25) and v["first_bias_u_px"] == pytest.approx(-0.5)
+    assert v["other_path_px"] == pytest.approx(19 * 5 / 2) and v["other_drift_px"] == pytest.approx(5 / 2)
+    assert v["other_visible_error_px"] == pytest.approx(2.5 / 2)
+    sweep = {0.02: alternating(0.3), 0.01: alternating(0.1)}
+    w = cal.statistics_vector({"a": a}, sweep)
+    assert list(w) == KEYS + ["period2_onset_pi", "period2_amplitude_at_0.01", "period2_amplitude_at_0.02"]
+    assert w["period2_onset_pi"] == 0.02 and w["period2_amplitude_at_0.02"] == pytest.approx(0.3)
+
+
+# -----------------------------------------------------------------------------
+# the perception of the original agent (loose checks of the project's findings, factor 2 margins)
+
+
+@pytest.fixture(scope="module")
+def originals():
+    return {n: cal.load(n) for n in reference.names()}
+
+
+def test_original_relaxation_profile(originals):
+    p = cal.relaxation_profiles(originals, bins=(1, 5, 20)).set_index(["role", "lo"])
+    assert 0.015 <= p.loc[("all", 1.0), "gain"] <= 0.14  # about 0.03 - 0.07 of the error per step at 1 - 5 px
+    assert -0.01 <= p.loc[("all", 5.0), "gain"] <= 0.02  # about 0.00 - 0.01 at 5 - 20 px
+    assert p["n"].min() > 1000
+
+
+def test_original_first_encodings(originals):
+    m = cal.encoder_error_model(cal.first_encodings(originals))["all"]
+    assert 3.7 / 2 <= m["median"] <= 3.7 * 2 and 7.4 / 2 <= m["p90"] <= 7.4 * 2
+    assert m["n"] > 100
+
+
+def test_original_saccade_lag(originals):
+    lags = np.array([cal.saccade_lag(log, cal.target(n)) for n, log in originals.items()])
+    assert np.isfinite(lags).all()
+    assert -2.2 * 2 <= lags.mean() <= -2.2 / 2  # the belief trails the truth during saccades
+    for n in cal.BASELINES:
+        assert -2.2 * 2 <= lags[list(originals).index(n)] <= -2.2 / 2
+
+
+def test_original_unattended_path(originals):
+    for n in cal.BASELINES:
+        assert 116 / 2 <= cal.unattended_path(originals[n], 1)["path_px"] <= 185 * 2
+
+
+def test_original_period2_onset():
+    p = cal.period2_onset(cal.ex8_pi_sweep())
+    assert p["onset"] <= 0.02
+    assert 0.39 / 2 <= p["amplitude"][p["pi_vis"].index(0.02)] <= 0.39 * 2
+
+
+def test_original_vector():
+    v = cal.original_vector()
+    assert list(v.columns) == ["statistic", "fit", "check", "unit"]
+    stats = list(v["statistic"])
+    assert stats[: len(KEYS)] == KEYS and stats[len(KEYS)] == "period2_onset_pi" and len(stats) == len(KEYS) + 12
+    p2 = v["statistic"].str.startswith("period2")
+    assert v.loc[p2, "check"].isna().all() and v.loc[p2, "fit"].notna().all()
+    assert v.loc[~p2, ["fit", "check"]].notna().all().all()
+    units = dict(zip(v["statistic"], v["unit"]))
+    assert (
+        units["relax_target_1-2"] == "1/step" and units["saccade_lag_px"] == "px" and units["period2_onset_pi"] == "1"
+    )

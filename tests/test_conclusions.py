@@ -572,3 +572,15 @@ def test_notebook_06_conclusions_quote_its_own_tables(tmp_path, monkeypatch):
     combined = claims[claims.metric == "all of the above"].set_index("condition").verdict
     assert f"**{_cap(C.under({c: combined[c] for c in ('thesis', 'ideal')}))}.**" in text
     assert not [o for c in nb["cells"] for o in c.get("outputs", []) if o.get("name") == "stderr"]
+
+
+def test_which_term_holds_the_belief():
+    T = 8
+    log = pd.DataFrame({"true_u_0": np.full(T, 18.0), "true_v_0": np.full(T, 16.0), "est_u_0": np.full(T, 16.0),
+                        "est_v_0": np.full(T, 16.0), "du_int_0": np.full(T, -0.02), "dv_int_0": np.zeros(T),
+                        "du_vis_0": np.full(T, 0.03), "dv_vis_0": np.zeros(T)})  # fmt: skip
+    text = C._holds({"thesis": {"modes_visible_closest": [log]}}, "thesis")
+    assert "the intention -0.020 px, vision 0.030 px, with the belief 2.0 px from the truth. So vision holds" in text
+    assert C._holds({"thesis": {"modes_visible_closest": [log.drop(columns="du_int_0")]}}, "thesis") == ""
+    pulled = log.assign(du_int_0=0.04, du_vis_0=-0.01)
+    assert "So the intention holds it on the truth." in C._holds({"t": {"modes_visible_closest": [pulled]}}, "t")

@@ -26,7 +26,7 @@ from ..vae.workflow import colour_centroid
 from .claims import at
 from .focus import FINAL_PX, MAX_REACH_STEPS, PURSUIT_PX, UNSEEN_PX, UNSEEN_WINDOW, shift_checks
 from .fragility import FRAGILE, LAST_BIT, counted, is_fragile
-from .modes import BAND_SDS, BEST_RATIO, MODE_CLAIMS, in_band_counts
+from .modes import BAND_SDS, BEST_RATIO, MODE_CLAIMS, belief_terms, in_band_counts
 from .precisions import FAIL_PX, failed, rel_spread, sweep_reference
 
 NEAR_CENTRE_PX = 4.0
@@ -849,6 +849,28 @@ def shifts(checks: pd.DataFrame, original: pd.DataFrame | None = None) -> str:
 _DRIFT, _STABLE, _FORGETS, _FORGETS_VECTOR, _OPM = (c[0] for c in MODE_CLAIMS)
 
 
+def _holds(runs_by: Mapping, condition: str, trial: str = "modes_visible_closest") -> str:
+    """Which term holds the believed red on the truth in `trial` (analysis.belief_terms over the second half,
+    mean over seeds), as a sentence; "" without the logs or their du/dv columns."""
+    logs = runs_by.get(condition, {}).get(trial) or []
+    if not logs or "du_int_0" not in logs[0]:
+        return ""
+    t = pd.DataFrame([belief_terms(lg, 0) for lg in logs]).mean()
+    who = "vision" if t.vision_px > 0 > t.intention_px else "the intention" if t.intention_px > 0 else "neither term"
+    return (
+        f" What holds the belief in `{trial}` under `{condition}` (second half, per step, toward the truth): the "
+        f"intention {num(t.intention_px, sig=2)} px, vision {num(t.vision_px, sig=2)} px, with the belief "
+        f"{num(t.error_px, sig=2)} px from the truth. So {who} holds it on the truth"
+        + (
+            ": the closest focus-set row pulls the belief toward a centred red, and our decoder's gradient pulls "
+            "it back at this distance, where the original's vision had stopped correcting a belief more than "
+            "a few px off."
+            if who == "vision"
+            else "."
+        )
+    )
+
+
 def modes(t51: pd.DataFrame, claims: pd.DataFrame, runs_by: Mapping) -> str:
     """Notebook 05 (§5.3): the claims on Table 5.1. t51: analysis.table_5_1 per condition; claims:
     analysis.claims_modes per condition; runs_by: the logs (where the belief about the unseen ball ends)."""
@@ -961,6 +983,7 @@ def modes(t51: pd.DataFrame, claims: pd.DataFrame, runs_by: Mapping) -> str:
             f" Our calibrated decoder is only weak, and no condition comes near this drift (closest: at most "
             f"{num(worst)} px)."
         )
+        text += _holds(runs_by, first)
     lines.append(text)
 
     names = [f"{_STABLE} ({s})" for s in ("visible", "invisible")]

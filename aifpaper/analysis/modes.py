@@ -120,6 +120,38 @@ def table_5_1_thesis_layout(t51: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def belief_terms(log: pd.DataFrame, k: int, last: float = 0.5) -> dict:
+    """What holds the belief about object k over the last `last` fraction of a trial: per step, the share of
+    the step's belief change (the log's du/dv_int_<k>, du/dv_vis_<k> columns, px) along the direction from the
+    belief to the truth, e = true - est, of the intention (dt mu') and of vision (dt eps_v); positive moves the
+    belief toward the truth. Returns means over those steps: "error_px" |e|, "intention_px" and "vision_px"
+    (px per step toward the truth), "intention_abs_px" and "vision_abs_px" (|the term|, px per step)."""
+    t0 = int(len(log) * (1 - last))
+    d = log.iloc[t0:]
+    e = d[[f"true_u_{k}", f"true_v_{k}"]].to_numpy(float) - d[[f"est_u_{k}", f"est_v_{k}"]].to_numpy(float)
+    # the change of step t moved the belief from where step t - 1 left it, so it is weighed against that error
+    e_prev = np.vstack([e[:1], e[:-1]])
+    norm = np.linalg.norm(e_prev, axis=1)
+    unit = np.divide(e_prev, norm[:, None], out=np.zeros_like(e_prev), where=norm[:, None] > 0)
+    terms = {w: d[[f"du_{w}_{k}", f"dv_{w}_{k}"]].to_numpy(float) for w in ("int", "vis")}
+    return {"error_px": float(np.linalg.norm(e, axis=1).mean()),
+            "intention_px": float((terms["int"] * unit).sum(1).mean()),
+            "vision_px": float((terms["vis"] * unit).sum(1).mean()),
+            "intention_abs_px": float(np.linalg.norm(terms["int"], axis=1).mean()),
+            "vision_abs_px": float(np.linalg.norm(terms["vis"], axis=1).mean())}  # fmt: skip
+
+
+def belief_terms_table(runs_by: Mapping[str, Mapping[str, Sequence[pd.DataFrame]]], k: int = 0) -> pd.DataFrame:
+    """belief_terms of object k (default the target, red) for every condition and trial of run_conditions'
+    output, mean over seeds: one row per (condition, trial)."""
+    rows = []
+    for c, runs in runs_by.items():
+        for name, logs in runs.items():
+            per = pd.DataFrame([belief_terms(lg, k) for lg in logs])
+            rows.append({"condition": c, "trial": name, **per.mean().to_dict()})
+    return pd.DataFrame(rows)
+
+
 MODE_CLAIMS = (
     ("closest mode drifts off the target", "reach_error", "closest", "mean", ("visible", "invisible"), False),
     ("mean mode keeps a more stable reach", "reach_stability", "closest", "mean", ("visible", "invisible"), False),

@@ -32,3 +32,24 @@ def test_counts_per_condition():
     c = factors.counts(factors.merge(per))
     assert c.loc["reproduced", "ideal"] == 2 and c.loc["reproduced", "thesis"] == 1
     assert c.loc["direction only", "ideal"] == 0 and c.loc["not reproduced", "thesis"] == 1
+
+
+def test_statistics_table_of_the_original_itself_has_ratio_one():
+    """The original's own fit-set logs, renamed as our trials, must give its fit-set vector exactly."""
+    import numpy as np
+
+    from aifpaper import calibration, reference
+    from aifpaper.analysis import conclusions
+
+    fit, _ = calibration.split(reference.names())
+    ours = {}
+    for name in fit:
+        key = f"pi_vis={name.removeprefix(calibration.PI_SWEEP)}" if name.startswith(calibration.PI_SWEEP) else name
+        ours[key] = calibration.load(name)
+    table = factors.statistics_table({"copy": ours})
+    finite = np.isfinite(table["fit"].astype(float))
+    np.testing.assert_allclose(table.loc[finite, "copy ratio"].astype(float), 1.0, rtol=1e-12)
+    assert table.loc[finite, "copy"].tolist() == table.loc[finite, "fit"].tolist()
+    text = conclusions.statistics(table)
+    assert f"ours lie within 0.67-1.5 times the original's for {int(finite.sum())} under `copy`" in text
+    assert "from π_vis = 0.02 on; ours from 0.02 under `copy`" in text

@@ -1670,3 +1670,37 @@ def rules(table: pd.DataFrame) -> str:
         )
         lines.append(text)
     return "\n".join(lines)
+
+
+STATISTIC_RATIO = (0.67, 1.5)
+"""A statistic of ours within this ratio of the original's fit set counts as matching it."""
+
+
+def statistics(table: pd.DataFrame) -> str:
+    """Notebook 08's perception statistics in words: per condition, how many of the original's fit-set
+    statistics ours match within STATISTIC_RATIO, and the first-encoding error and period-2 onset beside the
+    original's. table: factors.statistics_table."""
+    conds = [c.removesuffix(" ratio") for c in table.columns if c.endswith(" ratio")]
+    defined = table[np.isfinite(_numbers(table["fit"]))]
+    lo, hi = STATISTIC_RATIO
+    said = []
+    for c in conds:
+        r = _numbers(defined[f"{c} ratio"])
+        said.append(f"{int(((r >= lo) & (r <= hi)).sum())} under `{c}`")
+    lines = [
+        f"* **Of the {_count(len(defined))} statistics of the original's fit set, ours lie within {lo:g}-{hi:g} "
+        f"times the original's for {joined(said)}.**"
+    ]
+
+    def stat(name: str, col: str) -> float:
+        return _get(table, col, statistic=name)
+
+    first = joined([f"{num(stat('first_error_median_px', c), 2)} px under `{c}`" for c in conds])
+    onset = joined([f"{value(stat('period2_onset_pi', c))} under `{c}`" for c in conds])
+    lines.append(
+        f"* The original's first encoding of a ball in view was {num(stat('first_error_median_px', 'fit'), 2)} px "
+        f"off at the median (fit set; {num(stat('first_error_median_px', 'check'), 2)} px in the check set); ours "
+        f"is {first}. Its belief alternated every step (period 2, above 0.2 px) from π_vis = "
+        f"{value(stat('period2_onset_pi', 'fit'))} on; ours from {onset}."
+    )
+    return "\n".join(lines)

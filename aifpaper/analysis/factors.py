@@ -18,7 +18,7 @@ import pandas as pd
 from .. import analysis, calibration, reference
 from ..plumbing.profiles import Profile
 from ..sweep import run_sweep
-from ..trial import presets
+from ..trial import presets, run_trials
 from . import fragility
 
 CONDITIONS = ("ideal", "ideal+vae", "ideal+focus", "ideal+async", "thesis")
@@ -166,6 +166,40 @@ def counts(v: pd.DataFrame) -> pd.DataFrame:
         flags = v[f"{c} fragile"] if f"{c} fragile" in v else pd.Series(False, index=v.index)
         per[c] = pd.Series([fragility.counted(x, f) for x, f in zip(v[c], flags)]).value_counts()
     return pd.DataFrame(per).fillna(0).astype(int)
+
+
+def fit_set_trials(profile: Profile, conditions=CONDITIONS, seed: int = 0) -> dict[str, dict[str, pd.DataFrame]]:
+    """Our counterpart of the original's fit set under each condition: the precision baseline with every value
+    of the four Appendix B.2 grids (ex8) and focus_moving (ex4), one seed each, in one batch.
+    {condition: {name: log}}, names "<parameter>=<value>" and "focus_moving"."""
+    base = dataclasses.replace(presets["precision_baseline"], length=profile.length(400), seed=seed)
+    moving = dataclasses.replace(presets["focus_moving"], length=profile.length(400), seed=seed)
+    jobs = []
+    for c in conditions:
+        for var, values in analysis.GRIDS.items():
+            for v in values:
+                spec = dataclasses.replace(base, params=dataclasses.replace(base.params, **{var: v}), condition=c)
+                jobs.append((c, f"{var}={v:g}", spec))
+        jobs.append((c, "focus_moving", dataclasses.replace(moving, condition=c)))
+    logs = run_trials([spec for *_, spec in jobs], progress=False)
+    out: dict[str, dict[str, pd.DataFrame]] = {c: {} for c in conditions}
+    for (c, name, _), log in zip(jobs, logs):
+        out[c][name] = log
+    return out
+
+
+def statistics_table(trials: Mapping[str, Mapping[str, pd.DataFrame]]) -> pd.DataFrame:
+    """The perception statistics vector (calibration.statistics_vector) of the original's fit and check sets
+    beside ours under each condition (fit_set_trials, with its pi_vis values as the pi sweep); "<condition>
+    ratio" is ours over the original's fit set."""
+    table = calibration.original_vector()
+    for c, logs in trials.items():
+        pis = {float(n.split("=")[1]): lg for n, lg in logs.items() if n.startswith("pi_vis=")}
+        v = calibration.statistics_vector(logs, pis)
+        table[c] = table["statistic"].map(v)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            table[f"{c} ratio"] = table[c] / table["fit"]
+    return table
 
 
 def calibration_table(res: Mapping) -> pd.DataFrame:

@@ -21,6 +21,8 @@ from collections.abc import Callable
 import torch
 from torch import Tensor
 
+from .plumbing import registry
+
 ActionRule = Callable[[Tensor, Tensor], Tensor]
 """(g (B, K, 2) latent units, j (B,) long) -> (B, 2): the gradient the action follows."""
 
@@ -64,20 +66,12 @@ RULES: dict[str, ActionRule] = {"attended": attended, "largest_error": largest_e
 def register(name: str, fn: ActionRule) -> None:
     """Add the action rule `name`; its index is len(RULES) before the call. Names are never replaced, so
     indices stay valid for every agent already built."""
-    if not isinstance(name, str) or not name:
-        raise ValueError(f"an action rule needs a non-empty string name, got {name!r}")
-    if name in RULES:
-        raise ValueError(f"action rule {name!r} is already registered; registered: {', '.join(RULES)}")
-    if not callable(fn):
-        raise ValueError(f"action rule {name!r}: expected a function (g, j) -> (B, 2), got {fn!r}")
-    RULES[name] = fn
+    registry.add(RULES, "action rule", name, fn, "(g, j) -> (B, 2)")
 
 
 def index(name: str) -> int:
     """The index of the registered rule `name`."""
-    if name not in RULES:
-        raise ValueError(f"action rule {name!r} is not registered; registered: {', '.join(RULES)}")
-    return list(RULES).index(name)
+    return registry.position(RULES, "action rule", name)
 
 
 def names() -> list[str]:

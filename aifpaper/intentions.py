@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from .plumbing import registry
+
 
 @dataclass(frozen=True)
 class FocusSets:
@@ -82,24 +84,16 @@ def register(name: str, fn: IntentionMode, rows: Callable[[Tensor, FocusSets], T
     """Add the intention mode `name`; its index is len(MODES) before the call. Names are never replaced, so
     indices stay valid for every agent already built. rows: for a mode that takes one row of each focus set,
     the function (z, focus) -> (B, K) long of the rows it takes (fn must agree with it)."""
-    if not isinstance(name, str) or not name:
-        raise ValueError(f"an intention mode needs a non-empty string name, got {name!r}")
-    if name in MODES:
-        raise ValueError(f"intention mode {name!r} is already registered; registered: {', '.join(MODES)}")
-    if not callable(fn):
-        raise ValueError(f"intention mode {name!r}: expected a function (z, focus) -> (B, K, L), got {fn!r}")
     if rows is not None and not callable(rows):
         raise ValueError(f"intention mode {name!r}: rows must be a function (z, focus) -> (B, K), got {rows!r}")
-    MODES[name] = fn
+    registry.add(MODES, "intention mode", name, fn, "(z, focus) -> (B, K, L)")
     if rows is not None:
         PICKERS[name] = rows
 
 
 def index(name: str) -> int:
     """The index of the registered mode `name`."""
-    if name not in MODES:
-        raise ValueError(f"intention mode {name!r} is not registered; registered: {', '.join(MODES)}")
-    return list(MODES).index(name)
+    return registry.position(MODES, "intention mode", name)
 
 
 def names() -> list[str]:

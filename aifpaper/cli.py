@@ -161,6 +161,8 @@ def _train(args) -> int:
     from . import vae as V
 
     if args.calibrated:
+        if args.resume or args.max_minutes is not None:
+            raise ValueError("--resume and --max-minutes apply to training a VAE, not to --calibrated")
         from .condition import build_calibrated
 
         card = build_calibrated(progress=True)
@@ -169,6 +171,8 @@ def _train(args) -> int:
               f"{cal['model_rate']:.4f} (original baseline {cal['target_rate']:.4f})")  # fmt: skip
         return 0
     from .dataset import DatasetConfig
+    from .vae.train import STATE
+    from .vae.workflow import state_folder
 
     # the thesis recipe (lr 1e-3 constant, 1000 warm-up steps, batch 1024, 250 epochs, prior variance 1) or
     # the shipped one, then the options given
@@ -179,9 +183,20 @@ def _train(args) -> int:
     what = "the thesis network" if args.thesis else "the shipped recipe"
     data_cfg = DatasetConfig(n_frames=args.frames, seed=0)
     out = V.bundle(args.out)  # a folder; `--out build/exp.pt` is the bundle build/exp/
-    _, _, card = V.train_and_save(cfg, data_cfg, out, f"aifpaper train: {what}, {args.frames} frames")
+    state = state_folder(out)  # the resumable training state, kept between invocations
+    try:
+        _, history, card = V.train_and_save(cfg, data_cfg, out, f"aifpaper train: {what}, {args.frames} frames",
+                                            resume=args.resume, max_minutes=args.max_minutes)  # fmt: skip
+    except KeyboardInterrupt:
+        if (state / STATE).exists():
+            print(f"aifpaper train: the state after the last finished epoch is in {state}; rerun with the same "
+                  "options and --resume to continue", file=sys.stderr)  # fmt: skip
+        raise
     per = [None if p["mean"] is None else round(p["mean"], 2) for p in card["validation"]["per_ball"]]
     print(f"saved the bundle {out} (model, card, history, focus sets); held-out mean error per ball {per} px")
+    if history.get("stopped_early"):
+        print(f"stopped after epoch {len(history['epochs'])} of {cfg.epochs} (--max-minutes); the training state "
+              f"is kept in {state}: rerun with the same options and --resume to continue")  # fmt: skip
     return 0
 
 
@@ -376,6 +391,19 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--calibrated", action="store_true", help="the thesis-calibrated model into data/calibrated/")
     t.add_argument("--frames", type=int, default=47_000, help="training frames")
     t.add_argument("--out", default=str(paths.build("vae", "vae.pt")), help="the bundle (folder, or its model.pt)")
+    t.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the last run of the same options and --out from its training state, written after every "
+        f"epoch to {paths.build('train')}/<bundle name>-<hash of its path>/ and deleted when a run completes its "
+        "epochs; starts from scratch when there is none. Without --resume a run starts over and replaces the state",
+    )
+    t.add_argument(
+        "--max-minutes",
+        type=float,
+        help="stop after the first epoch that ends past this many minutes of this invocation (the bundle is "
+        "written, the state kept for --resume)",
+    )
     t.set_defaults(fn=_train)
     tr = add("trial", "run one preset trial and print its metrics")
     tr.add_argument("preset", help="a preset name (aifpaper list)")

@@ -7,17 +7,21 @@ N(y, diag(prior_var)) with y the normalised true (clipped) projections and 0 for
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from .. import camera as C
+from ..plumbing import atomic
+from ..plumbing.checks import integer, number
 from ..plumbing.progress import bar as progress_bar
-from .config import VAEConfig
+from .config import VAEConfig, upgrade_config
 from .files import save_checkpoint
 from .model import VAE, encode_means, frame_images
 
@@ -118,6 +122,75 @@ def lr_factor(cfg: VAEConfig, total_steps: int) -> Callable[[int], float]:
     return f
 
 
+STATE = "train_state.pt"
+"""The file name of the training state train writes into its out_dir after every epoch."""
+CHECKPOINT = "checkpoint.pt"
+"""The file name of the weights alone train writes into its out_dir after every epoch (save_checkpoint)."""
+STATE_FORMAT = 1
+"""The layout version of a training state; a state of another version is refused."""
+STATE_KEYS = ("format", "epoch", "config", "data_sha256", "n_recon", "model", "optimizer", "scheduler",
+              "generator", "torch_rng", "history", "elapsed_s")  # fmt: skip
+"""The fields of a training state (save_train_state)."""
+
+
+def frames_sha256(frames) -> str:
+    """SHA-256 (hex) of what training reads of a FrameSet: its images, true projections and visibility, each
+    by its dtype, shape and bytes."""
+    h = hashlib.sha256()
+    for a in (frames.images, frames.proj, frames.visible):
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype.str} {a.shape};".encode())
+        h.update(a.view(np.uint8))
+    return h.hexdigest()
+
+
+def save_train_state(path: str | Path, state: dict) -> Path:
+    """Write a training state (a dict of the STATE_KEYS) with torch.save, atomically: into a temporary file
+    beside `path`, then renamed onto it (plumbing.atomic), so an interrupted write leaves the previous state
+    as it was and no partial file."""
+    return atomic.write(path, lambda tmp: torch.save(state, tmp))
+
+
+def load_train_state(path: str | Path) -> dict:
+    """A training state written by save_train_state, loaded with torch.load(weights_only=True) (tensors and
+    plain containers only, no arbitrary pickles). ValueError naming the file when it is unreadable (truncated,
+    damaged, not a torch file) or not a training state of this STATE_FORMAT."""
+    fix = "delete it, or train without resume to start over (the first epoch replaces it)"
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:
+        lines = [line.strip() for line in str(err).splitlines() if line.strip()] or [""]
+        why = next((line for line in lines if line.startswith("WeightsUnpickler error")), lines[0])[:200]
+        raise ValueError(
+            f"training state {path} is unreadable ({type(err).__name__}: {why}): it is truncated or damaged; {fix}"
+        ) from err
+    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+        got = state.get("format") if isinstance(state, dict) else type(state).__name__
+        raise ValueError(f"training state {path} is not a training state of format {STATE_FORMAT} (got {got!r}); {fix}")
+    missing = [k for k in STATE_KEYS if k not in state]
+    if missing:
+        raise ValueError(f"training state {path} lacks the fields {missing}; {fix}")
+    return state
+
+
+def _check_resume(state: dict, path: Path, config: dict, data: dict, n_recon: int) -> None:
+    """ValueError naming the first difference between a training state and the run that would resume it: the
+    config fields, the training frames, the validation frames, n_recon."""
+    fix = "resume needs the run that wrote it; train without resume to start over (the first epoch replaces it)"
+    old = upgrade_config(dict(state["config"]))
+    diffs = [f"{k}: {old.get(k, '(absent)')!r} there, {config.get(k, '(absent)')!r} now"
+             for k in sorted(set(old) | set(config)) if old.get(k, None) != config.get(k, None)]  # fmt: skip
+    if diffs:
+        raise ValueError(f"training state {path} was written with another VAEConfig ({'; '.join(diffs)}); {fix}")
+    for which, what in (("train", "training frames"), ("val", "validation frames, frames_val")):
+        there, now = state["data_sha256"].get(which), data[which]
+        if there != now:
+            there, now = ("none given" if h is None else f"SHA-256 {h[:12]}..." for h in (there, now))
+            raise ValueError(f"training state {path} was written for other {what} ({there} there, {now} now); {fix}")
+    if state["n_recon"] != n_recon:
+        raise ValueError(f"training state {path} was written with n_recon = {state['n_recon']}, not {n_recon}; {fix}")
+
+
 def train(
     cfg: VAEConfig,
     frames_train,
@@ -127,18 +200,58 @@ def train(
     out_dir: str | Path | None = None,
     max_minutes: float | None = None,
     n_recon: int = 8,
+    resume: bool = False,
+    stop_after_epoch: int | None = None,
 ) -> tuple[VAE, dict]:
     """Train a VAE on a FrameSet; returns (vae in eval mode, history).
 
     frames_val: held-out FrameSet; if None, a val_fraction split of frames_train by cfg.seed (thesis 90/10).
     history_epochs: epochs (1-based) after which the reconstructions of n_recon fixed validation frames are
-    stored (uint8); the last epoch is always stored. out_dir: if given, a checkpoint (same format as
-    save_vae's .pt) is written there atomically after every epoch. max_minutes: stop after the first epoch
-    that ends past this wall time (the lr schedule still assumes cfg.epochs).
+    stored (uint8); the last epoch run is always stored.
+
+    out_dir: if given, after every epoch two files are written there atomically: CHECKPOINT (checkpoint.pt,
+    the weights alone, same format as save_vae's model.pt) and STATE (train_state.pt, everything a resume
+    needs: weights, AdamW and lr-scheduler states, the epoch completed, the shuffling/noise Generator and the
+    global torch RNG states, the history so far, the elapsed training time (s), the config as a dict and the
+    SHA-256 of the training (and given validation) frames, frames_sha256). The split, the validation noise
+    and the initialisation are recomputed from cfg.seed on resume (they are deterministic), then overwritten
+    by the stored states. A finished run keeps its train_state.pt (resuming it returns the finished model
+    without training); vae.train_and_save deletes it once the bundle is written.
+
+    resume: continue from out_dir/train_state.pt when it exists (with the epoch after the one it completed);
+    start from scratch when it does not. The state must come from the same config, training frames,
+    frames_val and n_recon: ValueError naming the difference otherwise, and ValueError naming the file when
+    it is truncated or damaged. Without resume an existing state is ignored and replaced after the first
+    epoch. On the same machine, torch version and torch thread count, training E epochs at once or stopping
+    after k and resuming to E gives bit-identical weights and the same history losses.
+
+    max_minutes: stop after the first epoch that ends past this many minutes of this invocation's training
+    (a resumed run's earlier sessions do not count, so 60 minutes now and 60 after a resume make 120);
+    stop_after_epoch: stop once this epoch (1-based, counted from the start of the run) is done (used by
+    tests). Either way the lr schedule still spans cfg.epochs, and a stop before cfg.epochs sets
+    history["stopped_early"].
+
     history: {"epochs": [{"epoch", "train_loss", "train_recon", "train_kl", "val_loss", "val_recon",
     "val_kl", "val_err_mean" [per ball, px], "val_err_p95" [per ball, px], "lr", "seconds"}], "recon":
-    {epoch: uint8 (n_recon, 3, H, W)}, "recon_truth": uint8 (n_recon, 3, H, W), "wall_s", "stopped_early"}.
+    {epoch: uint8 (n_recon, 3, H, W)}, "recon_truth": uint8 (n_recon, 3, H, W), "wall_s" (s, every session
+    of a resumed run together), "stopped_early"}.
     """
+    if resume and out_dir is None:
+        raise ValueError("train: resume=True needs out_dir, the folder holding the training state to resume")
+    if max_minutes is not None:
+        number("train", "max_minutes", max_minutes, 0.0, lo_open=True, unit=" minutes")
+    if stop_after_epoch is not None:
+        integer("train", "stop_after_epoch", stop_after_epoch, 1)
+    state_path = None if out_dir is None else Path(out_dir) / STATE
+    config = asdict(cfg)
+    data = None
+    state = None
+    if state_path is not None:
+        data = {"train": frames_sha256(frames_train), "val": None if frames_val is None else frames_sha256(frames_val)}
+        if resume and state_path.exists():
+            state = load_train_state(state_path)
+            _check_resume(state, state_path, config, data, n_recon)
+
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     if frames_val is None:
@@ -170,8 +283,26 @@ def train(
         "recon_val_index": recon_idx.tolist(),
         "stopped_early": False,
     }
+    done, elapsed = 0, 0.0  # epochs completed and training seconds of the earlier sessions
+    if state is not None:
+        try:
+            vae.load_state_dict(state["model"])
+            opt.load_state_dict(state["optimizer"])
+            sched.load_state_dict(state["scheduler"])
+            gen.set_state(state["generator"])
+            torch.set_rng_state(state["torch_rng"])
+            history = _history_from_state(state["history"])
+            done, elapsed = int(state["epoch"]), float(state["elapsed_s"])
+        except (RuntimeError, KeyError, TypeError, ValueError, AttributeError) as err:
+            raise ValueError(
+                f"training state {state_path} does not fit its own config ({type(err).__name__}: {err}); delete "
+                "it, or train without resume to start over"
+            ) from err
+        history["stopped_early"] = False
+
     t0 = time.perf_counter()
-    bar = progress_bar(range(1, cfg.epochs + 1), progress, desc=f"train vae ({cfg.encoder} / {cfg.decoder})")
+    bar = progress_bar(range(done + 1, cfg.epochs + 1), progress, desc=f"train vae ({cfg.encoder} / {cfg.decoder})",
+                       initial=done, total=cfg.epochs)  # fmt: skip
     for epoch in bar:
         te = time.perf_counter()
         vae.train()
@@ -208,14 +339,41 @@ def train(
         }
         history["epochs"].append(row)
         out_of_time = max_minutes is not None and time.perf_counter() - t0 > 60 * max_minutes
-        if epoch in history_epochs or epoch == cfg.epochs or out_of_time:
+        stop = epoch < cfg.epochs and (out_of_time or (stop_after_epoch is not None and epoch >= stop_after_epoch))
+        if epoch in history_epochs or epoch == cfg.epochs or stop:
             history["recon"][epoch] = reconstruct(vae, val_images[recon_idx])
+        history["stopped_early"] = stop
         bar.set_postfix(loss=f"{row['val_loss']:.4f}", err=f"{err['worst_mean']:.2f}/{err['worst_p95']:.2f}px")
         if out_dir is not None:
-            save_checkpoint(vae, Path(out_dir) / "checkpoint.pt")
-        if out_of_time:
-            history["stopped_early"] = True
+            save_checkpoint(vae, Path(out_dir) / CHECKPOINT)
+            save_train_state(state_path, {
+                "format": STATE_FORMAT, "epoch": epoch, "config": config, "data_sha256": data, "n_recon": n_recon,
+                "model": vae.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+                "generator": gen.get_state(), "torch_rng": torch.get_rng_state(),
+                "history": _history_to_state(history), "elapsed_s": elapsed + time.perf_counter() - t0,
+                "torch": str(torch.__version__), "threads": torch.get_num_threads(),
+            })  # fmt: skip
+        if stop:
             break
-    history["wall_s"] = time.perf_counter() - t0
+    history["wall_s"] = elapsed + time.perf_counter() - t0
     vae.eval()
     return vae, history
+
+
+def _history_to_state(history: dict) -> dict:
+    """The history as a training state holds it: the uint8 arrays as tensors (torch.load(weights_only=True)
+    reads tensors, not numpy arrays)."""
+    return history | {
+        "recon": {e: torch.from_numpy(a.copy()) for e, a in history["recon"].items()},
+        "recon_truth": torch.from_numpy(history["recon_truth"].copy()),
+    }
+
+
+def _history_from_state(saved: dict) -> dict:
+    """The inverse of _history_to_state."""
+    return dict(saved) | {
+        "epochs": [dict(r) for r in saved["epochs"]],
+        "recon": {int(e): t.numpy() for e, t in saved["recon"].items()},
+        "recon_truth": saved["recon_truth"].numpy(),
+        "recon_val_index": list(saved["recon_val_index"]),
+    }

@@ -133,22 +133,52 @@ def training_card(model, history: Mapping, frames, data_cfg, description: str, c
     return card | dict(carry or {}), sets, radii
 
 
+def state_folder(out: str | Path) -> Path:
+    """Where train_and_save keeps the resumable training state of the bundle `out` between invocations:
+    build/train/<bundle name>-<the first 12 hex digits of the SHA-256 of its absolute path>/ (paths.build, so
+    $AIFPAPER_BUILD moves it), holding train_state.pt and checkpoint.pt (vae.train's out_dir). It lies outside
+    the bundle, which save_vae writes into a temporary folder and renames at the end, and outside data/."""
+    import hashlib
+
+    from ..plumbing import paths
+    from .files import bundle
+
+    d = bundle(out).resolve()
+    return paths.build("train", f"{d.name}-{hashlib.sha256(str(d).encode()).hexdigest()[:12]}")
+
+
 def train_and_save(cfg, data_cfg, out: str | Path, description: str, carry: Mapping | None = None,
-                   progress: bool = True, history_epochs=()):  # fmt: skip
+                   progress: bool = True, history_epochs=(), resume: bool = False,
+                   max_minutes: float | None = None):  # fmt: skip
     """Train the VAE config `cfg` on the frames of DatasetConfig `data_cfg` and write the whole bundle `out`
     (weights, training_card, history, focus sets) at once: (model, history, card as written).
 
     The target is checked before any frame is rendered (vae.files.check_target: never data/ or another
     model's folder), so a bad `out` fails in seconds, not after hours of training. history_epochs: epochs
     whose reconstructions the history keeps (notebook 02's figure). carry: card fields kept from another card.
+
+    The training state is written after every epoch into state_folder(out) (build/train/<name>-<hash>/).
+    resume: continue from it when it is there (same config and frames, else ValueError naming what differs;
+    start from scratch when there is none); without resume an earlier state is replaced. max_minutes: stop
+    after the first epoch that ends past this many minutes of this invocation's training; the bundle is then
+    written with the epochs run (card: stopped_early) and the state is kept, so a later resume continues to
+    cfg.epochs. A run that completes cfg.epochs deletes its state folder once the bundle is written.
     """
     from .. import dataset
     from .. import vae as V  # through the package, where tests replace collect and train
+    from .train import CHECKPOINT, STATE
 
     out = V.bundle(out)
     V.files.check_target(out)
+    state = state_folder(out)
     frames = dataset.collect(data_cfg, progress=progress)
-    model, history = V.train(cfg, frames, progress=progress, history_epochs=history_epochs)
+    model, history = V.train(cfg, frames, progress=progress, history_epochs=history_epochs, out_dir=state,
+                             max_minutes=max_minutes, resume=resume)  # fmt: skip
     card, sets, radii = training_card(model, history, frames, data_cfg, description, carry)
     written = V.save_vae(model, out, card, history=history, focus=sets, focus_card={"radius_px": radii})
+    if not history.get("stopped_early", False):
+        for name in (STATE, CHECKPOINT):
+            (state / name).unlink(missing_ok=True)
+        if state.is_dir() and not any(state.iterdir()):
+            state.rmdir()
     return model, history, written

@@ -409,15 +409,23 @@ class Agent:
         return s_n, s_p, image.to(self.device, torch.float32)
 
     # --- the agent --------------------------------------------------------------------------------------
-    def reset(self, s_n: Tensor, s_p: Tensor, image: Tensor) -> None:
+    def reset(self, s_n: Tensor, s_p: Tensor, image: Tensor, offset_px: Tensor | None = None) -> None:
         """Initialise the belief from the first sensations (`init_belief`): needs (B, K), prop (B, 2) deg,
-        image (B, 3, H, W) in [0, 1]. mu = [s_n, s_p, encoder mean], mu' = 0, a = 0, step 1."""
+        image (B, 3, H, W) in [0, 1]. mu = [s_n, s_p, encoder mean], mu' = 0, a = 0, step 1. offset_px: (B, K, 2)
+        px added to each object's encoded (u, v) (an encoder error model, aifpaper.condition.first_offsets)."""
         s_n, s_p, image = self._inputs(s_n, s_p, image)
         n = self.n_agents
         with torch.no_grad(), numerics.exact():  # one image at a time: z does not depend on the batch
             z = torch.cat([self.vae.encode(image[b : b + 1])[0] for b in range(n)]).to(self.device, torch.float32)
         if z.shape != (n, self.L):
             raise ValueError(f"vae.encode gave a mean of shape {tuple(z.shape)}: expected ({n}, {self.L})")
+        if offset_px is not None:
+            off = torch.as_tensor(offset_px, dtype=torch.float32, device=self.device)
+            if off.shape != (n, self.K, 2) or not bool(torch.isfinite(off).all()):
+                raise ValueError(f"offset_px: expected finite (B, K, 2) = ({n}, {self.K}, 2), got {tuple(off.shape)}")
+            half = self.cam.width / 2  # px -> latent units
+            c, o = z[:, : 2 * self.K], off.reshape(n, -1)
+            z = torch.cat([torch.where(o != 0, c + o / half, c), z[:, 2 * self.K :]], 1)  # a zero leaves z's bits
         self.mu = torch.stack([torch.cat([s_n, s_p, z], 1), torch.zeros(n, self.D, device=self.device)], 1)
         self.a = torch.zeros(n, 2, device=self.device)
         self.step_no = 1

@@ -64,6 +64,10 @@ class Condition:
     stale_prop: bool = False
     """Asynchronous sensing: a refresh keeps the previous proprioceptive reading with probability p, p drawn
     per trial (by its seed) from the stall fractions of the original's precision-sweep sessions."""
+    encoder_error: bool = False
+    """The original's first-encoding error: each ball in view at the first step gets an offset (px) drawn per
+    trial (by its seed) from the bias field and spread of the first encodings in the original's fit-set logs
+    (first_offsets)."""
 
     def __post_init__(self):
         if self.vae not in VAES:
@@ -86,6 +90,7 @@ conditions: Mapping[str, Condition] = _Conditions(
         Condition("ideal+vae", "ideal, but with the calibrated VAE (and its own focus sets)", vae="calibrated"),
         Condition("ideal+focus", "ideal, but with original-statistics focus sets", focus="original"),
         Condition("ideal+async", "ideal, but with stale proprioception", stale_prop=True),
+        Condition("ideal+encoder", "ideal, but with the original's first-encoding error", encoder_error=True),
         Condition("ideal3", "three balls: the K = 3 model (data/three/), its own focus sets, synchronous sensors",
                   vae="three"),
         Condition("ideal3+async", "ideal3, but with stale proprioception (as in thesis, unchanged for K = 3)",
@@ -169,6 +174,61 @@ def stale_p(spec) -> float:
     cands = stall_fractions()
     rng = np.random.default_rng([int(spec.seed) % 2**63, 0xA51C])
     return float(cands[int(rng.integers(len(cands)))])
+
+
+# -- the encoder error ----------------------------------------------------------------------------------------
+FIELD_PX = 2.0
+"""Width (sd) of the Gaussian kernel over true positions of the first-encoding bias field, px."""
+
+
+@functools.cache
+def first_encoding_samples() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The original's first encodings in its fit-set logs only (aifpaper.calibration.FIT_SET): for every ball
+    in view at row 0 of every log, its index k (N,), true position (N, 2) px and error est - true (N, 2) px."""
+    from . import calibration, metrics
+
+    fit, _ = calibration.split(reference.names())
+    ks, where, errors = [], [], []
+    for name in fit:
+        log = calibration.load(name)
+        for k in calibration._objects(log):
+            true, est = metrics.position(log, k, "true")[0], metrics.position(log, k, "est")[0]
+            if 0 <= true[0] < 32 and 0 <= true[1] < 32:
+                ks.append(k), where.append(true), errors.append(est - true)
+    return np.array(ks), np.array(where, dtype=np.float64), np.array(errors, dtype=np.float64)
+
+
+def encoder_error_at(k: int, truth_px) -> tuple[np.ndarray, np.ndarray]:
+    """(bias (2,), sd (2,)) px of the first encoding of ball k at the true position truth_px: the bias field,
+    the mean of the fit set's first errors of ball k weighted by a Gaussian kernel (FIELD_PX) of the distance
+    of their true positions, and the weighted sd around it. Where no sample of ball k lies within 3 FIELD_PX,
+    the pooled mean and sd of all its samples (of every ball when it has none)."""
+    ks, where, errors = first_encoding_samples()
+    mine = ks == k if (ks == k).any() else np.ones(len(ks), dtype=bool)
+    w = np.exp(-0.5 * np.sum((where[mine] - np.asarray(truth_px, dtype=np.float64)) ** 2, 1) / FIELD_PX**2)
+    if w.sum() < np.exp(-4.5):  # nothing within 3 FIELD_PX
+        w = np.ones_like(w)
+    w = w / w.sum()
+    bias = w @ errors[mine]
+    return bias, np.sqrt(w @ (errors[mine] - bias) ** 2)
+
+
+def first_offsets(spec, truth_px: np.ndarray) -> np.ndarray:
+    """The first-encoding offsets (K, 2) px of one trial (TrialSpec) whose balls are at truth_px (K, 2) px at
+    the first step: zeros unless its condition has encoder_error; else, for each ball inside the image, a
+    draw from N(bias, sd^2) per axis of encoder_error_at, seeded by the spec's seed (a stream of its own: the
+    action noise and the ball motion are unchanged)."""
+    truth = np.asarray(truth_px, dtype=np.float64)
+    out = np.zeros_like(truth)
+    if not get(spec.condition).encoder_error:
+        return out
+    rng = np.random.default_rng([int(spec.seed) % 2**63, 0xE4C0])
+    for k, (u, v) in enumerate(truth):
+        draw = rng.standard_normal(2)  # drawn for every ball, so one ball's view does not shift another's draw
+        if 0 <= u < 32 and 0 <= v < 32:
+            bias, sd = encoder_error_at(k, (u, v))
+            out[k] = bias + sd * draw
+    return out
 
 
 def resolve(spec):

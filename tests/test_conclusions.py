@@ -443,6 +443,13 @@ def test_precisions():
 # --- notebook 08 -----------------------------------------------------------------------------------------------
 
 
+def _as_ideal(values):
+    """Per-condition values for F.CONDITIONS from ideal, ideal+vae, ideal+focus, ideal+async and thesis: the
+    encoder-error condition behaves as ideal here."""
+    v = list(values)
+    return v[:4] + [v[0]] + v[4:]
+
+
 def _factor_tables(lag_vae: float):
     conds = list(F.CONDITIONS)
     cal = pd.DataFrame(
@@ -450,17 +457,17 @@ def _factor_tables(lag_vae: float):
             {
                 "statistic": "baseline: relaxation rate (1/step)",
                 "original": 0.051,
-                **{f"{c} mean": v for c, v in zip(conds, (0.67, 0.008, 0.65, 0.67, 0.0065))},
+                **{f"{c} mean": v for c, v in zip(conds, _as_ideal((0.67, 0.008, 0.65, 0.67, 0.0065)))},
             },
             {
                 "statistic": "focus_moving: period-2 amplitude (px)",
                 "original": 0.057,
-                **{f"{c} mean": v for c, v in zip(conds, (0.75, 0.011, 0.76, 0.76, 0.012))},
+                **{f"{c} mean": v for c, v in zip(conds, _as_ideal((0.75, 0.011, 0.76, 0.76, 0.012)))},
             },
             {
                 "statistic": "focus_moving: lag-1 autocorrelation",
                 "original": 0.92,
-                **{f"{c} mean": v for c, v in zip(conds, (-0.96, lag_vae, -0.96, -0.96, lag_vae))},
+                **{f"{c} mean": v for c, v in zip(conds, _as_ideal((-0.96, lag_vae, -0.96, -0.96, lag_vae)))},
             },
         ]
     )
@@ -471,7 +478,9 @@ def _factor_tables(lag_vae: float):
             "original_sd": 9.7,
             **{
                 f"{c} {s}": v
-                for c, m, sd in zip(conds, (84.2, 81.4, 82.0, 94.2, 91.6), (0.6, 1.0, 0.0, 6.4, 7.2))
+                for c, m, sd in zip(
+                    conds, _as_ideal((84.2, 81.4, 82.0, 94.2, 91.6)), _as_ideal((0.6, 1.0, 0.0, 6.4, 7.2))
+                )
                 for s, v in (("mean", m), ("sd", sd), ("n", 10))
             },
         }
@@ -482,7 +491,7 @@ def _factor_tables(lag_vae: float):
         ("closest, visible: reach_error", 24.67, (0.7,) * 5),
         ("closest, invisible: reach_error", 10.63, (0.8,) * 5),
     ):
-        rows.append({"quantity": q, "original": orig, **{f"{c} mean": v for c, v in zip(conds, vals)}})
+        rows.append({"quantity": q, "original": orig, **{f"{c} mean": v for c, v in zip(conds, _as_ideal(vals))}})
     per = {}
     for c in conds:
         vae, focus = c in ("ideal+vae", "thesis"), c in ("ideal+focus", "thesis")

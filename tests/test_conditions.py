@@ -14,13 +14,14 @@ from aifpaper.world import SceneConfig, Timing, World
 
 
 def test_registry_lists_every_condition_with_a_description():
-    thesis_k2 = {"thesis", "ideal", "ideal+vae", "ideal+focus", "ideal+async"}
+    thesis_k2 = {"thesis", "ideal", "ideal+vae", "ideal+focus", "ideal+async", "ideal+encoder"}
     assert thesis_k2 | {"ideal3", "ideal3+async", "thesis3"} == set(ap.conditions)  # three for three balls
     text = repr(ap.conditions)
     assert all(name in text and c.description in text for name, c in ap.conditions.items())
     t, i = ap.conditions["thesis"], ap.conditions["ideal"]
     assert (t.vae, t.focus, t.stale_prop) == ("calibrated", "original", True)
     assert (i.vae, i.focus, i.stale_prop) == ("ideal", "own", False)
+    assert not t.encoder_error and not i.encoder_error and ap.conditions["ideal+encoder"].encoder_error
 
 
 def test_spec_condition_is_validated_and_defaults_to_thesis():
@@ -180,3 +181,67 @@ def test_cli_lists_presets_and_conditions_and_its_version(capsys):
     with pytest.raises(SystemExit) as e:
         cli.main(["--version"])
     assert e.value.code == 0 and capsys.readouterr().out.strip() == f"aifpaper {ap.__version__}"
+
+
+def test_encoder_error_field_is_the_fit_sets_first_errors():
+    """At a fit-set ball's own starting position the bias field is that ball's mean first error there (the
+    ex8 runs all start from the precision baseline's scene), with the spread of those runs."""
+    from aifpaper import calibration, metrics, reference
+
+    fit, check = calibration.split(reference.names())
+    ex8 = [calibration.load(n) for n in fit if n.startswith("ex8-")]
+    for k in (0, 1):
+        where = metrics.position(ex8[0], k, "true")[0]
+        errors = np.array([metrics.position(lg, k, "est")[0] - metrics.position(lg, k, "true")[0] for lg in ex8
+                           if np.allclose(metrics.position(lg, k, "true")[0], where)])  # fmt: skip
+        bias, sd = ap.condition.encoder_error_at(k, where)
+        np.testing.assert_allclose(bias, errors.mean(0), atol=0.05)  # ex4's ball far away weighs ~nothing
+        np.testing.assert_allclose(sd, errors.std(0), atol=0.05)
+    # far from every sample: the pooled mean of the ball's samples
+    ks, _, errs = ap.condition.first_encoding_samples()
+    np.testing.assert_allclose(ap.condition.encoder_error_at(1, (60.0, -40.0))[0], errs[ks == 1].mean(0))
+    assert len(ks) == sum(1 for n in fit for k in (0, 1) if calibration.first_encoding(calibration.load(n), k))
+
+
+def test_first_offsets_only_under_the_encoder_condition_and_seeded():
+    truth = np.array([[4.0, 16.0], [40.0, 16.0]])  # blue out of view: no offset
+    spec = dataclasses.replace(ap.presets["precision_baseline"], condition="ideal+encoder", seed=3)
+    a, b = ap.condition.first_offsets(spec, truth), ap.condition.first_offsets(spec, truth)
+    assert np.array_equal(a, b) and np.all(a[1] == 0) and np.any(a[0] != 0)
+    other = ap.condition.first_offsets(dataclasses.replace(spec, seed=4), truth)
+    assert not np.array_equal(a, other)
+    assert not ap.condition.first_offsets(dataclasses.replace(spec, condition="ideal"), truth).any()
+    bias, sd = ap.condition.encoder_error_at(0, truth[0])
+    draws = np.array([ap.condition.first_offsets(dataclasses.replace(spec, seed=s), truth)[0] for s in range(400)])
+    np.testing.assert_allclose(draws.mean(0), bias, atol=4 * sd.max() / 20 + 1e-3)
+
+
+def test_the_encoder_condition_starts_the_belief_off_by_its_offsets(monkeypatch, tiny_vae, tiny_focus):
+    # the agent: the offsets (px) move each object's encoded (u, v) by offset / 16 latent units, nothing else
+    img = torch.rand(2, 3, 32, 32, generator=torch.Generator().manual_seed(0))
+    s_n, s_p = torch.tensor([[1.0, 0.0]] * 2), torch.zeros(2, 2)
+    off = torch.tensor([[[1.6, -3.2], [0.0, 0.0]], [[0.0, 0.0], [8.0, 0.8]]])
+    plain, moved = (ap.Agent(tiny_vae, tiny_focus, seeds=[0, 1]) for _ in range(2))
+    plain.reset(s_n, s_p, img)
+    moved.reset(s_n, s_p, img, off)
+    shift = (moved.mu - plain.mu)[:, 0]
+    torch.testing.assert_close(shift[:, 4:8], off.reshape(2, 4) / 16, rtol=0, atol=1e-6)
+    assert torch.equal(shift[:, :4], torch.zeros(2, 4)) and torch.equal(shift[:, 8:], torch.zeros(2, 2))
+    with pytest.raises(ValueError, match="offset_px"):
+        plain.reset(s_n, s_p, img, off[:1])
+    # the runner: it hands the agent first_offsets of each trial's first true positions
+    seen = []
+    real = ap.Agent.reset
+
+    def spy(self, s_n, s_p, image, offset_px=None):
+        seen.append(None if offset_px is None else offset_px.clone())
+        return real(self, s_n, s_p, image, offset_px)
+
+    monkeypatch.setattr(ap.Agent, "reset", spy)
+    spec = dataclasses.replace(ap.presets["precision_baseline"], length=2, seed=2)
+    ideal, enc = ap.run_trials([dataclasses.replace(spec, condition=c) for c in ("ideal", "ideal+encoder")],
+                               progress=False)  # fmt: skip
+    assert seen[0] is None or not seen[0].any()  # the ideal batch alone gets none (it runs as its own batch)
+    truth = enc[["true_u_0", "true_v_0", "true_u_1", "true_v_1"]].iloc[0].to_numpy().reshape(2, 2)
+    expected = ap.condition.first_offsets(dataclasses.replace(spec, condition="ideal+encoder"), truth)
+    np.testing.assert_allclose(seen[-1][-1].numpy(), expected, rtol=0, atol=1e-12)

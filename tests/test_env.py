@@ -89,6 +89,15 @@ def test_aif_policy_gives_the_run_trials_log(image):
     assert log.attrs == ref.attrs
 
 
+def test_aif_policy_gives_the_run_trials_log_with_the_encoder_error():
+    spec = dataclasses.replace(ap.presets["precision_baseline"], length=40, condition="ideal+encoder")
+    (ref,) = ap.run_trials([spec], progress=False)
+    env = CameraEnv(spec)
+    policy = AIFPolicy(env)
+    _episode(env, policy, seed=0)
+    pd.testing.assert_frame_equal(policy.log(), ref, check_exact=True)
+
+
 def test_vector_env_runs_one_world_per_seed_with_one_batched_agent():
     spec = dataclasses.replace(ap.presets["shift_static_visible"], length=60)
     vec = make_vector(spec, 3)

@@ -21,11 +21,13 @@ from ..sweep import run_sweep
 from ..trial import presets, run_trials
 from . import fragility
 
-CONDITIONS = ("ideal", "ideal+vae", "ideal+focus", "ideal+async", "thesis")
+CONDITIONS = ("ideal", "ideal+vae", "ideal+focus", "ideal+async", "ideal+encoder", "thesis")
 """The factor analysis's conditions, from ideal to thesis (aifpaper.conditions)."""
 FACTOR = {"ideal+vae": "calibrated VAE", "ideal+focus": "original-statistics focus sets",
-          "ideal+async": "asynchronous sensing", "thesis": "all together"}  # fmt: skip
-"""What each condition adds to ideal."""
+          "ideal+async": "asynchronous sensing", "ideal+encoder": "original first-encoding error",
+          "thesis": "all together"}  # fmt: skip
+"""What each condition adds to ideal ("all together": the thesis condition's calibrated VAE, focus sets and
+sensing; the first-encoding error is a factor of its own, which the thesis condition does not include)."""
 T51 = ("modes_visible_mean", "modes_invisible_mean", "modes_visible_closest", "modes_invisible_closest")
 CELLS = ({"alpha": 0.5}, {"alpha": 1.0}, {"pi_vis": 1e-4}, {"pi_vis": 6e-3}, {"pi_vis": 5e-2}, {"pi_vis": 1e-1})
 """Baseline-trial cells of the failure claims (alpha = 0.5 and pi_vis = 6e-3 are the baseline itself)."""

@@ -365,7 +365,8 @@ def parser() -> argparse.ArgumentParser:
     add("list", "the presets and conditions").set_defaults(fn=_list)
     bk = add("book", "build the static HTML book of the executed notebooks (after `aifpaper reproduce`)")
     bk.add_argument("--profile", default="default", help="whose executed notebooks: smoke, default or full")
-    bk.add_argument("--out", type=Path, help="the book's folder (default build/book/, smoke: build/book-smoke/)")
+    bk.add_argument("--out", type=Path, help="the book's folder (default build/book/, smoke: build/book-smoke/): "
+                    "a new or empty folder, or one an earlier `aifpaper book` wrote; any other is refused")  # fmt: skip
     bk.set_defaults(fn=_book)
     r = add("reproduce", "run every notebook in order with papermill")
     r.add_argument(

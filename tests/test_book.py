@@ -237,6 +237,7 @@ def test_missing_notebooks_is_one_clear_line(tmp_path, capsys, monkeypatch):
 def test_a_rebuild_replaces_the_book_whole(fake_root, tmp_path):
     out = tmp_path / "site"
     out.mkdir()
+    (out / book.MARKER).write_text("written by `aifpaper book`\n")  # an earlier book: ours to replace
     (out / "stale.html").write_text("old")
     assert book.build("default", root=fake_root, out=out) == out / "index.html"
     assert not (out / "stale.html").exists() and (out / "02_beta.html").is_file()

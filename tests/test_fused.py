@@ -212,7 +212,8 @@ def test_library_cache(tmp_path, monkeypatch):
     try:
         fused._reset()
         assert fused.available()
-        (lib,) = (tmp_path / "kernels").iterdir()
+        (lib,) = (tmp_path / "kernels").glob("*.so")
+        assert sorted(p.name for p in lib.parent.iterdir()) == sorted([lib.name, fused.record_path(lib).name])
         assert lib == fused.library_path()[0]
         stamp = lib.stat().st_mtime_ns
         compiles = []

@@ -5,6 +5,10 @@ per notebook (nbconvert, with no script at all, so nothing is fetched from a CDN
 folder, and a landing page with a thumbnail per chapter, the claims tables with their verdicts and the map
 from every figure file to the notebook that wrote it. Every link is relative: the folder can be zipped and
 opened anywhere.
+
+The book's folder is the book's alone: it is written into a temporary sibling and renamed into place when
+complete, and it carries MARKER. `check_out` says which folders a build may replace: a new or empty one, or
+one an earlier build wrote; never a user's folder, the current folder, the home folder or the checkout.
 """
 
 from __future__ import annotations
@@ -13,8 +17,10 @@ import ast
 import functools
 import html
 import importlib
+import os
 import re
 import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +44,13 @@ THUMBNAILS = {
 }
 """The figure shown for each chapter on the landing page; a chapter not named here (or whose figure is missing)
 shows the first PNG it wrote."""
+
+MARKER = ".aifpaper-book"
+"""The file every book folder carries (one line: what wrote it). An existing folder is replaced by a build
+only if it holds this file, or is empty (`check_out`)."""
+
+LEGACY_TITLE = "<title>aifpaper: the executed book</title>"
+"""The landing page's title, by which `check_out` knows a book written before books carried MARKER."""
 
 CLAIM_COLUMNS = ("condition", "claim", "metric", "unit", "ours_effect", "thesis_effect", "verdict")
 """The columns a claims table (figures/claims_*.csv) must have to appear in "What reproduces"."""
@@ -436,32 +449,135 @@ differ the verdict is <em>{FRAGILE}</em>, shown with both, and counted as neithe
 """
 
 
-def build(profile: str = "default", root: Path | None = None, out: Path | None = None) -> Path:
-    """Build the book of `profile` from its executed notebooks and figures (see `folders`) into `out`
-    (default build/book/, build/book-smoke/ for smoke so that `make test` leaves the real book alone);
-    returns the landing page. The folder is written whole: a new build replaces the old one only at the end."""
-    nb_dir, figures = folders(profile, root)
-    chs = chapters(nb_dir, profile)
-    if out is None:
-        out = nb_dir.parent.parent / ("book-smoke" if profile == "smoke" else "book")
+# --- the book's folder -------------------------------------------------------------------------------------------
+
+
+def _guarded() -> list[tuple[Path, str]]:
+    """The folders a book may neither be nor hold (resolved), each with what it is."""
+    places = [(Path.cwd(), "the current folder")]
+    try:
+        places.append((Path.home(), "the home folder"))
+    except (RuntimeError, KeyError):  # no $HOME and no password entry
+        pass
+    if (root := paths.repo()) is not None:
+        places.append((root, "the repository checkout"))
+    return [(place.resolve(), what) for place, what in places]
+
+
+def _legacy(folder: Path) -> bool:
+    """Whether `folder` is a book written before books carried MARKER: an index.html with LEGACY_TITLE beside
+    nothing but chapter pages (NN_*.html), figures/, thumbs/ and landing.png (test_book's screenshot)."""
+    index = folder / "index.html"
+    if index.is_symlink() or not index.is_file():
+        return False
+    with open(index, "rb") as f:
+        if LEGACY_TITLE.encode() not in f.read(4096):
+            return False
+    for entry in folder.iterdir():
+        name, is_dir = entry.name, entry.is_dir() and not entry.is_symlink()
+        chapter = re.fullmatch(r"\d\d_[^/]*\.html", name) is not None and not is_dir
+        if not (name == "index.html" or chapter or (name in ("figures", "thumbs") and is_dir) or name == "landing.png"):
+            return False
+    return True
+
+
+def _ours(folder: Path) -> bool:
+    """Whether `folder` (a folder) may be replaced by a book: empty, or a book (MARKER, a regular file, or an
+    older book, `_legacy`)."""
+    marker = folder / MARKER
+    return not any(folder.iterdir()) or (marker.is_file() and not marker.is_symlink()) or _legacy(folder)
+
+
+def check_out(out: Path) -> Path:
+    """The folder a book may be built into, resolved: a new one, an empty one, or a book (`_ours`).
+
+    A symbolic link is refused (name the folder it points to); links among the folders above `out` are
+    resolved and the rules applied to the resolved path. Also refused: the root of the file system, the
+    current folder, the home folder and the repository checkout, and any folder holding one of them (`.`,
+    `..`), a path that exists and is not a folder, and an existing folder, not empty, that holds no book. Each
+    a one-line ValueError naming the folder and the rule; nothing is touched.
+    """
     out = Path(out)
-    tmp = out.with_name(f".{out.name}.partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
+    if out.is_symlink():
+        raise ValueError(f"the book's folder {out} is a symbolic link: name the folder it points to")
+    target = out.resolve()
+    if target.parent == target:
+        raise ValueError(f"the book's folder {out} is the root of the file system: name a folder of its own")
+    for place, what in _guarded():
+        if target == place or target in place.parents:
+            rel = "is" if target == place else "holds"
+            raise ValueError(f"the book's folder {out} {rel} {what} ({place}): name a folder of its own")
+    if target.exists() and not target.is_dir():
+        raise ValueError(f"the book's folder {out} exists and is not a folder")
+    if target.is_dir() and not _ours(target):
+        raise ValueError(f"the book's folder {out} is not empty and holds no book (no {MARKER}): name a new or "
+                         "empty folder, or one `aifpaper book` wrote")  # fmt: skip
+    return target
+
+
+def _write(site: Path, chs: list[Chapter], figures: Path, profile: str) -> None:
+    """Write the book of these chapters and figures into the (empty) folder `site`, MARKER first."""
+    (site / MARKER).write_text(f"written by `aifpaper book` ({profile}); replaced whole by the next build\n")
     fmap = figure_map([ch.path for ch in chs], figures) if figures.is_dir() else {}
     if fmap:
-        (tmp / "figures").mkdir()
+        (site / "figures").mkdir()
         for name in fmap:
-            shutil.copy2(figures / name, tmp / "figures" / name)
+            shutil.copy2(figures / name, site / "figures" / name)
     exporter = _exporter()
     for i, ch in enumerate(chs):
         prev, nxt = chs[i - 1] if i else None, chs[i + 1] if i + 1 < len(chs) else None
-        (tmp / ch.page).write_text(chapter_page(exporter, ch, prev, nxt), encoding="utf-8")
+        (site / ch.page).write_text(chapter_page(exporter, ch, prev, nxt), encoding="utf-8")
     owned = {ch.stem: [f for f, nbs in fmap.items() if ch.stem in nbs] for ch in chs}
-    thumbs = {ch.stem: _thumbnail(ch, owned[ch.stem], figures, tmp) for ch in chs}
+    thumbs = {ch.stem: _thumbnail(ch, owned[ch.stem], figures, site) for ch in chs}
     page = index_page(chs, fmap, claims(figures) if figures.is_dir() else {}, thumbs, profile,
                       band_html(figures) if figures.is_dir() else "")  # fmt: skip
-    (tmp / "index.html").write_text(page, encoding="utf-8")
-    shutil.rmtree(out, ignore_errors=True)
-    tmp.rename(out)
-    return out / "index.html"
+    (site / "index.html").write_text(page, encoding="utf-8")
+
+
+def _swap(new: Path, target: Path) -> None:
+    """Put the finished folder `new` (a sibling of `target`) in place of `target` by a rename. An existing
+    `target` is first moved into a temporary sibling, removed once the new one is in, and put back if the
+    rename fails."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(new, 0o777 & ~umask)  # mkdtemp makes 0700 folders; give the usual permissions
+    if not os.path.lexists(target):
+        new.rename(target)
+        return
+    aside = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.old-"))
+    old = aside / target.name
+    try:
+        target.rename(old)
+        try:
+            new.rename(target)
+        except BaseException:
+            old.rename(target)  # the old book back in place
+            raise
+    finally:
+        if not os.path.lexists(old):  # never moved, or moved back
+            aside.rmdir()
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+def build(profile: str = "default", root: Path | None = None, out: Path | None = None) -> Path:
+    """Build the book of `profile` from its executed notebooks and figures (see `folders`) into `out`
+    (default build/book/, build/book-smoke/ for smoke so that `make test` leaves the real book alone);
+    returns the landing page.
+
+    `out` is checked first (`check_out`: a ValueError where it is not the book's to replace) and again before
+    the swap. The book is written into a temporary sibling of `out` (.<name>.tmp-<random>) and swapped in
+    whole at the end (`_swap`); on any failure, an interrupt included, the previous book stays as it was and
+    the temporary folder is removed."""
+    nb_dir, figures = folders(profile, root)
+    if out is None:
+        out = nb_dir.parent.parent / ("book-smoke" if profile == "smoke" else "book")
+    target = check_out(out)
+    chs = chapters(nb_dir, profile)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.tmp-"))
+    try:
+        _write(tmp, chs, figures, profile)
+        _swap(tmp, check_out(out))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)  # gone already after the swap
+    return Path(out) / "index.html"

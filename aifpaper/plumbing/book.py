@@ -30,7 +30,7 @@ import pandas as pd
 from ..analysis.claims import EFFECT_RATIO, VERDICTS
 from ..analysis.fragility import FRAGILE, counted, shown
 from ..analysis.modes import BAND_SDS, in_band_counts
-from . import paths, profiles
+from . import paths, profiles, sanitise
 
 THUMBNAILS = {
     "01_simulation_and_dataset": "fig4_1_world.png",
@@ -333,7 +333,7 @@ def _exporter():
 
 
 def _link(ch: Chapter | None, label: str) -> str:
-    return "" if ch is None else f'<a href="{ch.page}">{label}</a>'
+    return "" if ch is None else f'<a href="{html.escape(ch.page)}">{label}</a>'
 
 
 def chapter_page(exporter, ch: Chapter, prev: Chapter | None, nxt: Chapter | None) -> str:
@@ -343,14 +343,19 @@ def chapter_page(exporter, ch: Chapter, prev: Chapter | None, nxt: Chapter | Non
     nb = nbformat.read(ch.path, as_version=4)
     body, _ = exporter.from_notebook_node(nb)
     soup = BeautifulSoup(body, "html.parser")
+    for el in soup.select('[data-mime-type="text/markdown"], [data-mime-type="text/html"]'):
+        clean = BeautifulSoup(sanitise.fragment(el.decode_contents()), "html.parser")
+        el.clear()
+        el.append(clean)
+    sanitise.page(soup)
     soup.title.string = f"{ch.title} · aifpaper"
     index = {f"cell-id={c.get('id')}": i for i, c in enumerate(nb.cells)}
     for k, img in enumerate(soup.find_all("img"), 1):
         cell = img.find_parent(id=lambda v: v in index)
         where = f", cell {index[cell['id']] + 1}" if cell else ""
         img["alt"] = f"Figure {k}: output of notebook {ch.number} ({ch.title}){where}"
-    back = f'<a href="{prev.page}">← {html.escape(prev.title)}</a>' if prev else ""
-    on = f'<a href="{nxt.page}">{html.escape(nxt.title)} →</a>' if nxt else ""
+    back = f'<a href="{html.escape(prev.page)}">← {html.escape(prev.title)}</a>' if prev else ""
+    on = f'<a href="{html.escape(nxt.page)}">{html.escape(nxt.title)} →</a>' if nxt else ""
     nav = f'<nav class="book-nav"><a href="index.html">Index of the book</a>{back}{on}</nav>'
     soup.body.insert(0, BeautifulSoup(nav, "html.parser"))
     style = soup.new_tag("style")
@@ -372,7 +377,7 @@ def _thumbnail(ch: Chapter, owned: list[str], figures: Path, site: Path) -> str:
         im.thumbnail((640, 440))
         im.save(site / "thumbs" / name)
     alt = f"{name}: a figure of notebook {ch.number} ({ch.title})"
-    return f'<img src="thumbs/{name}" alt="{html.escape(alt)}">'
+    return f'<img src="thumbs/{html.escape(name)}" alt="{html.escape(alt)}">'
 
 
 def band_html(figures: Path) -> str:
@@ -404,15 +409,17 @@ def index_page(
     """The landing page: what the thesis is, the chapters, what reproduces, and the figure -> notebook map."""
     pages = {ch.stem: ch for ch in chs}
     cards = "".join(
-        f'<div class="chapter"><a href="{ch.page}">{thumbs[ch.stem]}<br>{html.escape(ch.title)}</a></div>' for ch in chs
+        f'<div class="chapter"><a href="{html.escape(ch.page)}">{thumbs[ch.stem]}<br>{html.escape(ch.title)}</a></div>'
+        for ch in chs
     )
     claims_parts = []
     for name, df in tables.items():
         owners = [pages[nb] for nb in fmap.get(name, []) if nb in pages]
         source = ", ".join(_link(ch, f"notebook {ch.number}") for ch in owners) or "no notebook"
         claims_parts.append(
-            f'<h3 id="{name.removesuffix(".csv")}">{section(name)}</h3>'
-            f'<p>From <a href="figures/{name}">{name}</a> ({source}). {_tally(df)}.</p>{claims_html(df)}'
+            f'<h3 id="{html.escape(name.removesuffix(".csv"))}">{html.escape(section(name))}</h3>'
+            f'<p>From <a href="figures/{html.escape(name)}">{html.escape(name)}</a> ({source}). {_tally(df)}.</p>'
+            f"{claims_html(df)}"
         )
     claims_text = ("".join(claims_parts) or "<p>No claims tables in this run's figures folder.</p>") + band
     map_rows = "".join(

@@ -5,36 +5,23 @@ behind. Built from a one-chapter fake checkout (the layout of test_book.py's fak
 """
 
 import base64
-import io
 from pathlib import Path
 
-import nbformat
 import pytest
+from _books import fake_checkout, notebook, png
 from nbformat import v4
-from PIL import Image
 
 from aifpaper import cli
 from aifpaper.plumbing import book, paths
 
 
-def png() -> bytes:
-    buf = io.BytesIO()
-    Image.new("RGB", (60, 40), (200, 30, 30)).save(buf, format="PNG")
-    return buf.getvalue()
-
-
 @pytest.fixture(scope="module")
 def fake_root(tmp_path_factory) -> Path:
     """A checkout's layout in miniature: one executed notebook that wrote one figure."""
-    root = tmp_path_factory.mktemp("fake")
-    nbs = root / "build" / "notebooks" / "default"
-    nbs.mkdir(parents=True)
-    nb = v4.new_notebook(metadata={"kernelspec": {"name": "python3", "display_name": "Python 3"}})
     cell = v4.new_code_cell('save(P.figures / "fig_a.png")', execution_count=1)
     cell.outputs = [v4.new_output("display_data", data={"image/png": base64.b64encode(png()).decode()})]
-    nb.cells = [v4.new_markdown_cell("# 01 · Alpha chapter"), cell]
-    nbformat.write(nb, nbs / "01_alpha.ipynb")
-    (root / "figures").mkdir()
+    root = fake_checkout(tmp_path_factory.mktemp("fake"), {"01_alpha.ipynb": notebook(
+        v4.new_markdown_cell("# 01 · Alpha chapter"), cell)})  # fmt: skip
     (root / "figures" / "fig_a.png").write_bytes(png())
     return root
 

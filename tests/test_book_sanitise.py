@@ -3,15 +3,13 @@ notebook's Markdown, HTML outputs and file name reach no page as markup, and wha
 tables, emphasis, images as data URIs or relative paths, links) survives."""
 
 import base64
-import io
 import re
 from html.parser import HTMLParser
 from pathlib import Path
 
-import nbformat
 import pytest
+from _books import fake_checkout, notebook, png
 from nbformat import v4
-from PIL import Image
 
 from aifpaper.plumbing import book, sanitise
 
@@ -35,24 +33,10 @@ Some **bold** prose and a [relative link](01_ok.html) and a [remote one](https:/
 """
 
 
-def png() -> bytes:
-    buf = io.BytesIO()
-    Image.new("RGB", (8, 8), (200, 30, 30)).save(buf, format="PNG")
-    return buf.getvalue()
-
-
 @pytest.fixture(scope="module")
 def hostile_book(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("hostile")
-    nbs = root / "build" / "notebooks" / "default"
-    nbs.mkdir(parents=True)
-    meta = {"kernelspec": {"name": "python3", "display_name": "Python 3"}}
-    ok = v4.new_notebook(metadata=meta)
-    ok.cells = [v4.new_markdown_cell("# 01 · A fine chapter\n\nA table follows.")]
-    nbformat.write(ok, nbs / "01_ok.ipynb")
-    bad = v4.new_notebook(metadata=meta)
     cell = v4.new_code_cell("show()", execution_count=1)
-    data_uri = "data:image/png;base64," + base64.b64encode(png()).decode()
+    data_uri = "data:image/png;base64," + base64.b64encode(png(size=(8, 8))).decode()
     cell.outputs = [
         v4.new_output(
             "display_data",
@@ -67,9 +51,9 @@ def hostile_book(tmp_path_factory) -> Path:
         ),  # fmt: skip
         v4.new_output("display_data", data={"application/javascript": "alert(8)"}),
     ]
-    bad.cells = [v4.new_markdown_cell(HOSTILE_MD), cell]
-    nbformat.write(bad, nbs / EVIL_NAME)
-    (root / "figures").mkdir()
+    root = fake_checkout(tmp_path_factory.mktemp("hostile"), {
+        "01_ok.ipynb": notebook(v4.new_markdown_cell("# 01 · A fine chapter\n\nA table follows.")),
+        EVIL_NAME: notebook(v4.new_markdown_cell(HOSTILE_MD), cell)})  # fmt: skip
     return book.build("default", root=root, out=root / "site").parent
 
 

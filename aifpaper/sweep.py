@@ -184,8 +184,11 @@ def run_sweep(
                  records[spec.condition, spec.scene.renderer]) for _, _, spec in jobs]  # fmt: skip
     results: dict[str, dict] = {}
     if cache:
+        spec_of = {k: spec for (_, _, spec), k in zip(jobs, keys)}
         for k in dict.fromkeys(keys):
-            row = caches.read_json(folder / f"{k}.json", k, REQUIRED)  # None (and a warning) if damaged
+            spec = spec_of[k]  # a row is checked against what its trial could give (caches.sweep_row)
+            check = caches.sweep_row(REQUIRED, spec.length, caches.reach_max_px(spec.cam.clip_px, metrics.CENTER))
+            row = caches.read_json(folder / f"{k}.json", k, REQUIRED, check, root=folder)  # None if damaged
             if row is not None:
                 results[k] = row
     first = {k: i for i, k in reversed(list(enumerate(keys)))}  # a repeated cell runs once

@@ -56,7 +56,7 @@ def test_shipped_bundles_verify_and_keep_their_weights():
         card = V.verify(folder)
         assert card["file"] == "model.pt" and card["members"]["model.pt"] == card["sha256"]
         assert {"focus_0.csv", "focus_1.csv", "model.pt"} <= set(card["members"]), name
-        assert set(card["members"]) == {f.name for f in folder.iterdir()} - {"card.json"}
+        assert set(card["members"]) == {f.name for f in folder.iterdir()} - {"card.json", "manifest.json"}
     assert V.paths()["dir"] == SHIPPED and V.DEFAULT_PATH == SHIPPED / "model.pt"
     assert V.read_card()["sha256"] == "636e8dae7168f327e843ecd57340d3bccb563a17089a2259a5c018f19122024c"
 
@@ -82,9 +82,12 @@ def test_a_card_whose_focus_hash_does_not_match_is_refused(bundle):
     card = json.loads(card_path.read_text())
     card["members"]["focus_1.csv"] = "0" * 64
     card_path.write_text(json.dumps(card))
-    for load in (V.load_focus, V.load_vae, V.read_history):
-        with pytest.raises(ValueError, match=r"m/focus_1\.csv has SHA-256 .* expects 0000000000000000"):
+    for load in (V.load_focus, V.load_vae, V.read_history):  # the edited card is refused by the manifest
+        with pytest.raises(ValueError, match=r"m/card\.json has SHA-256 .* manifest\.json expects"):
             load(folder)
+    (folder / "manifest.json").unlink()
+    with pytest.raises(ValueError, match=r"m/focus_1\.csv has SHA-256 .* expects 0000000000000000"):
+        V.files.write_manifest(folder)  # nor does the card pass the checks a new manifest needs
 
 
 def test_an_edited_member_is_refused_naming_it(bundle):
@@ -107,6 +110,8 @@ def test_focus_sets_with_the_wrong_width_are_refused(bundle):
     card = json.loads((folder / "card.json").read_text())
     card["members"]["focus_0.csv"] = V.files._sha256(f)
     (folder / "card.json").write_text(json.dumps(card))
+    (folder / "manifest.json").unlink()
+    V.files.write_manifest(folder)  # a forger who rewrites the manifest too
     with pytest.raises(ValueError, match=r"focus_0\.csv has 5 columns, but .* latent size 6"):
         V.load_focus(folder)
     with pytest.raises(ValueError, match=r"focus set 0 has shape \(4, 5\)"):
@@ -150,7 +155,11 @@ def test_a_new_bundle_replaces_the_old_one_whole(bundle):
     _, folder, focus = bundle
     other = V.VAE(tiny_cfg()).eval()
     card = V.save_vae(other, folder, {"note": "new"})  # no history, no focus sets this time
-    assert set(card["members"]) == {"model.pt"} and {f.name for f in folder.iterdir()} == {"model.pt", "card.json"}
+    assert set(card["members"]) == {"model.pt"} and {f.name for f in folder.iterdir()} == {
+        "model.pt",
+        "card.json",
+        "manifest.json",
+    }
     with pytest.raises(FileNotFoundError, match="lists none"):
         V.load_focus(folder)
     V.save_focus(focus, [1.0, 2.0], folder)  # focus sets alone: a new bundle again, the weights copied

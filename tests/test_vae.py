@@ -386,6 +386,8 @@ def test_truncated_checkpoint(saved):
     card = json.loads(card_path.read_text())
     card["sha256"] = card["members"]["model.pt"] = V.files._sha256(pt)
     card_path.write_text(json.dumps(card))
+    (card_path.parent / "manifest.json").unlink()
+    V.files.write_manifest(path)  # and the manifest too
     with pytest.raises(ValueError, match=r"tiny/model\.pt is unreadable.*save_vae"):
         V.load_vae(path)
 
@@ -400,6 +402,8 @@ def test_wrong_arch_or_latent(saved):
     card = json.loads(card_path.read_text())
     card["latent_dim"] = 10
     card_path.write_text(json.dumps(card))
+    (card_path.parent / "manifest.json").unlink()
+    V.files.write_manifest(path)  # a forger who rewrites the manifest too
     with pytest.raises(ValueError, match=r"tiny/model\.pt has latent size 6, but its card expects 10"):
         V.load_vae(path)
 

@@ -7,13 +7,20 @@ A bundle is a folder (the shipped ones: data/ideal/ and data/calibrated/) holdin
     history.json    the training history (optional)
     recon.npz       reconstructions of fixed validation frames per epoch (optional)
     focus_<k>.csv   the focus sets, header-less N_k x L floats, one per object (optional)
+    manifest.json   the SHA-256 of every member, card.json included, and the manifest's format (MANIFEST_FORMAT)
 
-save_vae writes every member into a temporary folder beside the bundle, the card last, and only then
-renames it onto the bundle's name, so an interrupted write leaves the previous bundle as it was and a
-training run never writes into another model's folder. load_vae, load_focus and read_history first check
-every member named by the card against its hash and refuse a bundle with a missing or changed member, with
-a one-line error naming the file. Configs written in the earlier layout (arch + booleans) are read through
-config.upgrade_config.
+save_vae writes every member into a temporary folder beside the bundle, then the card, then the manifest,
+and only then renames it onto the bundle's name, so an interrupted write leaves the previous bundle as it was
+and a training run never writes into another model's folder. Everything that reads a bundle (read_card,
+verify, load_vae, load_focus, read_history, read_recon) first checks every member named by the manifest
+against its hash and refuses a bundle with a missing manifest or a missing or changed member, with a
+one-line error naming the file; then the card's own list of hashes must agree with the manifest's.
+Configs written in the earlier layout (arch + booleans) are read through config.upgrade_config.
+
+The hashes protect against accidental damage (a flipped byte, a truncated copy, a hand edit of one file,
+card.json included) and against stale or mixed files (a member or a card from another training run). They
+do not protect against a deliberate forger with write access to the folder: whoever can edit card.json can
+rewrite manifest.json to match (write_manifest does exactly that for a bundle whose card checks out).
 """
 
 from __future__ import annotations
@@ -41,6 +48,10 @@ from .model import VAE, encode_means
 DATA = paths.data()
 """The shipped data folder (paths.data)."""
 MODEL, CARD, HISTORY, RECON = "model.pt", "card.json", "history.json", "recon.npz"
+MANIFEST = "manifest.json"
+"""The member written last: the SHA-256 of every other member, card.json included."""
+MANIFEST_FORMAT = 1
+"""The format of manifest.json that this version writes and reads."""
 DEFAULT_BUNDLE = DATA / "ideal"
 """The shipped ideal model's bundle (the `ideal` condition)."""
 DEFAULT_PATH = DEFAULT_BUNDLE / MODEL
@@ -93,6 +104,22 @@ def _write_json(path: Path, obj):
     atomic.write(path, w)
 
 
+def _manifest_digest(manifest: Mapping) -> str:
+    """SHA-256 of a manifest's fields but its own "sha256", as sorted-key JSON."""
+    blob = json.dumps({k: v for k, v in manifest.items() if k != "sha256"}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _write_manifest(folder: Path, members: Mapping[str, str]) -> dict:
+    """Write folder/manifest.json atomically: {"format": MANIFEST_FORMAT, "members": file name -> SHA-256 (hex)
+    of every member, card.json among them, sorted by name; "sha256": SHA-256 of the format and the members as
+    sorted-key JSON}. Returns it."""
+    manifest = {"format": MANIFEST_FORMAT, "members": dict(sorted(members.items()))}
+    manifest["sha256"] = _manifest_digest(manifest)
+    _write_json(folder / MANIFEST, manifest)
+    return manifest
+
+
 def save_checkpoint(vae: VAE, path: str | Path) -> None:
     """Write one .pt alone, atomically: {"config": the config as a dict, "state_dict": the weights}
     (train's per-epoch checkpoint; a bundle's model.pt has the same format)."""
@@ -120,9 +147,10 @@ def check_target(path: str | Path) -> None:
 
 def _commit(d: Path, fill: Callable[[Path], dict]) -> dict:
     """fill(tmp) writes the members into a fresh temporary folder beside `d` and returns the card; the card,
-    with every member's SHA-256 under "members", is written last; then the folder takes the name `d`. The
-    previous bundle at `d` is moved aside only once the new one is complete, and deleted after the rename.
-    On any exception (KeyboardInterrupt included) the temporary folder is removed and `d` is unchanged."""
+    with every member's SHA-256 under "members", is written next, and the manifest (every member's SHA-256,
+    the card's included) last; then the folder takes the name `d`. The previous bundle at `d` is moved aside
+    only once the new one is complete, and deleted after the rename. On any exception (KeyboardInterrupt
+    included) the temporary folder is removed and `d` is unchanged."""
     check_target(d)
     d.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=d.parent, prefix=f".{d.name}.tmp-"))
@@ -131,6 +159,7 @@ def _commit(d: Path, fill: Callable[[Path], dict]) -> dict:
         card = fill(tmp)
         card["members"] = {f.name: _sha256(f) for f in sorted(tmp.iterdir()) if f.name != CARD}
         _write_json(tmp / CARD, card)
+        _write_manifest(tmp, {**card["members"], CARD: _sha256(tmp / CARD)})
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700 folders
@@ -167,9 +196,9 @@ def save_vae(
     focus: Sequence[torch.Tensor] | None = None,
     focus_card: Mapping | None = None,
 ) -> dict:
-    """Write a whole bundle (model.pt, card.json and, when given, history.json, recon.npz and the focus sets
-    focus_<k>.csv) as a unit, replacing the bundle at `path` only once the new one is complete. Returns the
-    card as written.
+    """Write a whole bundle (model.pt, card.json, manifest.json and, when given, history.json, recon.npz and
+    the focus sets focus_<k>.csv) as a unit, replacing the bundle at `path` only once the new one is complete.
+    Returns the card as written.
 
     The generated card fields: arch, config, latent_dim, latent_layout, params, prior variances, encoder
     variance convention, file name, size and SHA-256 of model.pt, "members" (the SHA-256 of every member) and,
@@ -225,8 +254,8 @@ def save_focus(
     selection: str | None = None,
 ) -> dict:
     """Replace the focus sets of an existing bundle (default: the shipped one), as a unit: the verified
-    members are copied into a new bundle with the new focus_<k>.csv files and a card with their radii (px),
-    counts and hashes. Returns the new card."""
+    members are copied into a new bundle with the new focus_<k>.csv files, a card with their radii (px),
+    counts and hashes, and a new manifest. Returns the new card."""
     src = bundle(vae_path)
     card = verify(src)
     L = card["latent_dim"]
@@ -253,7 +282,7 @@ def save_focus(
 
 
 # --------------------------------------------------------------------------------------------------------
-# Reading a bundle: every member checked against the card first
+# Reading a bundle: every member checked against the manifest first, then the card against the manifest
 
 
 def _missing(d: Path, path: str | Path | None) -> str:
@@ -266,17 +295,75 @@ def _missing(d: Path, path: str | Path | None) -> str:
     return f"{msg}; {REGENERATE}"
 
 
-def read_card(path: str | Path | None = None) -> dict:
-    """The model card of a bundle (default: the shipped data/ideal/), its "config" in the current VAEConfig
-    fields (a card written in the earlier layout is translated, the file is left as it is). Reads the card
-    only; `verify` also checks the members."""
-    p = paths(path)
+def _present(p: Mapping[str, Path], path: str | Path | None) -> None:
+    """The bundle folder and its card exist (FileNotFoundError naming the one that does not)."""
     if not p["dir"].is_dir():
         raise FileNotFoundError(_missing(p["dir"], path))
     if not p["card"].exists():
         raise FileNotFoundError(
             f"model card {p['card']} is missing (it belongs to the bundle {p['dir']}); {REGENERATE}"
         )
+
+
+def _member_name(name) -> bool:
+    """A file name of this folder (no separator, not "." or ".."), and not the manifest's own."""
+    return isinstance(name, str) and name not in ("", ".", "..", MANIFEST) and "/" not in name and "\\" not in name
+
+
+def _sha256_hex(x) -> bool:
+    return isinstance(x, str) and len(x) == 64 and all(c in "0123456789abcdef" for c in x)
+
+
+def _check_manifest(p: Mapping[str, Path]) -> dict[str, str]:
+    """Every member named by the bundle's manifest.json exists and matches its SHA-256; returns the manifest's
+    members (file name -> SHA-256, card.json and model.pt among them). ValueError naming the manifest when it
+    is missing, unreadable, of another format, malformed or fails its own checksum, or naming the first member
+    (in name order, so card.json before the others) whose hash differs; FileNotFoundError naming a missing
+    member."""
+    d = p["dir"]
+    m = d / MANIFEST
+    if not m.is_file():
+        raise ValueError(
+            f"manifest {m} is missing, so nothing covers the card of the bundle {d} (written before manifests, "
+            f"or not by save_vae); {REGENERATE}; for a bundle whose files you trust, "
+            f"aifpaper.vae.files.write_manifest('{d}') writes one"
+        )
+    try:
+        manifest = json.loads(m.read_bytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"manifest {m} is unreadable ({type(err).__name__}: {err}); {REGENERATE}") from err
+    fmt = manifest.get("format") if isinstance(manifest, dict) else None
+    if type(fmt) is not int or fmt != MANIFEST_FORMAT:
+        raise ValueError(
+            f"manifest {m} has format {fmt!r}, but this version reads format {MANIFEST_FORMAT}; {REGENERATE}"
+        )
+    members = manifest.get("members")
+    if not (
+        isinstance(members, dict)
+        and {CARD, MODEL} <= set(members)
+        and all(_member_name(n) and _sha256_hex(h) for n, h in members.items())
+    ):
+        raise ValueError(
+            f'manifest {m} is malformed ("members" must map file names of the bundle to 64 hex digits, '
+            f"{CARD} and {MODEL} among them); {REGENERATE}"
+        )
+    if manifest.get("sha256") != _manifest_digest(manifest):
+        raise ValueError(f"manifest {m} fails its own checksum (the file is corrupt or edited); {REGENERATE}")
+    for name, want in sorted(members.items()):
+        f = d / name
+        if not f.is_file():
+            raise FileNotFoundError(f"{f} is missing (a member of the bundle {d}); {REGENERATE}")
+        got = _sha256(f)
+        if got != want:
+            raise ValueError(
+                f"{f} has SHA-256 {got[:16]}..., but the bundle's {MANIFEST} expects {want[:16]}... (the file is "
+                f"truncated, corrupt, edited or from another bundle); {REGENERATE}"
+            )
+    return members
+
+
+def _parse_card(p: Mapping[str, Path]) -> dict:
+    """card.json as a dict, its "config" in the current VAEConfig fields; no hash is checked here."""
     try:
         card = json.loads(p["card"].read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
@@ -288,18 +375,73 @@ def read_card(path: str | Path | None = None) -> dict:
     return card
 
 
-def verify(path: str | Path | None = None) -> dict:
-    """Check a bundle (default: the shipped one) and return its card: the card lists every member with its
-    SHA-256 ("members"), model.pt among them (and its "sha256"), and every listed file exists and matches.
-    FileNotFoundError / ValueError naming the first file that fails."""
-    p = paths(path)
-    card = read_card(path)
+def _card_members(p: Mapping[str, Path], card: Mapping) -> dict[str, str]:
+    """The card's "members" (file name -> SHA-256 of every member but the card and the manifest), checked for
+    form: model.pt among them, with the card's own "sha256" of it."""
     members = card.get("members")
     if not isinstance(members, dict) or MODEL not in members:
         raise ValueError(f"model card {p['card']} lists no member hashes (written by an earlier version); {REGENERATE}")
+    if not all(_member_name(n) and n != CARD for n in members):
+        raise ValueError(f"model card {p['card']} lists member names that are not files of its bundle; {REGENERATE}")
     if members[MODEL] != card.get("sha256"):
         raise ValueError(f"model card {p['card']} disagrees with itself on the SHA-256 of {MODEL}; {REGENERATE}")
-    for name, want in members.items():
+    return members
+
+
+def read_card(path: str | Path | None = None) -> dict:
+    """The model card of a bundle (default: the shipped data/ideal/), its "config" in the current VAEConfig
+    fields (a card written in the earlier layout is translated, the file is left as it is). Read only after
+    every member the manifest names, card.json among them, matches its SHA-256 (a damaged, edited or
+    mismatched card is refused naming the file); `verify` also checks the card's own list of hashes."""
+    return _read(path)[0]
+
+
+def _read(path: str | Path | None) -> tuple[dict, dict[str, str]]:
+    """(card, the manifest's members) of a bundle whose every member matches the manifest."""
+    p = paths(path)
+    _present(p, path)
+    members = _check_manifest(p)
+    return _parse_card(p), members
+
+
+def verify(path: str | Path | None = None) -> dict:
+    """Check a bundle (default: the shipped one) and return its card: manifest.json lists every member with
+    its SHA-256, card.json included, and every listed file exists and matches; the card lists every member
+    but itself ("members"), model.pt among them (and its "sha256"), with the manifest's hashes.
+    FileNotFoundError / ValueError naming the first file that fails."""
+    p = paths(path)
+    card, manifest = _read(path)
+    members = _card_members(p, card)
+    if {**members, CARD: manifest[CARD]} != manifest:
+        differ = sorted(n for n in {*members, *manifest} - {CARD} if members.get(n) != manifest.get(n))
+        raise ValueError(
+            f"model card {p['card']} and the bundle's {MANIFEST} disagree on the members {differ}; {REGENERATE}"
+        )
+    return card
+
+
+def write_manifest(path: str | Path | None = None) -> dict:
+    """Write manifest.json into an existing bundle written before manifests (the shipped bundles got theirs
+    this way), and return it. The bundle must pass the checks of the earlier layout first: its card lists
+    every member's SHA-256 and every listed file matches (ValueError / FileNotFoundError naming the first
+    that fails); the manifest then covers those members and card.json as it is now, so run it only on a
+    bundle whose card you trust. A bundle whose manifest checks out keeps it (returned unchanged); one whose
+    manifest fails is refused (delete the manifest first only if you vouch for the files as they are)."""
+    p = paths(path)
+    _present(p, path)
+    m = p["dir"] / MANIFEST
+    if m.exists():
+        try:
+            _check_manifest(p)
+        except (ValueError, FileNotFoundError) as err:
+            raise ValueError(
+                f"write_manifest: {m} exists and fails ({err}); delete it first only if you vouch for the "
+                "bundle's files as they are now"
+            ) from err
+        return json.loads(m.read_text())
+    card = _parse_card(p)
+    members = _card_members(p, card)
+    for name, want in sorted(members.items()):
         f = p["dir"] / name
         if not f.is_file():
             raise FileNotFoundError(f"{f} is missing (a member of the bundle {p['dir']}); {REGENERATE}")
@@ -309,7 +451,7 @@ def verify(path: str | Path | None = None) -> dict:
                 f"{f} has SHA-256 {got[:16]}..., but its card {p['card'].name} expects {str(want)[:16]}... (the "
                 f"file is truncated, corrupt, edited or from another training run); {REGENERATE}"
             )
-    return card
+    return _write_manifest(p["dir"], {**members, CARD: _sha256(p["card"])})
 
 
 def read_history(path: str | Path | None = None) -> dict:
@@ -341,7 +483,8 @@ def load_vae(
     (aifpaper.condition: "thesis" -> data/calibrated/, "ideal" -> data/ideal/); giving both is an error.
 
     Checks, each failing with a one-line error naming the file, what was expected and the fix: every member
-    of the bundle matches its SHA-256 on the card (`verify`); model.pt loads (weights_only) and holds a config
+    of the bundle, card.json included, matches its SHA-256 in manifest.json, and the card's own hashes agree
+    (`verify`); model.pt loads (weights_only) and holds a config
     and a state dict; its arch ("compact" or "resnet", VAEConfig.arch) and latent size match the card and
     expect_arch / expect_latent.
     """
@@ -412,7 +555,7 @@ def build_focus_sets(
 
 def load_focus(vae_path: str | Path | None = None) -> list[torch.Tensor]:
     """The focus sets of a bundle (default: the shipped one), after checking every member's hash against the
-    card: K float32 tensors (N_k, L), K and L from the card."""
+    manifest and the card (`verify`): K float32 tensors (N_k, L), K and L from the card."""
     p = paths(vae_path)
     card = verify(vae_path)
     K, L = card["config"]["n_objects"], card["latent_dim"]

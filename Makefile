@@ -26,6 +26,9 @@ NBSTRIP := $(BIN)/python -I aifpaper/plumbing/nbstrip.py
 hooks:
 	@if git rev-parse --git-dir > /dev/null 2>&1 && [ "$$(git config --get filter.nbstrip.clean)" != "$(NBSTRIP)" ]; \
 	then git config filter.nbstrip.clean "$(NBSTRIP)" && echo "git: notebooks are stored stripped (filter.nbstrip)"; fi
+	@# a notebook the filter cannot parse is refused, never stored unstripped
+	@if git rev-parse --git-dir > /dev/null 2>&1 && [ "$$(git config --get filter.nbstrip.required)" != "true" ]; \
+	then git config filter.nbstrip.required true; fi
 
 lab: $(STAMP) hooks
 	env $$($(BIN)/python -c "import aifpaper; print(aifpaper.numerics.shell())") AIFPAPER_PROFILE=$(PROFILE) $(BIN)/jupyter lab --notebook-dir=notebooks \

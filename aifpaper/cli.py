@@ -1,8 +1,8 @@
 """`aifpaper reproduce | collect | train | trial | bench`: the command line.
 
 Bad input (a config value out of range, an unknown preset, a broken checkpoint, an output folder that
-cannot be written) ends with a one-line message on stderr and exit status 2, never a traceback; output
-paths are checked before the work that would fill them.
+cannot be written, a trial too large for the memory) ends with a one-line message on stderr and exit status
+2, never a traceback; output paths and the trial's memory are checked before the work that would fill them.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import stat
 import subprocess
 import sys
 import tempfile
@@ -209,8 +210,12 @@ def _special(path: Path) -> bool:
 
 
 def _check_writable(flag: str, path: str) -> Path:
-    """Fail before the work, not after it: `path` must be a file name in an existing folder that accepts
-    new files (tried by creating and removing an empty file there). ValueError naming the flag and value."""
+    """Fail before the work, not after it: `path` must be a new file or a writable regular one (os.access) in
+    an existing folder that accepts new files (os.access, then tried by creating and removing an empty file
+    there). An existing file that is not a regular one is written in place, never renamed over: a named pipe
+    must be writable (os.access; a probe would end its reader's input); a device must also take an empty
+    write, so /dev/null passes and /dev/full (no space left on device) fails here, not after the work.
+    ValueError naming the flag and value."""
     p = Path(path)
     if not str(path).strip():
         raise ValueError(f"{flag} = {path!r} is empty ({WRITABLE})")
@@ -219,11 +224,27 @@ def _check_writable(flag: str, path: str) -> Path:
     if _special(p):  # /dev/null, a named pipe: written in place, never renamed over
         if not os.access(p, os.W_OK):
             raise ValueError(f"{flag} = {path!r} cannot be written: permission denied ({WRITABLE})")
+        if not stat.S_ISFIFO(p.stat().st_mode):
+            try:
+                fd = os.open(p, os.O_WRONLY | os.O_NONBLOCK)
+                try:
+                    os.write(fd, b"")
+                finally:
+                    os.close(fd)
+            except OSError as err:
+                raise ValueError(f"{flag} = {path!r} cannot be written: {err.strerror} ({WRITABLE})") from err
         return p
+    if p.exists() and not os.access(p, os.W_OK):
+        raise ValueError(f"{flag} = {path!r} cannot be written: the file exists and is read-only ({WRITABLE})")
     folder = p.parent
     if not folder.is_dir():
         why = "is not a folder" if folder.exists() else "does not exist"
         raise ValueError(f"{flag} = {path!r} cannot be written: the folder {folder} {why} ({WRITABLE})")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ValueError(
+            f"{flag} = {path!r} cannot be written: the folder {folder} refuses new files (permission denied; "
+            f"{WRITABLE})"
+        )
     try:
         fd, probe = tempfile.mkstemp(dir=folder, prefix=".aifpaper-probe-")
         os.close(fd)
@@ -274,22 +295,29 @@ def _trial(args) -> int:
     from . import metrics
     from .plumbing import atomic
     from .sweep import apply
-    from .trial import presets, run_trials
+    from .trial import check_memory, presets, run_trials
 
     spec = presets[args.preset]
     cell = dict(_assignment(a) for a in args.set or [])
     spec = apply(spec, cell, args.seed if args.seed is not None else spec.seed)
-    spec = dataclasses.replace(spec, condition=args.condition)
+    if args.condition is not None:  # none: the preset's own (ideal3 for the three-ball presets)
+        spec = dataclasses.replace(spec, condition=args.condition)
     if args.length is not None:  # --length 0 is an error, never "the preset's length"
         spec = dataclasses.replace(spec, length=args.length)
     if args.out is not None:
         _check_writable("trial --out", args.out)
+    check_memory([spec])  # before the model loads
     vae, focus = _model(args.vae, spec.condition)
     (log,) = run_trials([spec], vae, focus)
-    if args.out is not None and _special(Path(args.out)):
-        log.to_csv(args.out, index=False)
-    elif args.out is not None:
-        atomic.write(args.out, lambda tmp: log.to_csv(tmp, index=False))
+    try:
+        if args.out is not None and _special(Path(args.out)):
+            log.to_csv(args.out, index=False)
+        elif args.out is not None:
+            atomic.write(args.out, lambda tmp: log.to_csv(tmp, index=False))
+    except OSError as err:
+        if err.filename is None and err.strerror:  # a failed write names no file: name the one given
+            raise OSError(err.errno, err.strerror, args.out) from err
+        raise
     m = metrics.summarize(log, target=spec.target, other=spec.other)
     print(json.dumps({"preset": spec.name, "seed": spec.seed, "steps": len(log), **m}, indent=1))
     return 0
@@ -307,10 +335,10 @@ def _assignment(text: str) -> tuple[str, object]:
 
 
 def _bench(args) -> int:
+    if args.json is not None:  # before the benchmark's imports: a bad path fails at once
+        _check_writable("bench --json", args.json)
     from .plumbing.bench import run
 
-    if args.json is not None:
-        _check_writable("bench --json", args.json)
     run(quick=args.quick, json_path=args.json, reproduce=args.reproduce)
     return 0
 
@@ -340,6 +368,35 @@ def _list(args) -> int:
     for c in conditions.values():
         print(f"  {c.name:32s} {c.description}")
     return 0
+
+
+class _NotAnInteger(str):
+    """The text of an integer option that is not an integer: reported by main as one line after parsing
+    (argparse would print its usage first)."""
+
+    def __new__(cls, flag: str, text: str, valid: str):
+        self = super().__new__(cls, text)
+        self.message = f"{flag} = {text!r} is not an integer (valid: {valid})"
+        return self
+
+
+def _integer(flag: str, valid: str):
+    """argparse `type` of an integer option: int(text), else a _NotAnInteger that main reports."""
+
+    def parse(text: str) -> int | _NotAnInteger:
+        try:
+            return int(text)
+        except ValueError:
+            return _NotAnInteger(flag, text, valid)
+
+    return parse
+
+
+def _check_integers(args: argparse.Namespace) -> None:
+    """ValueError naming the first integer option given a value that is not an integer."""
+    for value in vars(args).values():
+        if isinstance(value, _NotAnInteger):
+            raise ValueError(value.message)
 
 
 class _Help(argparse.ArgumentDefaultsHelpFormatter):
@@ -376,12 +433,15 @@ def parser() -> argparse.ArgumentParser:
         help="smoke: make test's; full retrains the VAE",
     )
     r.add_argument("--only", nargs="*", help="notebook number prefixes, e.g. 03 04 (none: every notebook)")
-    r.add_argument("--jobs", type=int, help="notebooks run at once, each in its own kernel (default: 2, or 1 on one "
-                   "core); the figures do not depend on it")  # fmt: skip
+    r.add_argument("--jobs", type=_integer("reproduce --jobs", "an integer >= 1"),
+                   help="notebooks run at once, each in its own kernel (default: 2, or 1 on one core); the figures "
+                   "do not depend on it")  # fmt: skip
     r.set_defaults(fn=_reproduce)
     c = add("collect", "render (or load from build/) the VAE training frames")
-    c.add_argument("--frames", type=int, default=47_000, help="number of frames")
-    c.add_argument("--seed", type=int, default=0, help="seed of the ball layouts and camera poses")
+    c.add_argument("--frames", type=_integer("collect --frames", "an integer >= 1"), default=47_000,
+                   help="number of frames")  # fmt: skip
+    c.add_argument("--seed", type=_integer("collect --seed", "an integer >= 0"), default=0,
+                   help="seed of the ball layouts and camera poses")  # fmt: skip
     c.set_defaults(fn=_collect)
     t = add("train", "train a VAE (the shipped recipe unless options say otherwise)")
     t.add_argument("--arch", choices=["compact", "resnet"], help="none: the shipped model's recipe")
@@ -408,11 +468,14 @@ def parser() -> argparse.ArgumentParser:
     t.set_defaults(fn=_train)
     tr = add("trial", "run one preset trial and print its metrics")
     tr.add_argument("preset", help="a preset name (aifpaper list)")
-    tr.add_argument("--seed", type=int, help="integer in [0, 2^63 - 1] (none: the preset's)")
-    tr.add_argument("--length", type=int, help="agent steps, >= 1 (none: the preset's)")
+    tr.add_argument("--seed", type=_integer("trial --seed", "an integer in [0, 2^63 - 1]"),
+                    help="integer in [0, 2^63 - 1] (none: the preset's)")  # fmt: skip
+    tr.add_argument("--length", type=_integer("trial --length", "an integer >= 1 (agent steps)"),
+                    help="agent steps, >= 1 (none: the preset's)")  # fmt: skip
     tr.add_argument("--out", help="write the log as CSV (into an existing folder)")
     tr.add_argument("--set", action="append", metavar="NAME=VALUE", help="change a parameter, e.g. alpha=0.3")
-    tr.add_argument("--condition", default="thesis", help="thesis, ideal, ideal+vae, ideal+focus, ideal+async")
+    tr.add_argument("--condition", help="thesis, ideal, ideal+vae, ideal+focus, ideal+async, ideal3, ... (aifpaper "
+                    "list; none: the preset's own, thesis or, for the three-ball presets, ideal3)")  # fmt: skip
     tr.add_argument(
         "--vae", help="a VAE bundle folder (or its model.pt) instead of the condition's model, focus sets too"
     )
@@ -425,10 +488,19 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def _out_of_memory(err: BaseException) -> bool:
+    """True for torch's allocation failures: a RuntimeError (CPU allocator) or torch.OutOfMemoryError (CUDA)."""
+    text = str(err)
+    return isinstance(err, RuntimeError) and ("can't allocate memory" in text or "out of memory" in text.lower())
+
+
 def _message(err: BaseException) -> str:
-    """The one-line text of an error: a KeyError's own message, an operating-system error's file and reason."""
+    """The one-line text of an error: a KeyError's own message, an operating-system error's file and reason, a
+    memory error's size (numpy names it; one without a message is "out of memory")."""
     if isinstance(err, KeyError) and err.args:
         text = str(err.args[0])
+    elif isinstance(err, MemoryError) and not str(err).strip():
+        text = "out of memory"
     elif isinstance(err, OSError) and err.filename is not None and err.strerror:
         names = str(err.filename) + (f" -> {err.filename2}" if err.filename2 is not None else "")
         text = f"{names}: {err.strerror}"
@@ -440,11 +512,18 @@ def _message(err: BaseException) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
+        _check_integers(args)
         return args.fn(args)
     except KeyboardInterrupt:
         print("aifpaper: interrupted; finished results are kept, rerun to continue", file=sys.stderr)
         return 130
-    except (ValueError, KeyError, TypeError, FloatingPointError, OSError, subprocess.CalledProcessError) as err:
+    except (ValueError, KeyError, TypeError, FloatingPointError, OSError, MemoryError,
+            subprocess.CalledProcessError) as err:  # fmt: skip
+        print(f"aifpaper: error: {_message(err)}", file=sys.stderr)
+        return 2
+    except RuntimeError as err:
+        if not _out_of_memory(err):
+            raise
         print(f"aifpaper: error: {_message(err)}", file=sys.stderr)
         return 2
 

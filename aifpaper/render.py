@@ -131,7 +131,8 @@ def rotation(pitch: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
     return torch.stack([cy * cp, -sy, cy * sp, sy * cp, cy, sy * sp, -sp, z, cp], dim=-1).view(-1, 3, 3)
 
 
-def _check(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, radius: torch.Tensor, color: torch.Tensor):
+def _check(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, radius: torch.Tensor, color: torch.Tensor,
+           values: bool = True):  # fmt: skip
     if pos.ndim != 3 or pos.shape[-1] != 3:
         raise ValueError(f"render: pos must have shape (B, K, 3) (world units), got {tuple(pos.shape)}")
     B, K = pos.shape[:2]
@@ -140,6 +141,49 @@ def _check(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, radius: to
         if tuple(t.shape) != shape:
             got = tuple(t.shape)
             raise ValueError(f"render: {name} must have shape {shape} for pos of shape {tuple(pos.shape)}, got {got}")
+    if values and not _valid(pos, pitch, yaw, radius, color):
+        _raise_invalid(pos, pitch, yaw, radius, color)
+
+
+def _valid(pos, pitch, yaw, radius, color) -> bool:
+    """Whether every position and angle is finite, every radius finite and positive and every colour channel in
+    [0, 1] (NaN is not): numpy on the CPU (microseconds a frame), one device sync elsewhere."""
+    ts = (pos, pitch, yaw, radius, color)
+    if all(t.device.type == "cpu" for t in ts):
+        try:
+            p, a, b, r, c = (t.detach().numpy() for t in ts)
+            return bool(np.isfinite(p).all() and np.isfinite(a).all() and np.isfinite(b).all()
+                        and np.isfinite(r).all() and (r > 0).all() and ((c >= 0) & (c <= 1)).all())  # fmt: skip
+        except TypeError:  # a dtype numpy lacks (bfloat16)
+            pass
+    ok = [torch.isfinite(pos).all(), torch.isfinite(pitch).all(), torch.isfinite(yaw).all(),
+          (torch.isfinite(radius) & (radius > 0)).all(), ((color >= 0) & (color <= 1)).all()]  # fmt: skip
+    return bool(torch.stack([t.to(pos.device) for t in ok]).all())
+
+
+def _raise_invalid(pos, pitch, yaw, radius, color):
+    """The ValueError naming the first invalid value: the ball (index k into the K balls) or the frame b."""
+    bad = ~torch.isfinite(pos).all(-1)  # (B, K)
+    if bad.any():
+        b, k = (int(i) for i in bad.nonzero()[0])
+        value = tuple(pos[b, k].tolist())
+        raise ValueError(
+            f"render: pos[{b}, {k}] of ball {k} = {value} is not finite (valid: 3 finite numbers, world units)"
+        )
+    for name, t in (("pitch", pitch), ("yaw", yaw)):
+        bad = ~torch.isfinite(t)
+        if bad.any():
+            b = int(bad.nonzero()[0, 0])
+            raise ValueError(f"render: {name}[{b}] = {t[b].item()} is not finite (valid: finite degrees)")
+    bad = ~(torch.isfinite(radius) & (radius > 0))
+    if bad.any():
+        k = int(bad.nonzero()[0, 0])
+        raise ValueError(
+            f"render: radius of ball {k} = {radius[k].item()} is outside the valid range (0, inf) world units"
+        )
+    k = int((~((color >= 0) & (color <= 1)).all(-1)).nonzero()[0, 0])
+    value = tuple(color[k].tolist())
+    raise ValueError(f"render: color of ball {k} = {value} is outside the valid range: 3 numbers in [0, 1]")
 
 
 @torch.no_grad()
@@ -155,6 +199,7 @@ def render(
     *,
     hull: bool = True,
     dtype: torch.dtype = torch.float32,
+    validate: bool = True,
 ) -> torch.Tensor:
     """Camera images (B, 3, H, W) float32 in [0, 1] of K flat-coloured balls, on pos's device.
 
@@ -164,10 +209,13 @@ def render(
     returned. hull: draw pybullet's tessellated spheres (exact, the default) or true spheres of radius
     RADIUS_SCALE * radius. dtype: of the ray arithmetic; float32 (default) agrees with pybullet exactly as
     well as float64 and is faster. Inputs may be numpy arrays or tensors; all are moved to pos's device.
-    Not differentiable (hard edges): runs under no_grad.
+    Not differentiable (hard edges): runs under no_grad. A ValueError names the first bad input: a shape, a
+    position or angle that is NaN or infinite, a radius that is not positive and finite, a colour outside [0, 1]
+    (the ball by its index k). validate=False checks the shapes only: the trial loop's worlds (aifpaper.worlds),
+    whose scenes were validated when built, render every refresh without a host sync.
     """
     pos, pitch, yaw, radius, color = (torch.as_tensor(t) for t in (pos, pitch, yaw, radius, color))
-    _check(pos, pitch, yaw, radius, color)
+    _check(pos, pitch, yaw, radius, color, validate)
     if not 0.0 <= float(background) <= 1.0:
         raise ValueError(f"render: background = {background!r} is outside the valid range [0, 1]")
     B, K = pos.shape[:2]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -264,6 +265,78 @@ def _log(data: np.ndarray, mode: np.ndarray, spec: TrialSpec, status: str = "ok"
     return df
 
 
+MEMORY_CAP = 64 * 2**30
+"""The most memory one run_trials call may plan to use, bytes (64 GiB), wherever the system has more: the limit
+is the smaller of this and the memory available when the call starts (memory_limit)."""
+MEMINFO = "/proc/meminfo"
+"""Where Linux reports MemAvailable, the memory it can hand out without swapping (memory_limit)."""
+WORK_BYTES_PER_PIXEL = (72, 24)
+"""Working memory of one trial (its world, renderer and agent) per camera pixel, bytes: a base plus this much per
+ball. Measured (peak resident memory of 1,000 against 5,000 trials, thesis camera of 32 x 32 pixels): 107 KB a
+trial with K = 2 balls, 127 KB with K = 3, about (64 + 20 K) bytes a pixel; rounded up."""
+GIB = 2**30
+
+
+def memory_limit() -> int:
+    """The memory run_trials may plan to use, bytes: the smaller of MEMORY_CAP and the memory available now.
+
+    Available: MemAvailable of MEMINFO on Linux; where that cannot be read, the free physical pages
+    (os.sysconf SC_AVPHYS_PAGES x SC_PAGE_SIZE, which leaves out reclaimable caches, so it is smaller); where
+    neither can be read (macOS, Windows) or gives no positive number, MEMORY_CAP alone."""
+    available = 0
+    try:
+        with open(MEMINFO, encoding="ascii") as f:
+            line = next((x for x in f if x.startswith("MemAvailable:")), "")
+        available = int(line.split()[1]) * 1024  # the kernel writes kB (KiB)
+    except (OSError, ValueError, IndexError):
+        try:
+            available = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (AttributeError, OSError, ValueError):
+            pass
+    return min(MEMORY_CAP, available) if available > 0 else MEMORY_CAP
+
+
+def _batch(spec: TrialSpec, vae) -> tuple:
+    """The batch a spec runs in (run_trials): one per model and renderer."""
+    return spec.condition if vae is None else "", spec.scene.renderer
+
+
+def memory_estimate(specs: Sequence[TrialSpec], vae=None, device: torch.device | str = "cpu") -> tuple[int, int]:
+    """(total, logs): the memory run_trials(specs, vae, device=device) needs at its peak, bytes.
+
+    Per batch (_batch) of B trials, T steps (its longest trial's) and K balls, the logs: B x T x (8 n + 8) for
+    the runner's float64 rows of n = len(_numeric(K)) columns (34 for K = 2) and their mode names (pointers),
+    plus B x T x (8 n + 64) for the DataFrames built from them at the end (the numbers again, a mode name of
+    up to 64 bytes a row), all of them held at once; and on the CPU the trials' working memory, B x H x W x
+    WORK_BYTES_PER_PIXEL. On another device only the logs come to the host, and only they count here."""
+    groups: dict[tuple, list[TrialSpec]] = {}
+    for s in specs:
+        groups.setdefault(_batch(s, vae), []).append(s)
+    total = logs = 0
+    for group in groups.values():
+        B, T, K = len(group), max(s.length for s in group), max(len(s.scene.balls) for s in group)
+        n = len(_numeric(K))
+        logs += B * T * ((8 * n + 8) + (8 * n + 64))
+        if torch.device(device).type == "cpu":
+            base, per_ball = WORK_BYTES_PER_PIXEL
+            total += sum(s.cam.height * s.cam.width for s in group) * (base + per_ball * K)
+    return total + logs, logs
+
+
+def check_memory(specs: Sequence[TrialSpec], vae=None, device: torch.device | str = "cpu") -> None:
+    """MemoryError naming the estimate and the limit where run_trials(specs, vae, device=device) would need
+    more than memory_limit() (memory_estimate); run_trials checks it first, the CLI before its model loads."""
+    need, logs = memory_estimate(specs, vae, device)
+    limit = memory_limit()
+    if need > limit:
+        T = max(s.length for s in specs)
+        what = "MEMORY_CAP" if limit == MEMORY_CAP else "the memory available now, below MEMORY_CAP"
+        raise MemoryError(
+            f"run_trials: {len(specs)} trial(s) of up to {T} steps need about {need / GIB:.1f} GiB of memory (logs "
+            f"{logs / GIB:.1f} GiB), over the limit of {limit / GIB:.1f} GiB ({what}); run fewer or shorter trials"
+        )
+
+
 def run_trials(
     specs: Sequence[TrialSpec],
     vae=None,
@@ -283,6 +356,8 @@ def run_trials(
     step, the quantity and the parameters) or "mark" (that trial's log stops there, attrs status
     "diverged"; the others go on). device: where the worlds, the renderer and the agent run ("cuda" on a
     GPU); only each step's log rows come back to the host.
+    Before any model loads or world starts, a MemoryError names the estimated need (memory_estimate) and the
+    limit (memory_limit) where it is over.
     """
     specs = list(specs)
     if not specs:
@@ -293,13 +368,14 @@ def run_trials(
         if not isinstance(s, TrialSpec):
             raise TypeError(f"run_trials expects TrialSpec objects, got {type(s).__name__}")
     device = _device(device)
+    check_memory(specs, vae, device)
     if focus is None and vae is not None:
         from .vae import load_focus
 
         focus = load_focus()
     groups: dict[tuple, list[int]] = {}  # one batch per model and renderer
     for i, s in enumerate(specs):
-        groups.setdefault((s.condition if vae is None else "", s.scene.renderer), []).append(i)
+        groups.setdefault(_batch(s, vae), []).append(i)
     logs: list = [None] * len(specs)
     for (name, _), idx in groups.items():
         gvae, gfocus = conditions.load(name) if vae is None else (vae, focus)

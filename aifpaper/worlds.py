@@ -28,6 +28,7 @@ call per group of equal scenes.
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 from collections.abc import Callable, Sequence
@@ -200,7 +201,7 @@ def _inside(uv: torch.Tensor, cam: C.CameraConfig) -> torch.Tensor:
 def _torch_renderer() -> Callable:
     from .render import render
 
-    return render
+    return functools.partial(render, validate=False)  # the scenes were validated when built
 
 
 class Worlds:

@@ -12,6 +12,13 @@ notebooks/*.ipynb; `make` installs it into .git/config as
 package's import of torch). `python -m aifpaper.plumbing.nbstrip` does the same: notebook on stdin, stripped
 notebook on stdout.
 
+Awkward notebooks are stripped too: one that starts with a byte-order mark (the committed form has none), one
+whose strings hold lone surrogates (JSON escapes such as \\ud800, written back as the same escapes), one nested
+deeper than Python's parser goes by default (up to DEPTH levels). A notebook nested deeper still cannot be
+parsed: the filter then exits with status 1 and a one-line message on stderr rather than hand git the
+unstripped text; git refuses to store it where `filter.nbstrip.required` is true, and otherwise stores the
+file as it is, with an error message.
+
 The filter alone does not keep `git status` quiet: git reports a file whose size differs from the one it
 recorded as modified without running the filter (`git diff` runs it and shows nothing). `post_save`, the
 Jupyter server's post-save hook under `make lab`, therefore lets git record the saved file again when its
@@ -21,8 +28,10 @@ stripped form is what git already holds.
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 KERNELSPEC = {"display_name": "Python 3", "language": "python", "name": "python3"}
@@ -30,6 +39,14 @@ LANGUAGE_INFO = {"name": "python"}
 CELL_METADATA = ("tags",)
 """The only cell metadata kept: tags (papermill's `parameters`, nbval's); the lab's scroll, collapse and
 execution-timing metadata go."""
+DEPTH = 100_000
+"""The deepest nesting of JSON arrays and objects that strip parses (Python's parser alone stops near 1,000
+levels): past that, it retries in a thread with STACK bytes of stack and this recursion limit."""
+STACK = 256 * 2**20
+"""Stack of that thread, bytes: the parser takes well under 200 bytes of it a level (measured: 100,000 levels
+fit in 16 MiB)."""
+BOM = "\ufeff"
+SURROGATE = re.compile("[\ud800-\udfff]")
 
 
 def _lines(source: str | list[str]) -> list[str]:
@@ -38,9 +55,47 @@ def _lines(source: str | list[str]) -> list[str]:
 
 def strip(text: str) -> str:
     """The committed form of a notebook's JSON text. Text that is not a notebook (a file in the middle of a
-    merge conflict, say) comes back unchanged, so that the filter never loses what git was given."""
+    merge conflict, say) comes back unchanged, so that the filter never loses what git was given.
+
+    A leading byte-order mark goes. A lone surrogate in a string (a JSON escape such as \\ud800, which UTF-8
+    cannot encode) is written as that escape; one that stands in the text itself (main's stand-in for a byte
+    that is not UTF-8) stays as it is. RecursionError where the notebook nests deeper than DEPTH levels."""
     try:
-        nb = json.loads(text)
+        return _strip(text)
+    except RecursionError:
+        return _deep(_strip, text)
+
+
+def _deep(fn, *args):
+    """fn(*args) in a thread with a STACK-byte stack and a recursion limit of DEPTH, then the old limit again."""
+    out: dict = {}
+
+    def run():
+        try:
+            out["value"] = fn(*args)
+        except BaseException as err:  # handed to the caller
+            out["error"] = err
+
+    limit = sys.getrecursionlimit()
+    stack = threading.stack_size(STACK)
+    try:
+        sys.setrecursionlimit(max(limit, DEPTH))
+        thread = threading.Thread(target=run, name="nbstrip-deep")
+        thread.start()
+        thread.join()
+    finally:
+        threading.stack_size(stack)
+        sys.setrecursionlimit(limit)
+    if "error" in out:
+        raise out["error"]
+    return out["value"]
+
+
+def _strip(text: str) -> str:
+    """strip, at the recursion limit in force."""
+    body = text.removeprefix(BOM)
+    try:
+        nb = json.loads(body)
         nb["metadata"] = {"kernelspec": dict(KERNELSPEC), "language_info": dict(LANGUAGE_INFO)}
         for cell in nb["cells"]:
             cell["metadata"] = {k: v for k, v in cell.get("metadata", {}).items() if k in CELL_METADATA}
@@ -50,7 +105,9 @@ def strip(text: str) -> str:
                 cell["execution_count"] = None
     except (ValueError, KeyError, TypeError, AttributeError):
         return text
-    return json.dumps(nb, indent=1, sort_keys=True, ensure_ascii=False) + "\n"
+    out = json.dumps(nb, indent=1, sort_keys=True, ensure_ascii=False) + "\n"
+    raw = set(SURROGATE.findall(body))  # stand-ins for bytes that are not UTF-8 (main): written back as bytes
+    return SURROGATE.sub(lambda m: m[0] if m[0] in raw else f"\\u{ord(m[0]):04x}", out)
 
 
 def post_save(model: dict, os_path: str, **_) -> None:
@@ -75,9 +132,15 @@ def post_save(model: dict, os_path: str, **_) -> None:
 
 def main() -> int:
     """Read a notebook on stdin, write its stripped form on stdout (UTF-8; bytes that are not UTF-8 pass
-    through as they came)."""
+    through as they came). Exit status 1, a line on stderr and nothing on stdout where it cannot be parsed."""
     text = sys.stdin.buffer.read().decode("utf-8", "surrogateescape")
-    sys.stdout.buffer.write(strip(text).encode("utf-8", "surrogateescape"))
+    try:
+        out = strip(text)
+    except RecursionError:
+        print(f"nbstrip: error: the notebook nests deeper than {DEPTH:,} levels: it cannot be stripped",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    sys.stdout.buffer.write(out.encode("utf-8", "surrogateescape"))
     return 0
 
 

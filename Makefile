@@ -9,8 +9,8 @@ STAMP := $(VENV)/.installed
 .PHONY: reproduce book test unit notebooks nbval lint venv clean lock lab hooks
 
 $(STAMP): environment.lock pyproject.toml
-	rm -rf $(VENV)
-	$(PYTHON) -m venv $(VENV)
+	@# the base interpreter, even when $(PYTHON) is this venv's own (make run from an activated venv)
+	base="$$($(PYTHON) -c 'import sys; print(sys._base_executable)')" && rm -rf $(VENV) && "$$base" -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -r environment.lock
 	$(BIN)/python -m pip install --quiet --no-deps -e .

@@ -349,17 +349,24 @@ def _check_manifest(p: Mapping[str, Path]) -> dict[str, str]:
         )
     if manifest.get("sha256") != _manifest_digest(manifest):
         raise ValueError(f"manifest {m} fails its own checksum (the file is corrupt or edited); {REGENERATE}")
+    _check_members(d, members, f"the bundle's {MANIFEST}", "another bundle")
+    return members
+
+
+def _check_members(folder: Path, members: Mapping[str, str], who: str, other: str) -> None:
+    """Every member (file name -> SHA-256) of the bundle `folder` is there with its bytes, in name order: a
+    FileNotFoundError for a missing one, else a ValueError naming the file and `who` expects its hash (`other`:
+    where a file with other bytes may come from)."""
     for name, want in sorted(members.items()):
-        f = d / name
+        f = folder / name
         if not f.is_file():
-            raise FileNotFoundError(f"{f} is missing (a member of the bundle {d}); {REGENERATE}")
+            raise FileNotFoundError(f"{f} is missing (a member of the bundle {folder}); {REGENERATE}")
         got = _sha256(f)
         if got != want:
             raise ValueError(
-                f"{f} has SHA-256 {got[:16]}..., but the bundle's {MANIFEST} expects {want[:16]}... (the file is "
-                f"truncated, corrupt, edited or from another bundle); {REGENERATE}"
+                f"{f} has SHA-256 {got[:16]}..., but {who} expects {str(want)[:16]}... (the file is truncated, "
+                f"corrupt, edited or from {other}); {REGENERATE}"
             )
-    return members
 
 
 def _parse_card(p: Mapping[str, Path]) -> dict:
@@ -441,16 +448,7 @@ def write_manifest(path: str | Path | None = None) -> dict:
         return json.loads(m.read_text())
     card = _parse_card(p)
     members = _card_members(p, card)
-    for name, want in sorted(members.items()):
-        f = p["dir"] / name
-        if not f.is_file():
-            raise FileNotFoundError(f"{f} is missing (a member of the bundle {p['dir']}); {REGENERATE}")
-        got = _sha256(f)
-        if got != want:
-            raise ValueError(
-                f"{f} has SHA-256 {got[:16]}..., but its card {p['card'].name} expects {str(want)[:16]}... (the "
-                f"file is truncated, corrupt, edited or from another training run); {REGENERATE}"
-            )
+    _check_members(p["dir"], members, f"its card {p['card'].name}", "another training run")
     return _write_manifest(p["dir"], {**members, CARD: _sha256(p["card"])})
 
 

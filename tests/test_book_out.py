@@ -97,7 +97,9 @@ def test_home_root_and_checkout_are_refused(fake_root, tmp_path, monkeypatch, un
     if paths.repo() is not None:
         with pytest.raises(ValueError, match="is the repository checkout"):
             book.build("default", root=fake_root, out=paths.repo())
-        with pytest.raises(ValueError, match="holds the repository checkout"):
+        # refused for the checkout, or first for the current or home folder where the checkout's parent (say
+        # /tmp for a clone there) also holds pytest's temporary folders
+        with pytest.raises(ValueError, match="holds the (repository checkout|current folder|home folder)"):
             book.build("default", root=fake_root, out=paths.repo().parent)
     assert book.check_out(home / "book") == home / "book"  # a folder of its own inside them is fine
 

@@ -79,16 +79,19 @@ def names() -> list[str]:
     return list(RULES)
 
 
-def visual(g: Tensor, j: Tensor, rule: Tensor) -> Tensor:
+def visual(g: Tensor, j: Tensor, rule: Tensor, used: tuple[int, ...] | None = None) -> Tensor:
     """Each agent's action gradient (B, 2) under its rule index rule (B,): every rule used by some agent is
-    computed for all of them, then each agent takes its own (an exact selection)."""
-    out = None
-    for i, fn in enumerate(RULES.values()):
-        use = rule == i
-        if not bool(use.any()):
-            continue
-        g_i = fn(g, j)
-        out = g_i if out is None else torch.where(use[:, None], g_i, out)
-    if out is None:
-        raise ValueError(f"rule indices {sorted(set(rule.tolist()))} are outside the registry ({len(RULES)} rules)")
+    computed for all of them, then each agent takes its own (an exact selection). used: the rule indices that
+    occur in `rule`, when the caller knows them (an agent's are fixed), so that no step asks the device which;
+    a batch of one rule then runs it alone."""
+    fns = list(RULES.values())
+    if used is None:
+        used = tuple(sorted(set(rule.tolist())))
+    if not used or not all(0 <= i < len(fns) for i in used):
+        raise ValueError(f"rule indices {list(used)} are outside the registry ({len(fns)} rules)")
+    if len(used) == 1:
+        return fns[used[0]](g, j)
+    out = fns[used[0]](g, j)
+    for i in used[1:]:
+        out = torch.where((rule == i)[:, None], fns[i](g, j), out)
     return out

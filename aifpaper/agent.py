@@ -348,6 +348,9 @@ class Agent:
 
         self.p = BatchedParams.of(self.params, dev)
         self._perturbed = any(q.vjp_scale != 1.0 for q in self.params)  # x * 1.0 is exact, but costs a pass
+        self._rules = tuple(sorted({actions.index(q.action_rule) for q in self.params}))
+        self._k_f = self.p.k * self.p.intentions  # the dynamics' gain, 0 without intentions (Eq. 3.6)
+        self._no_prop = not all(q.prop_action for q in self.params)
         self._modes = tuple(col(v) for v in zip(*(m._indices() for m in self.modes)))  # kind, fixed, base, alt
         self._mode_n = col([m.n for m in self.modes])
         self._mode_block = col([m.block for m in self.modes])
@@ -477,7 +480,7 @@ class Agent:
 
         # 5. dynamics errors (Alg. 1 lines 6-7)
         e_i = h - mu[:, None]  # Eq. 3.5
-        E_f = mu1[:, None] - (p.k * p.intentions)[:, None, None] * e_i  # Eq. 3.8 with f = k e_i (Eq. 3.6)
+        E_f = mu1[:, None] - self._k_f[:, None, None] * e_i  # Eq. 3.8 with f = k e_i (Eq. 3.6)
 
         # 6. likelihood terms, precisions [1, alpha, 1 - alpha] * [pi_need, pi_prop, pi_vis] (Alg. 1 line 9)
         eps_n = p.pi_need[:, None] * e_n  # Eq. 3.10
@@ -494,7 +497,7 @@ class Agent:
         mu1_dot = -gE_sum  # Eq. 3.9: mu'' - E_f gamma^T with mu'' = 0
 
         # 8. action derivative (Alg. 1 line 13): the attended object's latent gradient (or the action rule's)
-        g = actions.visual(eps_v[:, : 2 * K].reshape(n, K, 2), j, p.action_rule)  # (g_u, g_v), latent units
+        g = actions.visual(eps_v[:, : 2 * K].reshape(n, K, 2), j, p.action_rule, self._rules)  # latent units
         half = cam.width / 2  # latent -> px scale; atan(x / f) = atan2(x, f) since f > 0
 
         def to_angles(g_u: Tensor, g_v: Tensor) -> tuple[Tensor, Tensor]:  # (pitch, yaw), degrees
@@ -502,7 +505,8 @@ class Agent:
 
         pitch_v, yaw_v = _lanewise(to_angles, g[:, 0], g[:, 1])
         dt = p.dt[:, None]
-        a_dot = dt * torch.stack([pitch_v, yaw_v], 1) - dt * (p.prop_action[:, None] * eps_p)  # Eq. 3.1, 3.3-3.4
+        e_a = p.prop_action[:, None] * eps_p if self._no_prop else eps_p  # the proprioceptive action term
+        a_dot = dt * torch.stack([pitch_v, yaw_v], 1) - dt * e_a  # Eq. 3.1 with the inverse models 3.3-3.4
 
         # what moves each object's believed (u, v), latent units: dt mu' (the intention) + dt eps_v (vision)
         du_intention, du_vision = dt * mu1[:, K + 2 : 3 * K + 2], dt * eps_v[:, : 2 * K]

@@ -424,8 +424,8 @@ def ex8_pi_sweep() -> dict[float, pd.DataFrame]:
 def first_encoding(log: pd.DataFrame, k: int, cam: CameraConfig = DEFAULT) -> dict | None:
     """The first belief error of object k: at row 0, if k's true projection is inside the image there, else None.
 
-    du, dv: est - true (px, signed); error: its size (px); radius: distance of the true position from the image
-    centre (px); border: radius > BORDER_PX.
+    u, v: the true position (px); du, dv: est - true (px, signed); error: its size (px); radius: distance of the
+    true position from the image centre (px); border: radius > BORDER_PX.
     """
     if len(log) == 0 or not _inside(log, k, cam)[0]:
         return None
@@ -433,6 +433,8 @@ def first_encoding(log: pd.DataFrame, k: int, cam: CameraConfig = DEFAULT) -> di
     du, dv = metrics.position(log, k, "est")[0] - true
     radius = float(np.hypot(*(true - np.asarray(cam.c))))
     return {
+        "u": float(true[0]),
+        "v": float(true[1]),
         "du": float(du),
         "dv": float(dv),
         "error": float(np.hypot(du, dv)),
@@ -444,7 +446,7 @@ def first_encoding(log: pd.DataFrame, k: int, cam: CameraConfig = DEFAULT) -> di
 def first_encodings(logs: Mapping[str, pd.DataFrame], cam: CameraConfig = DEFAULT) -> pd.DataFrame:
     """first_encoding of every object in view at row 0 of every log (name -> log).
 
-    Columns: name, k, du, dv, error, radius (px), border (bool); one row per log and object in view.
+    Columns: name, k, u, v, du, dv, error, radius (px), border (bool); one row per log and object in view.
     """
     rows = []
     for name, log in logs.items():
@@ -452,7 +454,7 @@ def first_encodings(logs: Mapping[str, pd.DataFrame], cam: CameraConfig = DEFAUL
             first = first_encoding(log, k, cam)
             if first is not None:
                 rows.append({"name": name, "k": k} | first)
-    return pd.DataFrame(rows, columns=["name", "k", "du", "dv", "error", "radius", "border"])
+    return pd.DataFrame(rows, columns=["name", "k", "u", "v", "du", "dv", "error", "radius", "border"])
 
 
 def encoder_error_model(table: pd.DataFrame) -> dict:

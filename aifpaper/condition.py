@@ -185,17 +185,11 @@ FIELD_PX = 2.0
 def first_encoding_samples() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The original's first encodings in its fit-set logs only (aifpaper.calibration.FIT_SET): for every ball
     in view at row 0 of every log, its index k (N,), true position (N, 2) px and error est - true (N, 2) px."""
-    from . import calibration, metrics
+    from . import calibration
 
     fit, _ = calibration.split(reference.names())
-    ks, where, errors = [], [], []
-    for name in fit:
-        log = calibration.load(name)
-        for k in calibration._objects(log):
-            true, est = metrics.position(log, k, "true")[0], metrics.position(log, k, "est")[0]
-            if 0 <= true[0] < 32 and 0 <= true[1] < 32:
-                ks.append(k), where.append(true), errors.append(est - true)
-    return np.array(ks), np.array(where, dtype=np.float64), np.array(errors, dtype=np.float64)
+    t = calibration.first_encodings({n: calibration.load(n) for n in fit})
+    return t["k"].to_numpy(), t[["u", "v"]].to_numpy(np.float64), t[["du", "dv"]].to_numpy(np.float64)
 
 
 def encoder_error_at(k: int, truth_px) -> tuple[np.ndarray, np.ndarray]:
@@ -225,10 +219,19 @@ def first_offsets(spec, truth_px: np.ndarray) -> np.ndarray:
     rng = np.random.default_rng([int(spec.seed) % 2**63, 0xE4C0])
     for k, (u, v) in enumerate(truth):
         draw = rng.standard_normal(2)  # drawn for every ball, so one ball's view does not shift another's draw
-        if 0 <= u < 32 and 0 <= v < 32:
+        if 0 <= u < spec.cam.width and 0 <= v < spec.cam.height:
             bias, sd = encoder_error_at(k, (u, v))
             out[k] = bias + sd * draw
     return out
+
+
+def batch_offsets(specs, truth_px) -> np.ndarray | None:
+    """first_offsets of each spec of a batch, (B, K, 2) px, from the first true positions truth_px (B, K, 2);
+    None when no spec's condition has encoder_error (the agent then encodes as it is)."""
+    if not any(get(s.condition).encoder_error for s in specs):
+        return None
+    truth = np.asarray(truth_px, dtype=np.float64)
+    return np.stack([first_offsets(s, truth[b]) for b, s in enumerate(specs)])
 
 
 def resolve(spec):

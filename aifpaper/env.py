@@ -254,8 +254,8 @@ class AIFPolicy:
         if np.all(steps == 1):
             self._start(np.atleast_1d(np.asarray(info["seed"])).tolist())
             first = np.asarray(info["projections"], dtype=np.float64).reshape(len(self._specs), self.K, 2)
-            offsets = np.stack([conditions.first_offsets(s, first[b]) for b, s in enumerate(self._specs)])
-            self.agent.reset(s_n, s_p, image, torch.from_numpy(offsets) if offsets.any() else None)
+            offsets = conditions.batch_offsets(self._specs, first)
+            self.agent.reset(s_n, s_p, image, None if offsets is None else torch.from_numpy(offsets))
         elif self.agent is None or np.any(steps != self._next):
             raise ValueError(
                 f"AIFPolicy: got observations of step {steps.tolist()}, expected {self._next} (or 1 for all, a new "

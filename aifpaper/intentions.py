@@ -116,9 +116,9 @@ def visual_rows(z: Tensor, focus: FocusSets, mode: Tensor) -> tuple[Tensor, Tens
         use = mode == i
         if not bool(use.any()):
             continue
-        if name in PICKERS:
+        if name in PICKERS:  # a mode that takes rows: its intention is those rows (fn agrees by contract)
             r = PICKERS[name](z, focus)
-            h_i = _rows(focus, r) if fn is closest else fn(z, focus)
+            h_i = _rows(focus, r)
             rows = torch.where(use[:, None], r, rows)
         else:
             h_i = fn(z, focus)

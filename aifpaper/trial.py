@@ -479,12 +479,8 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence, device=None, clo
             s_n = needs(step, truth)
             tick("sense")
             if step == 1:
-                offsets = None
-                if any(conditions.get(s.condition).encoder_error for s in specs):
-                    first = truth.reshape(B, K, 2).cpu().numpy()
-                    offsets = torch.from_numpy(np.stack([conditions.first_offsets(s, first[b])
-                                                         for b, s in enumerate(specs)]))  # fmt: skip
-                agent.reset(s_n, s_p, image, offsets)
+                offsets = conditions.batch_offsets(specs, truth.reshape(B, K, 2).cpu().numpy())
+                agent.reset(s_n, s_p, image, None if offsets is None else torch.from_numpy(offsets))
                 tick("reset")
             cmd = agent.step(s_n, s_p, image)
             tick("agent")

@@ -267,13 +267,13 @@ def test_first_encoding_and_error_model():
     centre = make_log([[19.0, 20.0]] * T, [[20.0, 18.0]] * T, true1=[[28.0, 16.0]] * T, est1=[[31.0, 20.0]] * T)
     e = cal.first_encoding(centre, 0)
     assert e["du"] == 1.0 and e["dv"] == -2.0 and e["error"] == pytest.approx(math.sqrt(5))
-    assert e["radius"] == pytest.approx(5.0) and e["border"] is False
+    assert e["radius"] == pytest.approx(5.0) and e["border"] is False and (e["u"], e["v"]) == (19.0, 20.0)
     b = cal.first_encoding(centre, 1)
     assert (b["du"], b["dv"], b["error"], b["radius"], b["border"]) == (3.0, 4.0, 5.0, 12.0, True)
     out = make_log([[-3.0, 16.0], [2.0, 16.0], [2.0, 16.0]], true1=[[16.0, 13.0]] * T, est1=[[15.0, 13.0]] * T)
     assert cal.first_encoding(out, 0) is None  # red enters the image only at row 1
     table = cal.first_encodings({"one": centre, "two": out})
-    assert list(table.columns) == ["name", "k", "du", "dv", "error", "radius", "border"]
+    assert list(table.columns) == ["name", "k", "u", "v", "du", "dv", "error", "radius", "border"]
     assert list(zip(table["name"], table["k"])) == [("one", 0), ("one", 1), ("two", 1)]
     m = cal.encoder_error_model(table)
     # centre rows: (1, -2) and (-1, 0); border row: (3, 4)

@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING
 
 import pandas as pd
 
+from ..plumbing import checks
+
 if TYPE_CHECKING:
     from ..trial import TrialSpec
 
@@ -78,7 +80,7 @@ def shown(verdict: str, fragile: bool, perturbed: str) -> str:
 
 def is_fragile(flag) -> bool:
     """A `fragile` flag as a table holds it (a bool, or "True" / "1" read back from a CSV); missing: False."""
-    return str(flag).lower() in ("true", "1")
+    return checks.flag(flag)
 
 
 def fragile_rows(claims: pd.DataFrame) -> pd.DataFrame:

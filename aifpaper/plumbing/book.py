@@ -30,7 +30,7 @@ import pandas as pd
 from ..analysis.claims import EFFECT_RATIO, VERDICTS
 from ..analysis.fragility import FRAGILE, counted, shown
 from ..analysis.modes import BAND_SDS, in_band_counts
-from . import paths, profiles, sanitise
+from . import checks, paths, profiles, sanitise
 
 THUMBNAILS = {
     "01_simulation_and_dataset": "fig4_1_world.png",
@@ -389,7 +389,7 @@ def band_html(figures: Path) -> str:
     t51 = pd.read_csv(path)
     if "in_band" not in t51:
         return ""
-    counts = in_band_counts(t51.assign(in_band=[str(x).lower() in ("true", "1") for x in t51["in_band"]]))
+    counts = in_band_counts(t51.assign(in_band=[checks.flag(x) for x in t51["in_band"]]))
     said = "; ".join(f"{html.escape(str(c)) or 'all'}: {k} of {n}" for c, (k, n) in counts.items())
     return (
         f'<h3 id="table_5_1">Table 5.1</h3><p>From <a href="figures/table_5_1.csv">table_5_1.csv</a>: the cells '

@@ -60,3 +60,8 @@ def choice(owner: str, name: str, value, valid) -> None:
     """`owner.name` must be one of `valid`."""
     if value not in valid:
         raise ValueError(f"{owner}.{name} = {value!r} is not one of {list(valid)}")
+
+
+def flag(value) -> bool:
+    """A boolean as a table holds it: a bool, or "True" / "1" read back from a CSV; anything else is False."""
+    return str(value).lower() in ("true", "1")

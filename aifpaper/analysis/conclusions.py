@@ -25,7 +25,7 @@ from ..metrics import CENTER, REACH_PX
 from ..vae.workflow import colour_centroid
 from .claims import at
 from .focus import FINAL_PX, MAX_REACH_STEPS, PURSUIT_PX, UNSEEN_PX, UNSEEN_WINDOW, shift_checks
-from .fragility import FRAGILE, LAST_BIT, counted, is_fragile
+from .fragility import FRAGILE, LAST_BIT, counted, is_fragile, twins
 from .modes import BAND_SDS, BEST_RATIO, MODE_CLAIMS, belief_terms, in_band_counts
 from .precisions import FAIL_PX, failed, rel_spread, sweep_reference
 
@@ -205,7 +205,7 @@ def _verdict(df: pd.DataFrame, col: str = "verdict", **where) -> str:
     for a claims table's `verdict`, "<col> fragile" for a condition's column of factors.verdicts). So a fragile
     verdict never equals a plain one, and no sentence counts it as one."""
     v = _word(df, col, **where)
-    return v + FRAGILE_TAG if v and _flag(df, "fragile" if col == "verdict" else f"{col} fragile", **where) else v
+    return v + FRAGILE_TAG if v and _flag(df, twins(col)[1], **where) else v
 
 
 def _plain(v: str) -> str:
@@ -232,9 +232,8 @@ def fragile(claims: pd.DataFrame, cols: Sequence[str] = ("verdict",)) -> str:
             else:  # notebook 09's rows: K objects, a layout
                 where = "".join(f", {k} = {r[k]}" if k == "K" else f", {r[k]}" for k in ("K", "layout") if k in r)
                 where = f" ({where[2:]})" if where else ""
-            twin = "verdict_perturbed" if col == "verdict" else f"{col} perturbed"
-            flag = r.get("fragile") if col == "verdict" else r.get(f"{col} fragile")
-            if is_fragile(flag):
+            twin, flag = twins(col)
+            if is_fragile(r.get(flag)):
                 found.append(f'"{r["claim"]}"{where} ({r[col]}; {r[twin]} on the replicate)')
     text = (
         f"* **Fragile verdicts: {_count(len(found))} of {_count(n)}.** Every verdict was decided again on a "

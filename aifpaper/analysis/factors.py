@@ -145,8 +145,9 @@ def merge(per: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
                 row[f"{c} ratio"] = per[c]["effect_ratio"].iloc[i]
             flag = False
             if "fragile" in per[c]:
-                row[f"{c} perturbed"] = per[c]["verdict_perturbed"].iloc[i]
-                row[f"{c} fragile"] = flag = bool(per[c]["fragile"].iloc[i])
+                (twin, fcol), (p_twin, p_flag) = fragility.twins(c), fragility.twins("verdict")
+                row[twin] = per[c][p_twin].iloc[i]
+                row[fcol] = flag = bool(per[c][p_flag].iloc[i])
             sure[c] = fragility.counted(row[c], flag)
         ideal_ok = sure.get("ideal") == "reproduced"
         back = [FACTOR[c] for c in conds if c in FACTOR and sure[c] == "reproduced" and not ideal_ok]
@@ -154,7 +155,7 @@ def merge(per: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
         row["brought back by"] = ", ".join(back) if back else "(reproduced in ideal)" if ideal_ok else "none"
         row["lost by"] = ", ".join(lost)
         if any("fragile" in per[c] for c in conds):
-            row["fragile"] = any(row.get(f"{c} fragile", False) for c in conds)
+            row["fragile"] = any(row.get(fragility.twins(c)[1], False) for c in conds)
         out.append(row)
     return pd.DataFrame(out)
 
@@ -165,7 +166,8 @@ def counts(v: pd.DataFrame) -> pd.DataFrame:
     conds = [c for c in CONDITIONS if c in v]
     per = {}
     for c in conds:
-        flags = v[f"{c} fragile"] if f"{c} fragile" in v else pd.Series(False, index=v.index)
+        fcol = fragility.twins(c)[1]
+        flags = v[fcol] if fcol in v else pd.Series(False, index=v.index)
         per[c] = pd.Series([fragility.counted(x, f) for x, f in zip(v[c], flags)]).value_counts()
     return pd.DataFrame(per).fillna(0).astype(int)
 

@@ -29,6 +29,13 @@ KEYS = ("condition", "K", "layout", "claim", "metric", "larger", "smaller")
 """The columns that name a claim row (those a claims table has); the run and its replicate must agree on them."""
 
 
+def twins(col: str) -> tuple[str, str]:
+    """The columns mark_fragile gives a verdict column: (the replicate's verdict, the flag). "verdict" (a claims
+    table) gets "verdict_perturbed" and "fragile"; a condition's column c (factors.verdicts) "c perturbed" and
+    "c fragile"."""
+    return ("verdict_perturbed", "fragile") if col == "verdict" else (f"{col} perturbed", f"{col} fragile")
+
+
 def perturbed(spec: TrialSpec, scale: float = LAST_BIT) -> TrialSpec:
     """The spec of the perturbed replicate: the same trial and seed, every step's VJP times `scale`."""
     return dataclasses.replace(spec, params=dataclasses.replace(spec.params, vjp_scale=scale))
@@ -58,11 +65,11 @@ def mark_fragile(
     for col in verdicts:
         if col not in claims or col not in replicate:
             raise ValueError(f"mark_fragile: no verdict column {col!r} in both tables")
-        twin = col + " perturbed" if col != "verdict" else "verdict_perturbed"
+        twin, flag = twins(col)
         out[twin] = replicate[col].to_numpy()
         differs = out[col].astype(str) != out[twin].astype(str)
         if len(verdicts) > 1:
-            out[f"{col} fragile"] = differs
+            out[flag] = differs
         flags |= differs
     out["fragile"] = flags
     return out

@@ -190,7 +190,7 @@ def _train(args) -> int:
     if args.calibrated:
         if args.resume or args.max_minutes is not None:
             raise ValueError("--resume and --max-minutes apply to training a VAE, not to --calibrated")
-        from .condition import build_calibrated
+        from .fit import build_calibrated
 
         card = build_calibrated(progress=True)
         cal = card["calibration"]

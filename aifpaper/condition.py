@@ -146,6 +146,14 @@ def original_focus(own: list[torch.Tensor], n_coord: int) -> list[torch.Tensor]:
     return out
 
 
+def vae(name: str):
+    """A fresh copy of the condition `name`'s VAE, loaded from its bundle ("thesis" -> data/fitted/, "ideal" ->
+    data/ideal/, ...; every member hash-checked), in eval mode: one the caller may change."""
+    from .vae import load_vae
+
+    return load_vae(VAES[get(name).vae])
+
+
 @functools.cache
 def load(name: str):
     """(vae, focus sets) of the condition `name`, loaded once per process (every member of the bundle
@@ -250,70 +258,3 @@ def batch_offsets(specs, truth_px) -> np.ndarray | None:
 def resolve(spec):
     """The spec with its condition's sensing made concrete (timing.stale_prop_p a number)."""
     return dataclasses.replace(spec, timing=dataclasses.replace(spec.timing, stale_prop_p=stale_p(spec)))
-
-
-# -- building the calibrated model ----------------------------------------------------------------------------
-
-
-def build_calibrated(out=None, recipe=None, progress: bool = True) -> dict:
-    """Train the calibrated model and write its bundle (default data/calibrated/, replaced only once the new
-    bundle is complete): returns its card.
-
-    1. Target: the mean per-step relaxation rate of the original's four baseline runs (calibration).
-    2. sigma_px: the decoder noise whose per-step visual gain dt (1 - alpha) pi_vis J^T J at the
-       original-statistics focus rows equals that rate (vae.calibrated.calibrate_sigma over a grid).
-    3. The final decoder at that sigma; card with the calibration statistics, the stability gain of every
-       preset, and the focus sets with the original's statistics in the same bundle.
-    """
-    import time
-
-    from . import calibration
-    from . import vae as V
-    from .dataset import DatasetConfig, collect
-    from .stability import preset_gains, visual_gain
-    from .trial import presets
-
-    t0 = time.perf_counter()
-    out = VAES["calibrated"] if out is None else out
-    recipe = recipe or V.calibrated.NoiseRecipe(sigma_px=0.0)
-    base, own = _model("ideal")
-    focus = original_focus(own, base.config.n_coord)
-    cfg = DatasetConfig()
-    frames = collect(cfg, progress=progress).subset(slice(0, recipe.n_frames))
-    rates = {n: calibration.relaxation_rate(reference.load(n), 0) for n in calibration.BASELINES}
-    target = float(np.mean(list(rates.values())))
-    params = presets["precision_baseline"].params
-    cal = V.calibrated.calibrate_sigma(base, frames, focus, target, visual_gain(params, 1.0), recipe=recipe,
-                                       progress=progress)  # fmt: skip
-    final = dataclasses.replace(recipe, sigma_px=round(cal["sigma_px"], 2))
-    vae, hist = V.calibrated.retrain_decoder(base, frames, final, progress=progress)
-    gain = V.calibrated.coordinate_gain(vae, focus)
-    stab = preset_gains(gain["lambda_max"])
-    card = {
-        "description": "the thesis-calibrated model: the ideal model's encoder, its decoder retrained under "
-        f"{final.sigma_px} px of coordinate-latent noise, so that the per-step visual relaxation rate at the "
-        "baseline matches the original's baseline runs",
-        "recipe": dataclasses.asdict(final),
-        "base_model": "data/ideal/model.pt (its encoder, unchanged)",
-        "dataset": {"train": dataclasses.asdict(cfg) | {"n_frames_used": recipe.n_frames}},
-        "calibration": {
-            "statistic": "per-step visual relaxation rate, aifpaper.calibration.relaxation_rate",
-            "original_baseline_rates": rates,
-            "target_rate": target,
-            "grid": cal["grid"],
-            "sigma_px": final.sigma_px,
-            "model_rate": visual_gain(params, gain["relax"]),
-            "relax_jtj": gain["relax"],
-            "lambda_max_jtj": gain["lambda_max"],
-            "preset_gains": stab.to_dict("records"),
-            "max_preset_gain": float(stab["gain"].max()),
-            "original_statistics": calibration.original_statistics(),
-        },
-        "history": hist,
-        "wall_time_s": time.perf_counter() - t0,
-    }
-    selection = (
-        "the original focus sets' coordinate columns (data/reference/original-focus); free latents = mean free "
-        "latents of the ideal model's own focus set of the same object (conditions.original_focus)"
-    )
-    return V.save_vae(vae, out, card, focus=focus, focus_card={"selection": selection})

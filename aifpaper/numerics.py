@@ -40,7 +40,7 @@ import functools
 import os
 import platform
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from importlib import metadata
 
 ENV = "AIFPAPER_NUMERICS"
@@ -177,24 +177,6 @@ def _numpy_simd() -> str:
     return platform.machine()
 
 
-@functools.cache
-def _cc() -> str:
-    from .vae import fused
-
-    try:
-        return fused.compiler()[1] or "unknown"
-    except (OSError, FileNotFoundError, RuntimeError, ValueError) as err:
-        return f"none ({type(err).__name__})"
-
-
-def kernel_isa() -> str:
-    """The ISA the fused kernel is built for here: "avx2+fma" when pinned (on a CPU that has both), the widest
-    listed ("avx512", "avx2+fma") when native, else "generic"."""
-    from .vae import fused
-
-    return fused.isa_name(fused.isa_flags())
-
-
 def onednn() -> str:
     """oneDNN's state in the agent loop: "off" (pinned: `exact` disables it) or its ISA cap ("native")."""
     if MODE == "pinned":
@@ -239,23 +221,29 @@ def check() -> list[str]:
     return bad
 
 
-def record(decoder: str | None = None, renderer: str | None = None) -> dict[str, str]:
+def record(
+    decoder: str | None = None, renderer: str | None = None, kernel: Mapping[str, str] | None = None
+) -> dict[str, str]:
     """The numerics of a run: mode, decoder path (with its reason when autograd), the fused kernel's ISA, MKL's
     branch, ATen's capability, oneDNN, numpy's SIMD group, OpenBLAS's core, torch's version, the C compiler and
-    the renderer. `decoder` and `renderer` are the run's own (None: "-")."""
+    the renderer. `decoder` and `renderer` are the run's own (None: "-"); `kernel` the fused kernel's
+    "kernel_isa" and "cc" when the decoder is "fused" (aifpaper.vae.fused.kernel_record; else "-"). This module
+    imports nothing else of aifpaper: the kernel reports itself."""
     import torch
+
+    kernel = kernel if decoder == "fused" and kernel is not None else {}
 
     return {
         "numerics": MODE,
         "decoder": decoder or "-",
-        "kernel_isa": kernel_isa() if decoder == "fused" else "-",
+        "kernel_isa": kernel.get("kernel_isa", "-"),
         "mkl": mkl_mode(),
         "aten": _aten(),
         "onednn": onednn(),
         "numpy_simd": _numpy_simd(),
         "openblas": _openblas(),
         "torch": torch.__version__,
-        "cc": _cc() if decoder == "fused" else "-",
+        "cc": kernel.get("cc", "-"),
         "renderer": renderer or "-",
     }
 
@@ -277,10 +265,9 @@ def exact() -> Iterator[None]:
         torch.backends.mkldnn.enabled = was
 
 
-def differences(recorded: dict, now: dict | None = None) -> dict[str, tuple]:
-    """Fields whose value differs between a recorded numerics dict and this process's (default `record()` with
-    the recorded decoder and renderer): name -> (recorded, now)."""
-    now = record(recorded.get("decoder"), recorded.get("renderer")) if now is None else now
+def differences(recorded: Mapping, now: Mapping) -> dict[str, tuple]:
+    """Fields whose value differs between a recorded numerics dict and another (this process's, e.g.
+    aifpaper.vae.model.numerics_of): name -> (recorded, now)."""
     return {k: (recorded.get(k), now.get(k)) for k in FIELDS if recorded.get(k) != now.get(k)}
 
 

@@ -127,7 +127,7 @@ def build_calibrated3(out: str | Path | None = None, progress: bool = True) -> d
         "dataset": {"train": dataclasses.asdict(cfg) | {"n_frames_used": recipe.n_frames}},
         "calibration": {
             "statistic": "per-step visual relaxation rate at the precision_baseline preset's parameters, "
-            "visual_gain(params, relax_jtj) as in condition.build_calibrated",
+            "visual_gain(params, relax_jtj) as in fit.build_calibrated",
             "grid": cal["grid"],
             "sigma_px": recipe.sigma_px,
             "target_rate": target,

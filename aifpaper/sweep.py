@@ -187,7 +187,8 @@ def run_sweep(
         spec_of = {k: spec for (_, _, spec), k in zip(jobs, keys)}
         for k in dict.fromkeys(keys):
             spec = spec_of[k]  # a row is checked against what its trial could give (caches.sweep_row)
-            check = caches.sweep_row(REQUIRED, spec.length, caches.reach_max_px(spec.cam.clip_px, metrics.CENTER))
+            reach = caches.reach_max_px(spec.cam.clip_px, metrics.CENTER)
+            check = caches.sweep_row(REQUIRED, spec.length, reach, numerics.FIELDS)
             row = caches.read_json(folder / f"{k}.json", k, REQUIRED, check, root=folder)  # None if damaged
             if row is not None:
                 results[k] = row

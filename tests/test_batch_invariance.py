@@ -48,7 +48,7 @@ def test_static_trial_alone_equals_the_same_trial_in_a_batch():
 
 @pytest.mark.parametrize("condition", ["thesis", "ideal"])
 def test_decoder_vjp_rows_do_not_depend_on_the_batch(condition):
-    dec = ap.load_vae(condition=condition).decoder
+    dec = ap.condition.vae(condition).decoder
     g = torch.Generator().manual_seed(5)
     z, image = 0.5 * torch.randn(100, 6, generator=g), torch.rand(100, 3, 32, 32, generator=g)
     alone = [decoder_vjp(dec, z[b : b + 1], image[b : b + 1]) for b in range(100)]

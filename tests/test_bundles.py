@@ -16,6 +16,7 @@ import torch
 from aifpaper import analysis, cli, dataset, numerics
 from aifpaper import vae as V
 from aifpaper.plumbing import profiles
+from aifpaper.vae import workflow
 
 SHIPPED = V.DEFAULT_BUNDLE
 
@@ -220,7 +221,7 @@ def fake_full_training(monkeypatch):
         return real_train(small, frames, **k)
 
     monkeypatch.setattr(dataset, "collect", collect)
-    monkeypatch.setattr(V, "train", train)
+    monkeypatch.setattr(workflow, "train", train)
 
 
 def test_full_profile_writes_a_complete_card_then_replaces_the_bundle(tmp_path, tiny_build, monkeypatch):

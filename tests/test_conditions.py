@@ -36,15 +36,16 @@ def test_spec_condition_is_validated_and_defaults_to_thesis():
         condition.get("nope")
 
 
-def test_load_vae_by_condition():
-    ideal = ap.load_vae(condition="ideal")
+def test_a_conditions_vae_is_its_bundles_own_fresh_copy():
+    ideal = condition.vae("ideal")
     assert V.read_card(condition.VAES["ideal"])["sha256"] == V.read_card()["sha256"]
-    cal = ap.load_vae(condition="thesis")
+    cal = condition.vae("thesis")
     for (ka, a), (kb, b) in zip(ideal.encoder.state_dict().items(), cal.encoder.state_dict().items()):
         assert ka == kb and torch.equal(a, b)  # the calibrated model keeps the ideal encoder
     assert any(not torch.equal(a, b) for a, b in zip(ideal.decoder.parameters(), cal.decoder.parameters()))
-    with pytest.raises(ValueError, match="not both"):
-        ap.load_vae("data/ideal", condition="ideal")
+    assert ideal is not condition.vae("ideal") and ideal is not condition.load("ideal")[0]
+    with pytest.raises(KeyError, match="valid conditions"):
+        condition.vae("nope")
 
 
 def test_stale_probability_per_condition():

@@ -141,7 +141,7 @@ def test_bad_input_messages():
         "AIFPolicy: the scene has K = 3 balls but the VAE models 2 objects (vae.config.n_objects); valid: a VAE "
         "of exactly K = 3 objects"
     )):  # fmt: skip
-        AIFPolicy("three_focus_red", vae=ap.load_vae(condition="ideal"))
+        AIFPolicy("three_focus_red", vae=ap.condition.vae("ideal"))
     env = CameraEnv("focus_static_visible_red")
     with pytest.raises(RuntimeError, match="before reset"):
         env.step([0.0, 0.0])

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from aifpaper import numerics
+from aifpaper.vae import fused
 
 GOLDEN = Path(__file__).with_name("golden.json")
 TRIALS = {  # name: (preset, steps): one static, one moving, one shift, one Table 5.1 cell
@@ -82,7 +83,7 @@ def test_golden_logs():
 
 
 def test_differences_names_the_field():
-    rec = numerics.record("fused", "torch")
+    rec = numerics.record("fused", "torch", fused.kernel_record())
     assert numerics.differences(rec, rec) == {}
     other = dict(rec, mkl="AUTO", aten="AVX512")
     assert numerics.differences(other, rec) == {"mkl": ("AUTO", rec["mkl"]), "aten": ("AVX512", rec["aten"])}

@@ -409,7 +409,7 @@ def good_row(**change) -> dict:
      {"steps": 0, **dict.fromkeys(ROW_FIELDS[4:])}],
 )  # fmt: skip
 def test_sweep_row_accepts_what_a_trial_can_give(change):
-    assert cache.sweep_row(ROW_FIELDS, 30, 10.0)(good_row(**change)) is None
+    assert cache.sweep_row(ROW_FIELDS, 30, 10.0, numerics.FIELDS)(good_row(**change)) is None
 
 
 @pytest.mark.parametrize(
@@ -444,14 +444,14 @@ def test_sweep_row_accepts_what_a_trial_can_give(change):
      ({"seed": 1}, "holding fields no sweep row has: ['seed']")],
 )  # fmt: skip
 def test_sweep_row_refuses_what_no_trial_gives(change, reason):
-    problem = cache.sweep_row(ROW_FIELDS, 30, 10.0)(good_row(**change))
+    problem = cache.sweep_row(ROW_FIELDS, 30, 10.0, numerics.FIELDS)(good_row(**change))
     assert problem is not None and problem.startswith(reason), problem
 
 
 def test_sweep_row_needs_every_field():
     row = good_row()
     del row["opm"]
-    assert cache.sweep_row(ROW_FIELDS, 30, 10.0)(row) == "missing the fields ['opm']"
+    assert cache.sweep_row(ROW_FIELDS, 30, 10.0, numerics.FIELDS)(row) == "missing the fields ['opm']"
 
 
 # -- paths: where the data is, in a wheel and in a checkout ------------------------------------------------------------

@@ -20,7 +20,7 @@ def expected(name: str, pinned: str) -> str:
 
 
 def test_the_tests_run_pinned():
-    rec = numerics.record("fused", "torch")
+    rec = numerics.record("fused", "torch", fused.kernel_record())
     assert list(rec) == list(numerics.FIELDS)
     assert rec["numerics"] == "pinned"
     assert rec["mkl"] == "COMPATIBLE"
@@ -45,7 +45,8 @@ def run(code: str, **env) -> subprocess.CompletedProcess:
 
 
 def test_a_fresh_process_is_pinned_and_records_it():
-    out = run("import aifpaper as ap, json; print(json.dumps(ap.numerics.record('fused', 'torch')))")
+    rec = "ap.numerics.record('fused', 'torch', ap.vae.fused.kernel_record())"
+    out = run(f"import aifpaper as ap, json; print(json.dumps({rec}))")
     assert out.returncode == 0 and "RuntimeWarning" not in out.stderr, out.stderr
     rec = __import__("json").loads(out.stdout)
     assert rec["mkl"] == "COMPATIBLE" and rec["aten"] == "AVX2" and rec["numpy_simd"] in ("X86_V3", "AVX2")
@@ -65,8 +66,8 @@ def test_torch_imported_first_without_a_product_is_still_pinned():
 
 
 def test_native_says_so_and_a_bad_mode_is_one_error():
-    out = run("import aifpaper as ap; print(ap.numerics.record('fused')['numerics'], ap.numerics.kernel_isa())",
-              AIFPAPER_NUMERICS="native")  # fmt: skip
+    code = "print(ap.numerics.record('fused')['numerics'], ap.vae.fused.kernel_record()['kernel_isa'])"
+    out = run("import aifpaper as ap; " + code, AIFPAPER_NUMERICS="native")
     assert out.returncode == 0
     mode, isa = out.stdout.split()
     assert mode == "native" and isa == fused.isa_name(fused.isa_flags(native=True))
@@ -86,13 +87,16 @@ def test_decoder_path_names_the_reason(monkeypatch):
 def test_a_trial_log_records_its_numerics():
     spec = ap.presets["focus_moving"]
     log = ap.run_trials([spec.__class__(**{**spec.__dict__, "length": 3})], progress=False)[0]
-    assert log.attrs["numerics"] == numerics.record(decoder_path(ap.load_vae().decoder), spec.scene.renderer)
+    path = decoder_path(ap.load_vae().decoder)
+    kernel = fused.kernel_record() if path == "fused" else None
+    assert log.attrs["numerics"] == numerics.record(path, spec.scene.renderer, kernel)
+    assert (log.attrs["numerics"]["kernel_isa"] != "-") == (path == "fused")
 
 
 @pytest.mark.parametrize("field", numerics.FIELDS)
 def test_every_numerics_field_is_in_the_sweep_key(field):
     spec = sweep.apply(ap.presets["precision_baseline"], {"alpha": 0.3}, 0)
-    rec = numerics.record("fused", "torch")
+    rec = numerics.record("fused", "torch", fused.kernel_record())
     changed = dict(rec, **{field: rec[field] + "-other"})
     assert sweep._key(spec, "m", record=changed) != sweep._key(spec, "m", record=rec)
     assert sweep._key(spec, "m", record=dict(rec)) == sweep._key(spec, "m", record=rec)

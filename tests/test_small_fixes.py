@@ -333,7 +333,7 @@ def test_reconstructions_round():
 
 # -- the sweep cache key: every part of it -------------------------------------------------------------------
 BASE = sweep.apply(trial.presets["precision_baseline"], {"alpha": 0.3}, 0)
-RECORD = numerics.record("fused", "torch")
+RECORD = numerics.record("fused", "torch", fused.kernel_record())
 
 
 def _key(spec=BASE, mhash="m", source="s", record=None):

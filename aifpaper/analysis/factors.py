@@ -15,11 +15,11 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-from .. import analysis, calibration, fit, reference
+from .. import calibration, fit, reference
 from ..plumbing.profiles import Profile
 from ..sweep import run_sweep
 from ..trial import presets, run_trials
-from . import fragility
+from . import claims, fragility, modes, precisions, runs
 
 CONDITIONS = ("ideal", "ideal+vae", "ideal+decoder", "ideal+focus", "ideal+async", "ideal+encoder", "thesis-relax",
               "thesis")  # fmt: skip
@@ -42,15 +42,15 @@ def run(profile: Profile, conditions=CONDITIONS, vjp_scale: float = 1.0) -> dict
     the agents' AgentParams.vjp_scale (analysis.fragility.LAST_BIT for the perturbed replicate)."""
     t51, baseline = {}, {}
     for c in conditions:
-        runs = analysis.run_presets([*T51, "precision_baseline"], profile, n_seeds=profile.seeds_table, condition=c,
-                                    vjp_scale=vjp_scale)  # fmt: skip
-        baseline[c] = runs.pop("precision_baseline")
-        t51[c] = analysis.table_5_1(runs)
+        got = runs.run_presets([*T51, "precision_baseline"], profile, n_seeds=profile.seeds_table, condition=c,
+                               vjp_scale=vjp_scale)  # fmt: skip
+        baseline[c] = got.pop("precision_baseline")
+        t51[c] = modes.table_5_1(got)
     base = fragility.perturbed(presets["precision_baseline"], vjp_scale)
     base = dataclasses.replace(base, length=profile.length(400))
     grid = [{"condition": c, **cell} for c in conditions for cell in CELLS]
     sweep = run_sweep(base, grid, seeds=range(profile.seeds_table), batch_size=256, progress=False)
-    moving = {c: analysis.run_presets(["focus_moving"], profile, condition=c, vjp_scale=vjp_scale)["focus_moving"]
+    moving = {c: runs.run_presets(["focus_moving"], profile, condition=c, vjp_scale=vjp_scale)["focus_moving"]
               for c in conditions}  # fmt: skip
     return {"t51": t51, "baseline": baseline, "sweep": sweep, "moving": moving}
 
@@ -59,36 +59,36 @@ def quantities(res: Mapping) -> pd.DataFrame:
     """One row per quantity: ours (mean, sd, n) under each condition, the original's value and its band."""
     conds = list(res["t51"])
     band = reference.reference_metrics()["baseline_replicates"]["stats"]
-    author = {v: k for k, v in analysis.AUTHOR.items()}
+    author = {v: k for k, v in runs.AUTHOR.items()}
     rows = []
 
     def add(group: str, quantity: str, unit: str, per: dict, original: float, orig_sd: float = np.nan):
         row = {"group": group, "quantity": quantity, "unit": unit, "original": original, "original_sd": orig_sd}
         for c in conds:
-            st = per[c] if isinstance(per[c], analysis.SeedStats) else analysis.SeedStats.of(per[c])
+            st = per[c] if isinstance(per[c], claims.SeedStats) else claims.SeedStats.of(per[c])
             row |= {f"{c} mean": st.mean, f"{c} sd": st.sd, f"{c} n": st.n}
         rows.append(row)
 
-    for mode, vis in analysis.TABLE_5_1_RUNS:
+    for mode, vis in modes.TABLE_5_1_RUNS:
         label = f"{mode}, {vis}"
-        for metric in analysis.TABLE_5_1:
+        for metric in modes.TABLE_5_1:
             per, thesis = {}, np.nan
             for c in conds:
                 t = res["t51"][c]
                 r = t[(t.run == label) & (t.metric == metric)]
                 if len(r):
                     r = r.iloc[0]
-                    per[c] = analysis.SeedStats(float(r["ours_mean"]), float(r["ours_sd"]), int(r["n"]))
+                    per[c] = claims.SeedStats(float(r["ours_mean"]), float(r["ours_sd"]), int(r["n"]))
                     thesis = r["thesis"] if pd.notna(r["thesis"]) else r["original_log"]
                 else:
-                    per[c] = analysis.SeedStats(np.nan, np.nan, 0)
-            add("Table 5.1", f"{label}: {metric}", analysis.UNITS[metric], per, float(thesis))
+                    per[c] = claims.SeedStats(np.nan, np.nan, 0)
+            add("Table 5.1", f"{label}: {metric}", runs.UNITS[metric], per, float(thesis))
     sw = res["sweep"]
-    base = {c: analysis.metrics_frame(res["baseline"][c]) for c in conds}
+    base = {c: runs.metrics_frame(res["baseline"][c]) for c in conds}
     for metric in ("reach_error", "reach_time", "reach_stability", "perception_error_other", "opm"):
         st = band.get(author.get(metric, metric), {})
         per = {c: base[c][metric] for c in conds}
-        add("baseline band", f"baseline: {metric}", analysis.UNITS[metric], per, st.get("mean", np.nan),
+        add("baseline band", f"baseline: {metric}", runs.UNITS[metric], per, st.get("mean", np.nan),
             st.get("sd", np.nan))  # fmt: skip
     for var, value, orig in (("alpha", 1.0, 25.83), ("pi_vis", 1e-4, 15.35)):
         per = {c: sw[(sw.condition == c) & np.isclose(pd.to_numeric(sw[var], errors="coerce"), value)]["reach_error"]
@@ -96,10 +96,10 @@ def quantities(res: Mapping) -> pd.DataFrame:
         add("failures", f"{var} = {value:g}: reach_error", "px", per, orig)
     ex4 = reference.load("ex4-focus_on_moving/red")
     p2 = calibration.period2(ex4, 0)
-    o = analysis.original_metrics("ex4-focus_on_moving/red", 0, 1)
+    o = runs.original_metrics("ex4-focus_on_moving/red", 0, 1)
     for q, orig, f in (
-        ("reach_time", o["reach_time"], lambda lg: analysis.summarize_log(lg)["reach_time"]),
-        ("reach_error", o["reach_error"], lambda lg: analysis.summarize_log(lg)["reach_error"]),
+        ("reach_time", o["reach_time"], lambda lg: runs.summarize_log(lg)["reach_time"]),
+        ("reach_error", o["reach_error"], lambda lg: runs.summarize_log(lg)["reach_error"]),
         ("belief-error lag-1 autocorrelation", p2["lag1"], lambda lg: calibration.period2(lg, 0)["lag1"]),
         ("belief period-2 amplitude (px)", p2["amplitude"], lambda lg: calibration.period2(lg, 0)["amplitude"]),
     ):
@@ -110,11 +110,11 @@ def quantities(res: Mapping) -> pd.DataFrame:
 def _claims(res: Mapping) -> dict[str, pd.DataFrame]:
     per = {}
     for c in res["t51"]:
-        modes = analysis.claims_modes(res["t51"][c])
+        mode_claims = modes.claims_modes(res["t51"][c])
         sw = res["sweep"][res["sweep"].condition == c].drop(columns="condition")
-        prec = analysis.claims_precisions(sw)
+        prec = precisions.claims_precisions(sw)
         prec = prec[prec["claim"].str.contains("fail|unstable")]
-        per[c] = pd.concat([modes, prec], ignore_index=True)
+        per[c] = pd.concat([mode_claims, prec], ignore_index=True)
     return per
 
 
@@ -250,10 +250,10 @@ def calibration_table(res: Mapping) -> pd.DataFrame:
     )
     rows = []
     for label, key, f in stats:
-        o = analysis.SeedStats.of(f(lg) for lg in (orig_base if key == "baseline" else ex4))
+        o = claims.SeedStats.of(f(lg) for lg in (orig_base if key == "baseline" else ex4))
         row = {"statistic": label, "original": o.mean, "original_sd": o.sd}
         for c in conds:
-            st = analysis.SeedStats.of(f(lg) for lg in res[key][c])
+            st = claims.SeedStats.of(f(lg) for lg in res[key][c])
             row |= {f"{c} mean": st.mean, f"{c} sd": st.sd}
         rows.append(row)
     return pd.DataFrame(rows)

@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import numerics
 from . import atomic, paths
 
 
@@ -193,21 +192,24 @@ def _number(x) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool)
 
 
-def sweep_row(fields: Sequence[str], steps_max: int, reach_px: float) -> Callable[[Mapping], str | None]:
+def sweep_row(
+    fields: Sequence[str], steps_max: int, reach_px: float, record_fields: Sequence[str]
+) -> Callable[[Mapping], str | None]:
     """The schema check of one cached sweep row, for read_json: row -> None when it is one a sweep could have
     computed, else the reason. fields: every field of the row (sweep.REQUIRED): ROW_FIELDS and the metrics,
     each a metrics.KEYS name with an optional "_vector" suffix. steps_max: the trial's length (a log has at
     most that many rows). reach_px: the bound of the reach metrics (reach_max_px of the trial's camera).
+    record_fields: the keys of a numerics record (aifpaper.numerics.FIELDS; plumbing imports no model module).
 
     Rules: exactly `fields`, no other; "status" one of STATUSES; "error" None when "ok", a string otherwise;
     "steps" an integer (not a bool) in [0, steps_max]; "numerics" a dict with exactly the keys
-    numerics.FIELDS, every value a string; every metric None where it is undefined (and on every row not
+    record_fields, every value a string; every metric None where it is undefined (and on every row not
     "ok" or of 0 steps; ALWAYS_DEFINED never None otherwise), else an int or float (not a bool or a string),
     not NaN, finite (RATE_FIELDS may be inf), within its bounds: REACH_FIELDS [0, reach_px] px, INDEX_FIELDS
     an integer in [0, steps), DISTANCE_FIELDS >= 0 px, RATE_FIELDS >= 0 1/px, ANGLE_FIELDS
     [0, ANGLE_STD_MAX] rad; a metric of another name only finite. Bounds allow 1e-9 relative for rounding.
     """
-    fields = tuple(fields)
+    fields, record_fields = tuple(fields), tuple(record_fields)
     metric_fields = [f for f in fields if f not in ROW_FIELDS]
 
     def check(row: Mapping) -> str | None:
@@ -226,7 +228,7 @@ def sweep_row(fields: Sequence[str], steps_max: int, reach_px: float) -> Callabl
             return f"steps = {steps!r}, not an integer in [0, {steps_max}]"
         if not isinstance(record, dict):
             return f"numerics = {record!r}, not a record of numerics.FIELDS"
-        lacks, unknown = [k for k in numerics.FIELDS if k not in record], sorted(set(record) - set(numerics.FIELDS))
+        lacks, unknown = [k for k in record_fields if k not in record], sorted(set(record) - set(record_fields))
         if lacks:
             return f"numerics lacking the fields {lacks}"
         if unknown:

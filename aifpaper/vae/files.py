@@ -473,12 +473,10 @@ def load_vae(
     path: str | Path | None = None,
     expect_arch: str | None = None,
     expect_latent: int | None = None,
-    condition: str | None = None,
 ) -> VAE:
     """Load the model of a bundle written by save_vae (default: the shipped data/ideal/), in eval mode.
 
-    path: the bundle folder or its model.pt. condition: instead of a path, the shipped model of a condition
-    (aifpaper.condition: "thesis" -> data/fitted/, "ideal" -> data/ideal/); giving both is an error.
+    path: the bundle folder or its model.pt (a condition's model: aifpaper.condition.vae(name)).
 
     Checks, each failing with a one-line error naming the file, what was expected and the fix: every member
     of the bundle, card.json included, matches its SHA-256 in manifest.json, and the card's own hashes agree
@@ -486,12 +484,6 @@ def load_vae(
     and a state dict; its arch ("compact" or "resnet", VAEConfig.arch) and latent size match the card and
     expect_arch / expect_latent.
     """
-    if condition is not None:
-        from .. import condition as conditions
-
-        if path is not None:
-            raise ValueError(f"load_vae: give a path or a condition, not both (path={path!r}, condition={condition!r})")
-        path = conditions.VAES[conditions.get(condition).vae]
     p = paths(path)
     card = verify(path)
     try:

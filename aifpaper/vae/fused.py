@@ -54,6 +54,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from .. import numerics
 from ..plumbing import atomic, paths
 from .compact import HeatmapDecoder
 
@@ -106,8 +107,6 @@ def isa_flags(features: set[str] | None = None, native: bool | None = None) -> t
     """The ISA flags for a CPU's features (default: this machine's). Pinned numerics (native False, the default
     unless $AIFPAPER_NUMERICS=native): AVX2 + FMA wherever the CPU lists both, so every such CPU computes the
     same bits; else none. Native: AVX-512 where listed, else AVX2 + FMA, else none."""
-    from .. import numerics
-
     f = _machine_flags() if features is None else features
     native = numerics.MODE == "native" if native is None else native
     if native and {"avx512f", "avx512vl", "avx512bw", "avx512dq", "avx2", "fma"} <= f:
@@ -130,6 +129,21 @@ def compiler() -> tuple[str, str]:
             out = subprocess.run([exe, "--version"], capture_output=True, text=True, timeout=30, check=True)
             return exe, out.stdout.splitlines()[0] if out.stdout else ""
     raise FileNotFoundError("no C compiler (gcc or cc) on PATH")
+
+
+@functools.cache
+def _cc() -> str:
+    try:
+        return compiler()[1] or "unknown"
+    except (OSError, FileNotFoundError, RuntimeError, ValueError) as err:
+        return f"none ({type(err).__name__})"
+
+
+def kernel_record() -> dict[str, str]:
+    """The kernel's part of a run's numerics record (aifpaper.numerics.record's `kernel`): "kernel_isa", the ISA
+    it is built for here ("avx2+fma" when pinned on a CPU that has both, the widest listed when native, else
+    "generic"), and "cc", the first line of the C compiler's --version."""
+    return {"kernel_isa": isa_name(isa_flags()), "cc": _cc()}
 
 
 def library_path() -> tuple[Path, list[str]]:
@@ -224,8 +238,6 @@ def _load() -> ctypes.CDLL:
     if not os.path.lexists(path):
         _build(path, cmd)
     elif (why := untrusted(path)) is not None:
-        from .. import numerics
-
         numerics.warn_once(f"fused-untrusted:{path}", f"aifpaper: the fused kernel's library {path} {why}; "
                            "removing it and building it again")  # fmt: skip
         _remove(path)

@@ -145,7 +145,8 @@ def decoder_path(decoder: nn.Module, device: torch.device | str = "cpu") -> str:
 
 def numerics_of(decoder: nn.Module, renderer: str, device: torch.device | str = "cpu") -> dict[str, str]:
     """aifpaper.numerics.record for a run of this decoder, on this device, drawn by this renderer."""
-    return numerics.record(decoder_path(decoder, device), renderer)
+    path = decoder_path(decoder, device)
+    return numerics.record(path, renderer, fused.kernel_record() if path == "fused" else None)
 
 
 def autograd_vjp(

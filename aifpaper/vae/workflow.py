@@ -8,6 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from . import files
+from .train import coordinate_errors, train
+
 
 def mean_intentions(vae, focus) -> dict:
     """The mean-mode visual intention of each object decoded as an image, and where it puts every object.
@@ -88,13 +91,12 @@ def training_card(model, history: Mapping, frames, data_cfg, description: str, c
 
     import torch
 
-    from .. import vae as V
     from ..dataset import DatasetConfig, collect
 
     cfg = model.config
     held_cfg = DatasetConfig(**HELD_OUT, balls=data_cfg.balls, radii=data_cfg.radii)  # the model's own balls
-    per = V.coordinate_errors(model, collect(held_cfg, progress=False))["per_ball"]
-    sets, radii = V.build_focus_sets(model, frames)
+    per = coordinate_errors(model, collect(held_cfg, progress=False))["per_ball"]
+    sets, radii = files.build_focus_sets(model, frames)
     mi = mean_intentions(model, sets)
     colours = {"red": 0, "green": 1, "blue": 2}
     balls = [b for b in data_cfg.balls if b in colours]
@@ -164,18 +166,17 @@ def train_and_save(cfg, data_cfg, out: str | Path, description: str, carry: Mapp
     written with the epochs run (card: stopped_early) and the state is kept, so a later resume continues to
     cfg.epochs. A run that completes cfg.epochs deletes its state folder once the bundle is written.
     """
-    from .. import dataset
-    from .. import vae as V  # through the package, where tests replace collect and train
+    from .. import dataset  # a module attribute: tests replace dataset.collect
     from .train import CHECKPOINT, STATE
 
-    out = V.bundle(out)
-    V.files.check_target(out)
+    out = files.bundle(out)
+    files.check_target(out)
     state = state_folder(out)
     frames = dataset.collect(data_cfg, progress=progress)
-    model, history = V.train(cfg, frames, progress=progress, history_epochs=history_epochs, out_dir=state,
+    model, history = train(cfg, frames, progress=progress, history_epochs=history_epochs, out_dir=state,
                              max_minutes=max_minutes, resume=resume)  # fmt: skip
     card, sets, radii = training_card(model, history, frames, data_cfg, description, carry)
-    written = V.save_vae(model, out, card, history=history, focus=sets, focus_card={"radius_px": radii})
+    written = files.save_vae(model, out, card, history=history, focus=sets, focus_card={"radius_px": radii})
     if not history.get("stopped_early", False):
         for name in (STATE, CHECKPOINT):
             (state / name).unlink(missing_ok=True)

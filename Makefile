@@ -58,6 +58,7 @@ book: $(STAMP)
 test: $(STAMP) hooks
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/lint-imports --no-cache
 	$(BIN)/pytest -q tests
 	@# the same bits whatever ATen's capability dispatch (aifpaper pins AVX2; a user's setting wins)
 	ATEN_CPU_CAPABILITY=avx2 $(BIN)/pytest -q -p no:cacheprovider tests/test_batch_invariance.py tests/test_golden.py

@@ -46,7 +46,9 @@ def forge(f, edit) -> None:
 
 
 def check_of(steps_max: int = 30):
-    return cache.sweep_row(sweep.REQUIRED, steps_max, cache.reach_max_px(camera.DEFAULT.clip_px, metrics.CENTER))
+    return cache.sweep_row(
+        sweep.REQUIRED, steps_max, cache.reach_max_px(camera.DEFAULT.clip_px, metrics.CENTER), numerics.FIELDS
+    )
 
 
 @pytest.fixture()
@@ -159,7 +161,7 @@ def test_the_bounds_admit_every_value_a_trial_can_give(cached):
     assert check(row | {"reach_error": reach * (1 + 1e-6)}) is not None
     assert check(row | {"numerics": dict.fromkeys(numerics.FIELDS, "-")}) is None
     wide = cache.reach_max_px((-100.0, 140.0), metrics.CENTER)  # a camera that clips farther out
-    assert cache.sweep_row(sweep.REQUIRED, 30, wide)(row | {"reach_error": 150.0}) is None
+    assert cache.sweep_row(sweep.REQUIRED, 30, wide, numerics.FIELDS)(row | {"reach_error": 150.0}) is None
     assert check_of(steps_max=29)(row) == "steps = 30, not an integer in [0, 29]"
 
 

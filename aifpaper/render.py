@@ -213,6 +213,11 @@ def render(
     position or angle that is NaN or infinite, a radius that is not positive and finite, a colour outside [0, 1]
     (the ball by its index k). validate=False checks the shapes only: the trial loop's worlds (aifpaper.worlds),
     whose scenes were validated when built, render every refresh without a host sync.
+
+    Where two balls' surfaces lie at exactly the same depth (two balls of one radius at one centre), the pixel
+    takes the ball of the lower index. pybullet's rasteriser has no such rule there (z-fighting: for two balls
+    at (4, 0, 1) it draws 7 of the 16 pixels in one colour and 9 in the other), so these pixels are the only
+    ones where the two renderers may disagree.
     """
     pos, pitch, yaw, radius, color = (torch.as_tensor(t) for t in (pos, pitch, yaw, radius, color))
     _check(pos, pitch, yaw, radius, color, validate)
@@ -245,7 +250,7 @@ def render(
     else:
         t = (b - (bb - c[..., None]).clamp(min=0).sqrt()) * g["inv"]  # depth of the near intersection
         depth = torch.where(meets & (t > NEAR) & (t < FAR), t, math.inf)
-    near, k = depth.min(dim=1)  # (B, P): the nearest ball of each pixel
+    near, k = depth.min(dim=1)  # (B, P): the nearest ball of each pixel; a tie goes to the lower index
     k.masked_fill_(near == math.inf, K)
     lut = torch.cat([color.to(dev, torch.float32), torch.full((1, 3), float(background), device=dev)])  # (K+1, 3)
     out.view(B, 3, -1).copy_(lut.index_select(0, k.view(-1)).view(B, -1, 3).transpose(1, 2))

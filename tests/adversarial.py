@@ -700,11 +700,18 @@ with World(SceneConfig(balls, background=0.8)) as w:
     w.set_positions(pos)
     w.set_orientation(0.0, 0.0)
     ref = w._render(*w.orientation())
-img = R.render(torch.as_tensor(pos[None]), torch.zeros(1), torch.zeros(1), torch.full((2,), 0.5, dtype=torch.float64),
-               torch.as_tensor(rgb), 0.8).numpy()[0]
-differ = int((~np.all(ref == img, axis=0)).sum())
-print(f"{differ} of {ref.shape[1] * ref.shape[2]} pixels differ from pybullet")
-raise SystemExit(3 if differ else 0)
+def draw(p, c):
+    return R.render(torch.as_tensor(p[None]), torch.zeros(1), torch.zeros(1),
+                    torch.full((len(p),), 0.5, dtype=torch.float64), torch.as_tensor(c), 0.8).numpy()[0]
+img, alone = draw(pos, rgb), draw(pos[:1], rgb[:1])
+def of(im, k):
+    return np.all(im == rgb[k][:, None, None], axis=0)
+rule = np.array_equal(img, alone)  # the documented tie rule: the lower index is drawn
+mask = np.array_equal(of(ref, 0) | of(ref, 1), of(alone, 0))  # pybullet draws a ball on the same pixels
+print(f"ours: the lower index on all {int(of(img, 0).sum())} tied pixels ({'as' if rule else 'NOT as'} documented); "
+      f"pybullet z-fights: {int(of(ref, 0).sum())} red, {int(of(ref, 1).sum())} blue; "
+      f"ball pixels {'the same' if mask else 'DIFFERENT'}")
+raise SystemExit(0 if rule and mask else 3)
 """
 
 
@@ -713,11 +720,10 @@ def coincident() -> Case:
         return python(COINCIDENT), {"cwd": tmp}
 
     def judge(tmp: Path, o: Outcome):
-        if o.rc == 0:
-            return "ok", "identical to pybullet"
-        return "silent wrong", o.first_line
+        return ("ok" if o.rc == 0 else "silent wrong"), o.first_line
 
-    return Case("6", "render: two balls at one position", "render vs pybullet, red and blue at (4, 0, 1)", run, judge)
+    what = "red and blue at (4, 0, 1): the documented tie rule, and pybullet's ball pixels"
+    return Case("6", "render: two balls at one position", what, run, judge)
 
 
 def cases() -> list[Case]:

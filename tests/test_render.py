@@ -170,6 +170,26 @@ def test_near_ball_occludes_far_ball_whatever_the_order():
     assert np.any(np.all(img == RGB[1][:, None, None], axis=0)) and np.array_equal(img, ref)
 
 
+def _is(img: np.ndarray, k: int) -> np.ndarray:
+    return np.all(img == RGB[k][:, None, None], axis=0)
+
+
+@pytest.mark.parametrize("at", [(4.0, 0.0, 1.0), (4.0, 0.3, 1.1), (3.0, -0.4, 0.6)])
+def test_coincident_balls_draw_the_lower_index(at):
+    """Two balls with one centre and radius tie at every depth: the rule is that the lower index is drawn, so
+    the image is that ball's alone, in either order. (pybullet z-fights there: its image mixes the two.)"""
+    pos = np.array([[at, at]])
+    img = _torch(pos, np.zeros(1), np.zeros(1))[0]
+    alone = _torch(pos[:, :1], np.zeros(1), np.zeros(1))[0]
+    assert _is(alone, 0).sum() > 0 and np.array_equal(img, alone)
+    swapped = R.render(torch.as_tensor(pos), torch.zeros(1), torch.zeros(1), torch.full((2,), 0.5, dtype=torch.float64),
+                       torch.as_tensor(RGB[[1, 0]]), BG).numpy()[0]  # fmt: skip
+    assert np.array_equal(_is(swapped, 1), _is(alone, 0)) and not _is(swapped, 0).any()
+    with _world(2) as w:  # pybullet's tie is undefined: whichever colour it draws, only a ball's pixels get one
+        ref = _pybullet(w, pos[0], 0.0, 0.0)
+    assert np.array_equal(_is(ref, 0) | _is(ref, 1), _is(alone, 0))
+
+
 def test_ball_behind_the_camera_is_not_drawn():
     pos = np.array([[(-4.0, 0.0, 1.0)]])
     assert np.all(_torch(pos, np.zeros(1), np.zeros(1)) == np.float32(BG))

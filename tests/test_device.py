@@ -90,3 +90,21 @@ def test_a_missing_device_is_a_clear_error():
     with pytest.raises(ValueError, match="device = 'abacus' cannot be used here"):
         sweep.run_sweep(presets["focus_moving"], {"alpha": [0.5]}, seeds=[0], cache=False, progress=False,
                         device="abacus")  # fmt: skip
+
+
+def test_point_of_view_frames_through_the_device_path(monkeypatch):
+    """pov_steps on the device path (notebook 05 passes it): the same frames as the default run, as host
+    numpy copies that later steps do not overwrite."""
+    spec = _specs()[0]
+    ref = run_trials([spec], progress=False, pov_steps=[1, 7, STEPS])[0]
+    monkeypatch.setattr(trial, "Worlds", functools.partial(Worlds, host_shortcuts=False))
+    dev = run_trials([spec], progress=False, pov_steps=[1, 7, STEPS], device="cpu")[0]
+    assert sorted(dev.attrs["pov"]) == [1, 7, STEPS]
+    for step, frame in dev.attrs["pov"].items():
+        for key in ("image", "prediction", "believed", "intended"):
+            got, want = frame[key], ref.attrs["pov"][step][key]
+            assert isinstance(got, np.ndarray) and got.flags.owndata and np.array_equal(got, want), (step, key)
+        assert (
+            frame["attended"] == ref.attrs["pov"][step]["attended"] and frame["mode"] == ref.attrs["pov"][step]["mode"]
+        )
+    assert not np.array_equal(dev.attrs["pov"][1]["prediction"], dev.attrs["pov"][STEPS]["prediction"])

@@ -303,14 +303,14 @@ def trial_profile(B: int, length: int, fused_kernel: bool = True) -> dict:
     if not fused_kernel:
         os.environ[fused.ENV] = "0"
     try:
-        trial._run(specs[:1], vae, focus, (), False, "raise")  # warm-up (kernel build, first-call costs)
+        trial.run_batch(specs[:1], vae=vae, focus=focus, progress=False)  # warm-up (kernel build, first-call costs)
         agent_mod.decoder_vjp = timed("decoder_vjp", old_vjp)
         worlds.Worlds._render = timed("render", old_render)
         for k in acc:
             acc[k] = 0.0
         last[0], inner[0] = time.perf_counter(), 0.0
         t0 = time.perf_counter()
-        trial._run(specs, vae, focus, (), False, "raise", clock=clock)
+        trial.run_batch(specs, vae=vae, focus=focus, progress=False, clock=clock)
         total = time.perf_counter() - t0
     finally:
         agent_mod.decoder_vjp, worlds.Worlds._render = old_vjp, old_render

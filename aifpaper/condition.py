@@ -124,7 +124,9 @@ def get(name: str) -> Condition:
 
 # -- models and focus sets ------------------------------------------------------------------------------------
 @functools.cache
-def _model(name: str):
+def shipped(name: str):
+    """(vae, its own focus sets) of the shipped model VAES[name] ("ideal", "fitted", ...), loaded once per
+    process and shared by every caller: change neither (`vae` gives a condition's VAE as a fresh copy)."""
     from .vae import load_focus, load_vae
 
     return load_vae(VAES[name]), load_focus(VAES[name])
@@ -159,7 +161,7 @@ def load(name: str):
     """(vae, focus sets) of the condition `name`, loaded once per process (every member of the bundle
     hash-checked against its card)."""
     c = get(name)
-    vae, own = _model(c.vae)
+    vae, own = shipped(c.vae)
     if c.focus == "own":
         return vae, own
     return vae, original_focus(own, vae.config.n_coord)

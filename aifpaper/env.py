@@ -80,9 +80,10 @@ from gymnasium import spaces
 from . import condition as conditions
 from . import intentions
 from .agent import Agent, AgentParams
+from .logs import frame, from_agent, step_rows
 from .metrics import REACH_PX
 from .plumbing.checks import integer
-from .trial import SEED_END, TrialSpec, _log, _of_agent, _one_torch_thread, _row, presets
+from .trial import SEED_END, TrialSpec, one_torch_thread, presets
 from .vae.model import numerics_of
 from .world import World
 
@@ -181,7 +182,7 @@ class CameraEnv(gym.Env):
         self._held = 0
 
     # -- the Gymnasium API ----------------------------------------------------------------------------------
-    @_one_torch_thread  # module docstring, Processes
+    @one_torch_thread  # module docstring, Processes
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if options:
             raise ValueError(f"CameraEnv.reset: options = {options!r} are not supported; valid: None or {{}}")
@@ -198,7 +199,7 @@ class CameraEnv(gym.Env):
         self._step, self._held = 1, 0
         return self._observe()
 
-    @_one_torch_thread
+    @one_torch_thread
     def step(self, action):
         if self._world is None:
             raise RuntimeError("CameraEnv.step called before reset()")
@@ -214,7 +215,7 @@ class CameraEnv(gym.Env):
         terminated = self.hold_steps is not None and self._held >= self.hold_steps
         return obs, -info["distance_px"], terminated, self._step > self.episode.length, info
 
-    @_one_torch_thread
+    @one_torch_thread
     def render(self):
         """The world now, uint8 in the observation's layout and size: (H, W, 3), or (S, S, 3) with image_size."""
         if self.render_mode == "rgb_array" and self._world is not None:
@@ -345,7 +346,7 @@ class AIFPolicy:
         self._rows: list[np.ndarray] = []
         self._modes: list[np.ndarray] = []
 
-    @_one_torch_thread  # as run_trials: the reduction order must not depend on the machine's cores
+    @one_torch_thread  # as run_trials: the reduction order must not depend on the machine's cores
     def __call__(self, obs: dict, info: dict) -> np.ndarray:
         """The action for `obs`: float64 (2,) in [-1, 1], or (B, 2) for a vector environment's batch."""
         s_n, s_p, image, batched = self._inputs(obs, info)
@@ -374,7 +375,7 @@ class AIFPolicy:
             raise RuntimeError("AIFPolicy.logs: no episode yet (call the policy on an observation of step 1)")
         data, mode = np.stack(self._rows, 1), np.stack(self._modes, 1)
         decoder = self.agent.vae.decoder
-        return [_log(data[b], mode[b], spec, numerics=numerics_of(decoder, spec.scene.renderer))
+        return [frame(data[b], mode[b], spec, numerics=numerics_of(decoder, spec.scene.renderer))
                 for b, spec in enumerate(self._specs)]  # fmt: skip
 
     def log(self) -> pd.DataFrame:
@@ -430,9 +431,9 @@ class AIFPolicy:
             "true": np.asarray(info["projections"]).reshape(B, -1),
             "visible": np.asarray(info["visible"]).reshape(B, K),
             "prop_stale": np.asarray(info["prop_stale"], dtype=float).reshape(B, 1), "sensed": s_p.numpy(),
-            "cmd": cmd, **{g: x.numpy() for g, x in _of_agent(a, self._specs[0].cam).items()},
+            "cmd": cmd, **{g: x.numpy() for g, x in from_agent(a, self._specs[0].cam).items()},
         }  # fmt: skip
-        self._rows.append(_row(now, K))
+        self._rows.append(step_rows(now, K))
         self._modes.append(self._names[a.mode.numpy()])
 
 

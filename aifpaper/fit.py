@@ -79,12 +79,12 @@ def fit_blob(
     width_px, lambda_max, each group's loss, loss), "best": {"contrast", "width_px"}, "statistics": the best
     point's statistics vector, "original": the original fit set's}. Ties go to the first point in grid order.
     The fit set's reference logs are read through aifpaper.reference (reference.root())."""
-    from .condition import _model, original_focus
+    from .condition import original_focus, shipped
     from .vae import blob as B
     from .vae.calibrated import coordinate_gain
 
     target = calibration.fit_vector()
-    base, own = _model("ideal")
+    base, own = shipped("ideal")
     focus = original_focus(own, base.config.n_coord)
     rows, stats = [], {}
     points = [(c, w) for c in contrasts for w in widths_px]
@@ -109,12 +109,12 @@ def build_fitted(out=None, progress: bool = True, **grid) -> dict:
     fitted blob decoder, the ideal model's own focus sets. Returns the card, which holds the whole grid with
     its losses, the chosen parameters and the fitted model's statistics beside the original's."""
     from . import vae as V
-    from .condition import VAES, _model
+    from .condition import VAES, shipped
     from .stability import preset_gains
 
     t0 = time.perf_counter()
     res = fit_blob(progress=progress, **grid)
-    base, own = _model("ideal")
+    base, own = shipped("ideal")
     blob = V.blob.Blob(**res["best"])
     vae = V.blob.blob_vae(base, own, blob)
     col, bg = V.blob.colours(base, own)
@@ -162,7 +162,7 @@ def build_calibrated(out=None, recipe=None, progress: bool = True) -> dict:
        preset, and the focus sets with the original's statistics in the same bundle.
     """
     from . import vae as V
-    from .condition import VAES, _model, original_focus
+    from .condition import VAES, original_focus, shipped
     from .dataset import DatasetConfig, collect
     from .stability import preset_gains, visual_gain
     from .trial import presets
@@ -170,7 +170,7 @@ def build_calibrated(out=None, recipe=None, progress: bool = True) -> dict:
     t0 = time.perf_counter()
     out = VAES["calibrated"] if out is None else out
     recipe = recipe or V.calibrated.NoiseRecipe(sigma_px=0.0)
-    base, own = _model("ideal")
+    base, own = shipped("ideal")
     focus = original_focus(own, base.config.n_coord)
     cfg = DatasetConfig()
     frames = collect(cfg, progress=progress).subset(slice(0, recipe.n_frames))

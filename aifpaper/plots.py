@@ -87,7 +87,8 @@ def save_figure(fig: Figure, path: str | os.PathLike, dpi: float | None = None) 
     return path
 
 
-def _finish(fig: Figure, save) -> Figure:
+def finish(fig: Figure, save) -> Figure:
+    """The figure, saved first where `save` is a path (save_figure): the last step of every plot function."""
     if save is not None:
         save_figure(fig, save)
     return fig
@@ -100,7 +101,7 @@ def _single(fig: Figure, ax, xlabel: str, ylabel: str, title: str, save) -> Figu
     ax.set_title(title)
     ax.legend()
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 def n_objects(log: pd.DataFrame) -> int:
@@ -243,7 +244,7 @@ def positions(
         ax_uv.legend(loc="upper right", ncol=3)
         ax_r.set_xlabel("step")
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 def permanence(
@@ -288,7 +289,7 @@ def permanence(
     ax.set_title(title if title is not None else f"Permanence of belief over the {name(other)} object")
     ax.legend()
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 def pov(frame: Mapping, ax=None, title: str | None = None, save=None) -> Figure:
@@ -348,7 +349,7 @@ def pov(frame: Mapping, ax=None, title: str | None = None, save=None) -> Figure:
         parts.append(f"mode: {frame['mode']}")
     fig.suptitle(", ".join(parts) if parts else "point of view")
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 def _figure_rgba(fig: Figure) -> np.ndarray:
@@ -411,7 +412,7 @@ def compare(
     ax.set_title(title if title is not None else f"{name(k)}: ours vs original")
     ax.legend()
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 # -----------------------------------------------------------------------------
@@ -501,7 +502,7 @@ def metric_bars(
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 PARAM_LABELS = {"alpha": "α", "beta": "β", "pi_vis": "$\\pi_{vis}$", "k": "k"}
@@ -539,7 +540,7 @@ def sweep_metric(
         axes.flat[j].set_visible(False)
     fig.suptitle(title or f"{metric.replace('_', ' ')} for different values of {', '.join(params)}")
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 def _metric_label(m: str) -> str:
@@ -719,7 +720,7 @@ def world_schematic(
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 def _image_grid(n: int, ncols: int, cell: float = 1.6):
@@ -769,7 +770,7 @@ def frames_grid(
     _label_outer(axes)
     fig.suptitle(suptitle or "camera frames")
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 def step_response(t, pitch, yaw, command, title: str | None = None, save=None) -> Figure:
@@ -852,7 +853,7 @@ def coverage(
         a.legend(fontsize="x-small", loc="lower right")
     fig.suptitle(title or "true projections in the dataset")
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 def training_history(history: Mapping[str, Sequence[float]], title: str | None = None, save=None) -> Figure:
@@ -896,7 +897,7 @@ def training_history(history: Mapping[str, Sequence[float]], title: str | None =
     ax_e.legend()
     fig.suptitle(title or "VAE training history")
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 def reconstructions(snapshots: Mapping[int, np.ndarray], originals, title: str | None = None, save=None) -> Figure:
@@ -917,7 +918,7 @@ def reconstructions(snapshots: Mapping[int, np.ndarray], originals, title: str |
     _label_outer(axes)
     fig.suptitle(title or "reconstructions during training")
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 def error_hist(
@@ -967,7 +968,7 @@ def error_hist(
         ax_s.legend()
     fig.suptitle(title or "encoder coordinate errors")
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 def traversal(images, values, latent_names: Sequence[str] | None = None, title: str | None = None, save=None) -> Figure:
@@ -990,7 +991,7 @@ def traversal(images, values, latent_names: Sequence[str] | None = None, title: 
     _label_outer(axes)
     fig.suptitle(title or "latent traversal (value in latent units)")
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 def stability(
@@ -1022,7 +1023,7 @@ def stability(
     axes[0].legend(title="model (dots: the presets)")
     fig.suptitle(title or "Stability of the belief update: below 1 (dashed) stable, above 2 (dotted) divergent")
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 # -----------------------------------------------------------------------------
@@ -1054,7 +1055,7 @@ def target_distance(
     axes[0, 0].legend(loc="upper right")
     fig.suptitle(title or "distance of the target from the image centre")
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)
 
 
 # -----------------------------------------------------------------------------
@@ -1160,4 +1161,4 @@ def band_heatmap(
     bar.set_label(f"(ours − original) / band half-width, {width}\n(in band half-widths; bold: inside the band)")
     ax.set_title(title or "Factor table: distance of ours from the original, in units of its band")
     fig.tight_layout()
-    return _finish(fig, save)
+    return finish(fig, save)

@@ -31,7 +31,7 @@ from .agent import AgentParams, ModeSchedule
 from .plumbing import cache as caches
 from .plumbing import journal, paths
 from .plumbing.progress import bar as progress_bar
-from .trial import TrialSpec, _device, run_trials
+from .trial import TrialSpec, run_trials, usable_device
 from .vae.model import numerics_of
 from .world import Timing
 
@@ -177,7 +177,7 @@ def run_sweep(
         models = {c: (vae, focus) for c in names}
     folder = Path(cache_dir) if cache_dir else paths.build("sweeps")
     mhash = {c: model_hash(v) + focus_hash(f) for c, (v, f) in models.items()}
-    where = _device(device).type
+    where = usable_device(device).type
     renderers = {s.scene.renderer for _, _, s in jobs}
     records = {(c, r): numerics_of(models[c][0].decoder, r, device) for c in names for r in renderers}
     keys = [_key(spec, mhash[spec.condition] + ("" if where == "cpu" else where), None,

@@ -3,7 +3,8 @@
 `run_trials(specs, vae)` steps the specs' worlds as one batch (aifpaper.worlds.Worlds, a row per spec) and one
 batched Agent for all of them, in lockstep, and returns one log (a pandas DataFrame, one row per step) per
 spec. A step is: sense (image and proprioception as last refreshed, needs), agent step, command the cameras,
-advance the worlds. On another device (`device=`) all of it stays there but each step's log rows.
+advance the worlds. On another device (`device=`) all of it stays there but each step's log rows. The log's
+columns, units and attrs are those of aifpaper.logs, which builds it.
 """
 
 from __future__ import annotations
@@ -19,10 +20,11 @@ import numpy as np
 import pandas as pd
 import torch
 
-from . import __version__, intentions
 from . import camera as C
 from . import condition as conditions
+from . import intentions
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
+from .logs import frame, from_agent, numeric_columns, step_rows
 from .needs import ConstantNeeds, SinusoidNeeds, SwitchingNeeds
 from .plumbing import allocator
 from .plumbing.cache import jsonable
@@ -200,72 +202,6 @@ class _Recorder:
     pov: dict = field(default_factory=dict)
 
 
-def _layout(K: int) -> dict[str, list[str]]:
-    """The log's columns in order, grouped by the quantity that fills them each step (run_trials' `row`)."""
-    per = lambda fmt: [fmt.format(k=k) for k in range(K)]  # noqa: E731
-    return {
-        "step": ["step"], "t": ["t"], "needs": per("need_{k}"),
-        "est": [c for k in range(K) for c in (f"est_u_{k}", f"est_v_{k}")],
-        "true": [c for k in range(K) for c in (f"true_u_{k}", f"true_v_{k}")],
-        "visible": per("visible_{k}"), "prop_stale": ["prop_stale"], "sensed": ["pitch", "yaw"],
-        "mu_p": ["mu_pitch", "mu_yaw"], "a": ["a_pitch", "a_yaw"], "cmd": ["cmd_pitch", "cmd_yaw"],
-        "attended": ["attended"], "focus_row": per("focus_row_{k}"),
-        "du_int": [c for k in range(K) for c in (f"du_int_{k}", f"dv_int_{k}")],
-        "du_vis": [c for k in range(K) for c in (f"du_vis_{k}", f"dv_vis_{k}")], "mode": ["mode"],
-    }  # fmt: skip
-
-
-def _columns(K: int) -> list[str]:
-    """The log's columns, in order."""
-    return [c for cols in _layout(K).values() for c in cols]
-
-
-def _numeric(K: int) -> list[str]:
-    """The log's columns but the mode names, in order: the columns of the rows `_row` builds."""
-    return [c for g, cols in _layout(K).items() if g != "mode" for c in cols]
-
-
-def _of_agent(agent: Agent, cam: C.CameraConfig) -> dict[str, torch.Tensor]:
-    """The log's column groups that the agent fills after a step (tensors on its device; px where pixels)."""
-    K, B, half = agent.K, agent.n_agents, cam.width / 2  # half: latent units -> px
-    return {"est": agent.believed_pixels().reshape(B, -1), "mu_p": agent.mu[:, 0, K : K + 2], "a": agent.a,
-            "attended": agent.attended[:, None], "focus_row": agent.focus_row,
-            "du_int": agent.du_intention * half, "du_vis": agent.du_vision * half}  # fmt: skip
-
-
-def _row(now: Mapping[str, np.ndarray | torch.Tensor], K: int) -> np.ndarray:
-    """One step's log rows (B, len(_numeric(K))) float64 from each column group's values (B, n_group): numpy
-    arrays, or tensors of one device, joined there and copied to the host at once."""
-    layout = _layout(K)
-    B = len(now["step"])
-    parts = [now[g].reshape(B, len(cols)) for g, cols in layout.items() if g != "mode"]
-    if isinstance(parts[0], torch.Tensor):
-        return torch.cat([p.to(torch.float64) for p in parts], dim=1).cpu().numpy()
-    return np.concatenate(parts, axis=1)
-
-
-def _log(data: np.ndarray, mode: np.ndarray, spec: TrialSpec, status: str = "ok", error: str | None = None,
-         pov: dict | None = None, numerics: dict | None = None) -> pd.DataFrame:  # fmt: skip
-    """A trial's log: its rows `data` (T, len(_numeric(K))) and mode names (T,), the columns' dtypes, and the
-    attrs that carry the spec (every field, so a log says how it was made) and the numerics that computed it
-    (aifpaper.numerics.record)."""
-    K = len(spec.scene.balls)
-    df = pd.DataFrame(data, columns=_numeric(K))
-    for c in ["step", "attended", *(f"focus_row_{k}" for k in range(K))]:
-        df[c] = df[c].astype(int)
-    for k in range(K):
-        df[f"visible_{k}"] = df[f"visible_{k}"].astype(bool)
-    df["prop_stale"] = df["prop_stale"].astype(bool)
-    df["mode"] = mode
-    df.attrs.update(
-        spec=spec.to_dict(), params=dataclasses.asdict(spec.params), seed=spec.seed, version=__version__,
-        name=spec.name, status=status, error=error, pov={} if pov is None else pov, target=spec.target,
-        other=spec.other, reference=spec.reference, condition=spec.condition, stale_prop_p=spec.timing.stale_prop_p,
-        numerics=dict(numerics or {}),
-    )  # fmt: skip
-    return df
-
-
 MEMORY_CAP = 64 * 2**30
 """The most memory one run_trials call may plan to use, bytes (64 GiB), wherever the system has more: the limit
 is the smaller of this and the memory available when the call starts (memory_limit)."""
@@ -306,7 +242,7 @@ def memory_estimate(specs: Sequence[TrialSpec], vae=None, device: torch.device |
     """(total, logs): the memory run_trials(specs, vae, device=device) needs at its peak, bytes.
 
     Per batch (_batch) of B trials, T steps (its longest trial's) and K balls, the logs: B x T x (8 n + 8) for
-    the runner's float64 rows of n = len(_numeric(K)) columns (34 for K = 2) and their mode names (pointers),
+    the runner's float64 rows of n = len(numeric_columns(K)) columns (34 for K = 2) and their mode names (pointers),
     plus B x T x (8 n + 64) for the DataFrames built from them at the end (the numbers again, a mode name of
     up to 64 bytes a row), all of them held at once; and on the CPU the trials' working memory, B x H x W x
     WORK_BYTES_PER_PIXEL. On another device only the logs come to the host, and only they count here."""
@@ -316,7 +252,7 @@ def memory_estimate(specs: Sequence[TrialSpec], vae=None, device: torch.device |
     total = logs = 0
     for group in groups.values():
         B, T, K = len(group), max(s.length for s in group), max(len(s.scene.balls) for s in group)
-        n = len(_numeric(K))
+        n = len(numeric_columns(K))
         logs += B * T * ((8 * n + 8) + (8 * n + 64))
         if torch.device(device).type == "cpu":
             base, per_ball = WORK_BYTES_PER_PIXEL
@@ -368,7 +304,7 @@ def run_trials(
     for s in specs:
         if not isinstance(s, TrialSpec):
             raise TypeError(f"run_trials expects TrialSpec objects, got {type(s).__name__}")
-    device = _device(device)
+    device = usable_device(device)
     check_memory(specs, vae, device)
     if focus is None and vae is not None:
         from .vae import load_focus
@@ -380,13 +316,14 @@ def run_trials(
     logs: list = [None] * len(specs)
     for (name, _), idx in groups.items():
         gvae, gfocus = conditions.load(name) if vae is None else (vae, focus)
-        out = _run([specs[i] for i in idx], gvae, gfocus, pov_steps, progress, on_divergence, device)
+        out = run_batch([specs[i] for i in idx], vae=gvae, focus=gfocus, pov_steps=pov_steps, progress=progress,
+                        on_divergence=on_divergence, device=device)  # fmt: skip
         for i, log in zip(idx, out):
             logs[i] = log
     return logs
 
 
-def _device(device) -> torch.device:
+def usable_device(device: torch.device | str) -> torch.device:
     """`device` as a torch.device; a ValueError naming what this machine has if torch cannot use it."""
     try:
         dev = torch.device(device)
@@ -397,9 +334,9 @@ def _device(device) -> torch.device:
     return dev
 
 
-def _one_torch_thread(fn):
-    """Run fn with torch at one thread (the agent loop's reduction order never depends on the machine's
-    cores), then give the caller back its own thread count, also when fn raises."""
+def one_torch_thread(fn: Callable) -> Callable:
+    """Decorator: run fn with torch at one thread (the agent loop's reduction order never depends on the
+    machine's cores), then give the caller back its own thread count, also when fn raises."""
 
     @functools.wraps(fn)
     def wrapped(*args, **kwargs):
@@ -440,11 +377,25 @@ def _noop(label: str) -> None:
     pass
 
 
-@_one_torch_thread
-def _run(specs, vae, focus, pov_steps, progress, on_divergence, device=None, clock=None):
-    """run_trials for one model, one renderer and one set of focus sets.
+@one_torch_thread
+def run_batch(
+    specs: Sequence[TrialSpec],
+    *,
+    vae,
+    focus: Sequence[torch.Tensor],
+    pov_steps: Sequence[int] = (),
+    progress: bool = True,
+    on_divergence: str = "raise",
+    device: torch.device | str | None = None,
+    clock: Callable[[str], None] | None = None,
+) -> list[pd.DataFrame]:
+    """run_trials for one batch: specs of one model, one renderer, one number of balls and one camera, run in
+    lockstep with `vae` and its focus sets `focus` (both required: no condition brings them here); one log per
+    spec, in order.
 
-    clock: a callable clock(label) called after each part of a step (the bench's profile), or None."""
+    pov_steps, progress, on_divergence ("raise" or "mark", which run_trials checks) and device (None: the CPU)
+    as run_trials. clock: a callable clock(label) called after each part of a step with the part's label
+    ("setup", "sense", "reset", "agent", "log", "world"; the bench's profile), or None."""
     K = len(specs[0].scene.balls)
     cam = specs[0].cam
     for s in specs:
@@ -464,7 +415,7 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence, device=None, clo
     needs = _needs(specs, device)
     T = max(s.length for s in specs)
     B = len(specs)
-    data = np.full((B, T, len(_numeric(K))), np.nan)
+    data = np.full((B, T, len(numeric_columns(K))), np.nan)
     mode = np.empty((B, T), dtype=object)
     mode_names = np.array(intentions.names(), dtype=object)
     recs = [_Recorder(s) for s in specs]
@@ -490,8 +441,8 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence, device=None, clo
             now = {"step": torch.full((B, 1), float(step), dtype=torch.float64, device=device),
                    "t": (step * dt)[:, None], "needs": s_n, "true": truth.reshape(B, -1), "visible": visible,
                    "prop_stale": worlds.prop_stale[:, None], "sensed": s_p, "cmd": cmd,
-                   **_of_agent(agent, cam)}  # fmt: skip
-            row = _row(now, K)  # one copy to the host per step: the log
+                   **from_agent(agent, cam)}  # fmt: skip
+            row = step_rows(now, K)  # one copy to the host per step: the log
             idx = np.flatnonzero(live)
             data[idx, step - 1] = row[idx]
             mode[idx, step - 1] = mode_names[agent.mode.cpu().numpy()[idx]]
@@ -506,7 +457,7 @@ def _run(specs, vae, focus, pov_steps, progress, on_divergence, device=None, clo
             tick("world")
     finally:
         worlds.close()
-    logs = [_log(data[b, : r.rows], mode[b, : r.rows], r.spec, r.status, r.error, r.pov, num)
+    logs = [frame(data[b, : r.rows], mode[b, : r.rows], r.spec, r.status, r.error, r.pov, num)
             for b, r in enumerate(recs)]  # fmt: skip
     tick("log")
     return logs
@@ -549,4 +500,7 @@ def with_seeds(spec: TrialSpec, seeds: Sequence[int]) -> list[TrialSpec]:
     return [replace(spec, seed=s) for s in seeds]
 
 
-__all__ = ["TrialSpec", "presets", "run_trials", "with_seeds", "DivergenceError"]
+__all__ = [
+    "TrialSpec", "presets", "run_trials", "run_batch", "with_seeds", "DivergenceError", "usable_device",
+    "one_torch_thread",
+]  # fmt: skip

@@ -15,7 +15,7 @@ from aifpaper.vae.model import decoder_vjp
 
 @pytest.fixture(scope="module")
 def ideal():
-    return condition._model("ideal")
+    return condition.shipped("ideal")
 
 
 def test_blob_image_is_the_formula(ideal):
@@ -140,7 +140,7 @@ def test_shipped_fitted_model_is_its_cards_grid_minimum_and_every_preset_is_stab
     best = min(grid, key=lambda r: r["loss"])
     assert card["fit"]["best"] == {"contrast": best["contrast"], "width_px": best["width_px"]}
     assert card["fit"]["fit_logs"] and all(n.startswith(calibration.FIT_SET) for n in card["fit"]["fit_logs"])
-    base, own = condition._model("ideal")
+    base, own = condition.shipped("ideal")
     vae, focus = condition.load("thesis")
     expect = B.blob_vae(base, own, B.Blob(**card["fit"]["best"]))
     for a, b in zip(vae.state_dict().values(), expect.state_dict().values()):

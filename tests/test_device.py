@@ -15,11 +15,12 @@ import pytest
 import torch
 
 from aifpaper import sweep, trial
+from aifpaper.logs import columns
 from aifpaper.trial import presets, run_trials, with_seeds
 from aifpaper.worlds import Worlds
 
 STEPS = 40
-TRUTH = [c for c in trial._columns(2) if c.startswith("true_")]
+TRUTH = [c for c in columns(2) if c.startswith("true_")]
 
 
 def _specs():

@@ -52,7 +52,9 @@ def imports(name: str, path: Path, known: set[str]) -> list[tuple[str, int]]:
 
 
 MODS = modules()
-EDGES = {n: imports(n, p, set(MODS)) for n, p in MODS.items()}
+# The package's own __init__ is its public facade: it imports every layer, and a module that reads
+# `from . import __version__` imports it. It stands above all layers, so edges into it are not counted.
+EDGES = {n: [(t, line) for t, line in imports(n, p, set(MODS)) if t != "aifpaper"] for n, p in MODS.items()}
 
 
 def layer_of(name: str, layers: list[list[str]]) -> int | None:

@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 
 from aifpaper import cli, trial
+from aifpaper.logs import numeric_columns
 from aifpaper.trial import presets
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -33,7 +34,7 @@ def no_work(monkeypatch):
     """Any model load or world start fails the test."""
     monkeypatch.setattr(trial.conditions, "load", _never("conditions.load"))
     monkeypatch.setattr(trial, "Worlds", _never("Worlds"))
-    monkeypatch.setattr(trial, "_run", _never("the runner"))
+    monkeypatch.setattr(trial, "run_batch", _never("the runner"))
 
 
 # -- the estimate and the limit --------------------------------------------------------------------------------
@@ -55,7 +56,7 @@ def test_a_trial_too_long_is_refused(no_work):
 
 
 def test_the_estimate_counts_rows_columns_and_pixels():
-    n = len(trial._numeric(2))
+    n = len(numeric_columns(2))
     assert n == 34
     total, logs = trial.memory_estimate([SPEC] * 3)
     assert logs == 3 * 400 * ((8 * n + 8) + (8 * n + 64))
@@ -71,7 +72,7 @@ def test_the_estimate_counts_rows_columns_and_pixels():
 def test_the_estimate_covers_what_the_logs_take(tiny_vae, tiny_focus):
     specs = [dataclasses.replace(SPEC, length=40, seed=s) for s in range(2)]
     logs = trial.run_trials(specs, tiny_vae, tiny_focus, progress=False)
-    runner = 2 * 40 * (8 * 34 + 8)  # the float64 rows and the mode names of _run
+    runner = 2 * 40 * (8 * 34 + 8)  # the float64 rows and the mode names of run_batch
     frames = sum(int(log.memory_usage(deep=True).sum()) for log in logs)
     assert trial.memory_estimate(specs, tiny_vae)[1] >= runner + frames
 

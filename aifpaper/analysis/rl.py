@@ -209,7 +209,7 @@ def plot_curves(curves: pd.DataFrame, baselines: pd.DataFrame, title: str | None
     ax.set_title(title or "PPO against the active inference agent")
     ax.legend(fontsize="small", loc="best")
     fig.tight_layout()
-    return plots._finish(fig, save)
+    return plots.finish(fig, save)
 
 
 __all__ = ["EVAL_SEED0", "IMAGE_SIZE", "PPO_KWARGS", "baseline_returns", "eval_seeds", "final_table", "plot_curves",

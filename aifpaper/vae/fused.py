@@ -269,14 +269,14 @@ def _reset() -> None:
     _PACKS.clear()
 
 
-def _disabled() -> bool:
+def disabled() -> bool:
     """Whether $AIFPAPER_FUSED is "0" (read on every call, so setting it after import takes effect)."""
     return os.environ.get(ENV, "1").strip() == "0"
 
 
 def why_unavailable() -> str | None:
     """Why available() is False (disabled, no compiler, build error), or None when it is True."""
-    if _disabled():
+    if disabled():
         return f"disabled by ${ENV}=0"
     return None if _library() is not None else _STATE["why"]
 
@@ -365,7 +365,7 @@ def fused_vjp(decoder: nn.Module, z: torch.Tensor, image: torch.Tensor) -> tuple
     The decoder must pass `supports`; ValueError otherwise, or when the shapes or dtypes do not fit, RuntimeError
     when the kernel is not available. Runs on the calling thread with the GIL released.
     """
-    lib = None if _disabled() else _library()
+    lib = None if disabled() else _library()
     if lib is None:
         raise RuntimeError(f"fused_vjp: the kernel is not available ({why_unavailable()})")
     K, F, w = _packed(decoder)

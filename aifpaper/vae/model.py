@@ -137,7 +137,7 @@ def decoder_path(decoder: nn.Module, device: torch.device | str = "cpu") -> str:
     why = fused.why_unavailable()
     if why is None:
         return "fused"
-    if not fused._disabled():
+    if not fused.disabled():
         numerics.warn_once("fused", f"aifpaper: the fused decoder kernel is not available ({why}); "
                            "running autograd (slower, and other last bits)")  # fmt: skip
     return f"autograd ({why})"

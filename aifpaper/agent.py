@@ -16,7 +16,8 @@ position. The loop is chaotic enough to turn a last-bit difference into pixels w
 nothing may reduce in a batch-dependent order:
 
 - decoder_vjp runs chunks whose size gives each row its bits alone (vae.model.alone_chunk probes a VAE's
-  decoder; any other model's runs in chunks of vae.model.ROW_CHUNK rows, right for 1x1 convolutions);
+  decoder; any other model's runs in chunks of vae.model.ROW_CHUNK rows, right for 1x1 convolutions but not
+  for a Linear layer, which reduces one row otherwise than several: wrap such a decoder to run row by row);
 - reset encodes one image at a time (the encoder's convolutions pick their algorithm by batch size);
 - atan2 and atan see tensors padded to a multiple of 64 elements (`_lanewise`): CPU kernels compute the
   tail of a tensor in scalar code, whose atan2 differs from the SIMD one in the last bit;

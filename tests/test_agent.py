@@ -2,6 +2,7 @@
 docs/model.md, The agent step (with the thesis literals 16 px and f = 32 / (2 tan(1.3963 / 2))), from closed
 forms on a linear decoder, or are written out by hand; never from what the agent returns."""
 
+import dataclasses
 import math
 from types import SimpleNamespace
 
@@ -227,8 +228,25 @@ BATCH = [
 ]
 
 
-def test_a_batch_equals_the_agents_run_one_at_a_time():
-    vae, *_, focus = make_world(2)
+class RowWise(nn.Module):
+    """A decoder run one row at a time: its rows have the bits they have alone, as the module docstring asks of
+    a decoder that is not a VAE's (an nn.Linear on several rows reduces otherwise than on one)."""
+
+    def __init__(self, inner: nn.Module):
+        super().__init__()
+        self.inner = inner
+
+    def forward(self, z):
+        return torch.cat([self.inner(z[i : i + 1]) for i in range(len(z))])
+
+
+@pytest.mark.parametrize("model", ["vae", "row-wise linear"])
+def test_a_batch_equals_the_agents_run_one_at_a_time(model, tiny_vae, tiny_focus):
+    if model == "vae":  # the package's VAE: probed chunks or the fused kernel
+        vae, focus = tiny_vae, tiny_focus
+    else:  # any other model: chunks of ROW_CHUNK rows
+        vae, *_, focus = make_world(2)
+        vae.decoder = RowWise(vae.decoder)
     n, steps = len(BATCH), 12
     seq = make_inputs(n, steps, seed=3)
     p, m, att, seeds = zip(*BATCH)
@@ -236,8 +254,61 @@ def test_a_batch_equals_the_agents_run_one_at_a_time():
     for b in range(n):
         single = Agent(vae, focus, params=p[b], modes=m[b], attention=att[b], seeds=[seeds[b]])
         alone = run(single, [tuple(x[b : b + 1] for x in inp) for inp in seq])
-        for got, want in zip(batch, alone):
-            torch.testing.assert_close(got[:, b], want[:, 0], rtol=1e-5, atol=1e-5)
+        for name, got, want in zip(("mu", "a", "command"), batch, alone):
+            assert torch.equal(got[:, b], want[:, 0]), f"agent {b}: {name} differs from its run alone"
+
+
+PROP_ONLY = AgentParams(alpha=0.5, pi_prop=0.5, pi_vis=0.0, dt=0.5, noise_var=0.0, intentions=False)
+"""Vision (pi_vis = 0), intentions and action noise off: only the proprioceptive terms move a and mu."""
+
+
+def test_proprioceptive_action_term_by_hand():
+    vae, *_, focus = make_world(0)
+    off = dataclasses.replace(PROP_ONLY, prop_action=False)
+    img = torch.tensor(images(np.random.default_rng(1), 2))
+    for params in ([PROP_ONLY], [PROP_ONLY, off]):  # alone, and beside an agent without the term
+        n = len(params)
+        agent = Agent(vae, focus, params=params, seeds=list(range(n)))
+        agent.reset(torch.tensor([[1.0, 0.0]] * n), torch.tensor([[10.0, -20.0]] * n), img[:n])  # mu_p = s_p
+        s_p = torch.tensor([[14.0, -28.0]] * n)
+        # step 1: e_p = s_p - mu_p = (4, -8); eps_p = alpha pi_prop e_p = 0.25 e_p = (1, -2);
+        # a_dot = -dt eps_p = (-0.5, 1); a = 0 + dt a_dot = (-0.25, 0.5); command = s_p + dt a = (13.875, -27.75);
+        # mu_p = (10, -20) + dt eps_p = (10.5, -21) (mu' stays 0 without intentions)
+        cmd = agent.step(torch.tensor([[1.0, 0.0]] * n), s_p, img[:n])
+        # step 2, same s_p: e_p = (3.5, -7); eps_p = (0.875, -1.75); a_dot = (-0.4375, 0.875);
+        # a = (-0.25, 0.5) + 0.5 a_dot = (-0.46875, 0.9375); mu_p = (10.5, -21) + 0.5 eps_p = (10.9375, -21.875)
+        a1, mu1 = agent.a.clone(), agent.mu[:, 0, K : K + 2].clone()
+        cmd2 = agent.step(torch.tensor([[1.0, 0.0]] * n), s_p, img[:n])
+        # short binary fractions: float32 holds every one exactly
+        assert a1[0].tolist() == [-0.25, 0.5] and cmd[0].tolist() == [13.875, -27.75]
+        assert mu1[0].tolist() == [10.5, -21.0]
+        assert agent.a[0].tolist() == [-0.46875, 0.9375] and cmd2[0].tolist() == [13.765625, -27.53125]
+        assert agent.mu[0, 0, K : K + 2].tolist() == [10.9375, -21.875]
+        if n == 2:  # prop_action=False: no action, the command is the sensed orientation; the belief moves alike
+            assert a1[1].tolist() == [0.0, 0.0] and agent.a[1].tolist() == [0.0, 0.0] and cmd2[1].tolist() == [14, -28]
+            assert agent.mu[1, 0, K : K + 2].tolist() == [10.9375, -21.875]
+
+
+def test_proprioceptive_action_term_is_minus_the_gradient_of_its_free_energy():
+    """a_dot = -dF_p/da, F_p = alpha pi_prop ||s_p(a) - mu_p||^2 / 2 with the command model s_p(a) = s_p + dt a
+    (the inverse model ds_p/da = dt); its gradient at a = 0 by central differences."""
+    vae, *_, focus = make_world(0)
+    p = dataclasses.replace(PROP_ONLY, alpha=0.3, pi_prop=0.7, dt=0.4)
+    rng = np.random.default_rng(2)
+    mu_p, s_p = rng.uniform(-20, 20, 2), rng.uniform(-20, 20, 2)
+    mu_p, s_p = (np.float32(x).astype(np.float64) for x in (mu_p, s_p))  # the values the agent sees
+    agent = Agent(vae, focus, params=p, seeds=[0])
+    img = torch.tensor(images(rng, 1))
+    agent.reset(torch.tensor([[1.0, 0.0]]), torch.tensor(mu_p[None], dtype=torch.float32), img)
+    agent.step(torch.tensor([[1.0, 0.0]]), torch.tensor(s_p[None], dtype=torch.float32), img)
+
+    def energy(a):
+        return 0.5 * p.alpha * p.pi_prop * np.sum((s_p + p.dt * a - mu_p) ** 2)
+
+    h = 1e-3
+    grad = np.array([(energy(h * e) - energy(-h * e)) / (2 * h) for e in np.eye(2)])
+    a_dot = agent.a[0].double().numpy() / p.dt  # a = 0 + dt a_dot
+    np.testing.assert_allclose(a_dot, -grad, rtol=1e-5)
 
 
 def test_decoder_vjp_equals_finite_differences_of_the_squared_error():

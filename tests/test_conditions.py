@@ -2,8 +2,10 @@
 the thesis condition's behaviour (seed spread, smooth pursuit)."""
 
 import dataclasses
+import math
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
@@ -60,9 +62,43 @@ def test_stale_probability_per_condition():
     assert condition.stale_p(explicit) == 0.3
 
 
-def test_stall_fractions_are_the_sweep_sessions_of_the_original():
-    df = calibration.session_stall_fractions()
-    expect = [f for s, f in zip(df.session, df.fraction) if s.startswith("ex8-")]
+def _count_stalls(csv) -> tuple[int, int] | None:
+    """(saccade refreshes, stalls) of an original CSV, counted row by row from its raw columns (6-9: the true
+    red and blue u, v): a refresh is a row whose true projections changed; its camera turn is the magnitude of
+    the change of (pitch, yaw) = (atan((v - 16) / f), atan((16 - u) / f)), averaged over the balls inside the
+    image at both rows; the saccade runs from the first turn of 0.4 deg or more to the row at which red first
+    lies within 1.5 px of the centre; a saccade turn under 0.4 deg is a stall. None if red is never reached."""
+    f = 16 / math.tan(1.3963 / 2)
+    rows = np.loadtxt(csv, delimiter=",")[:, 6:10]
+    n = stalls = 0
+    saccade = False
+    for t in range(1, len(rows)):
+        if math.hypot(rows[t - 1, 0] - 16, rows[t - 1, 1] - 16) <= 1.5:
+            return n, stalls  # row t - 1 was the reach row, the last one counted
+        if (rows[t] == rows[t - 1]).all():
+            continue
+        turns = [(math.degrees(math.atan((b[1] - 16) / f) - math.atan((a[1] - 16) / f)),
+                  math.degrees(math.atan((16 - b[0]) / f) - math.atan((16 - a[0]) / f)))
+                 for a, b in zip(rows[t - 1].reshape(2, 2), rows[t].reshape(2, 2))
+                 if all(0 <= x < 32 for x in (*a, *b))]  # fmt: skip
+        if not turns:
+            continue
+        turn = math.hypot(sum(p for p, _ in turns) / len(turns), sum(y for _, y in turns) / len(turns))
+        saccade = saccade or turn >= 0.4
+        if saccade:
+            n, stalls = n + 1, stalls + (turn < 0.4)
+    return None
+
+
+def test_stall_fractions_are_the_stalls_counted_in_the_sweep_logs():
+    expect = []
+    for sweep in ("alpha", "beta", "k", "pi"):  # one session per sweep folder, its logs pooled
+        counts = [
+            _count_stalls(csv) for csv in sorted(reference.root().joinpath("ex8-precisions", sweep).glob("*.csv"))
+        ]
+        counts = [c for c in counts if c is not None]
+        assert len(counts) == (11 if sweep == "beta" else 10)  # alpha1.0, k0.5 and pi0.1 never reach red
+        expect.append(sum(s for _, s in counts) / sum(n for n, _ in counts))
     assert condition.stall_fractions() == tuple(expect)
 
 
@@ -170,8 +206,7 @@ def test_run_trials_groups_mixed_conditions_in_order():
     assert [lg.attrs["condition"] for lg in logs] == ["ideal", "thesis", "ideal"]
     assert [lg.attrs["seed"] for lg in logs] == [0, 1, 2]
     (alone,) = ap.run_trials([specs[2]], progress=False)
-    # batched reductions may differ in the last bits (README, Reproducibility)
-    np.testing.assert_allclose(alone["est_u_0"].to_numpy(), logs[2]["est_u_0"].to_numpy(), atol=1e-3)
+    pd.testing.assert_frame_equal(alone, logs[2], check_exact=True)  # a batch row is the trial alone, bit for bit
 
 
 def test_cli_lists_presets_and_conditions_and_its_version(capsys):

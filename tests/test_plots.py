@@ -102,9 +102,31 @@ def test_positions_phases_from_attended_column_and_single_axis():
     assert ax.get_xlabel() and ax.get_ylabel()
 
 
-def test_positions_on_original_log_alone():
-    fig = plots.positions(reference.load("ex5-attn_change_moving/attn300"))
-    assert_labelled(fig)
+def test_positions_draws_the_logs_distances_and_coordinates():
+    log = reference.load("ex5-attn_change_moving/attn300")
+    ax_r, ax_uv = plots.positions(log).axes
+    assert (ax_r.get_xlabel(), ax_uv.get_xlabel()) == ("step", "step")
+    assert "(px)" in ax_r.get_ylabel() and "(px)" in ax_uv.get_ylabel() and ax_r.get_ylim()[0] == 0
+
+    def data(lines):
+        """y of the one line in `lines`, after checking that it runs over the log's steps 1, 2, ..."""
+        assert len(lines) == 1, [ln.get_label() for ln in lines]
+        assert np.array_equal(lines[0].get_xdata(), np.arange(1, len(log) + 1))
+        return np.asarray(lines[0].get_ydata(), dtype=float)
+
+    for k, name in enumerate(("red", "blue")):
+        for which, label, ls in (("true", f"{name} true $r_{k}$", "-"), ("est", f"{name} believed $\\rho_{k}$", "--")):
+            r = np.hypot(log[f"{which}_u_{k}"] - 16, log[f"{which}_v_{k}"] - 16)  # px from the image centre
+            y = data([ln for ln in ax_r.lines if ln.get_label() == label and ln.get_linestyle() == ls])
+            np.testing.assert_allclose(y, r, rtol=1e-12)
+        for c in "uv":  # the true coordinate solid and labelled, the believed one dashed in its colour and alpha
+            true = [ln for ln in ax_uv.lines if ln.get_label() == f"{name} {c}" and ln.get_linestyle() == "-"]
+            assert np.array_equal(data(true), log[f"true_{c}_{k}"])
+            style = (true[0].get_color(), true[0].get_alpha())
+            est = [ln for ln in ax_uv.lines if (ln.get_color(), ln.get_alpha()) == style and ln.get_linestyle() == "--"]
+            assert np.array_equal(data(est), log[f"est_{c}_{k}"])
+    reach = [ln for ln in ax_r.lines if ln.get_label() == "reach radius 1.5 px"]
+    assert len(reach) == 1 and set(reach[0].get_ydata()) == {1.5}
 
 
 def test_permanence(tmp_path):

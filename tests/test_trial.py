@@ -82,7 +82,7 @@ def test_batch_equals_single_runs(tiny_vae, tiny_focus):
     for spec, log in zip(specs, together):
         (alone,) = run_trials([spec], tiny_vae, tiny_focus, progress=False)
         assert len(alone) == spec.length
-        pd.testing.assert_frame_equal(alone, log, check_exact=False, atol=1e-4, rtol=1e-5)
+        pd.testing.assert_frame_equal(alone, log, check_exact=True)  # to the last bit (agent, worlds)
 
 
 def test_same_seed_identical_logs(tiny_vae, tiny_focus):

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from aifpaper import camera as C
+from aifpaper import seeds as S
 from aifpaper import trial
 from aifpaper import worlds as WS
 from aifpaper.world import Ball, SceneConfig, Timing, World
@@ -24,12 +25,6 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
-
-
-def _renderer(scene: SceneConfig, name: str) -> SceneConfig:
-    """The scene drawn by `name` where SceneConfig has a renderer field (pybullet is World's only one else)."""
-    fields = {f.name for f in dataclasses.fields(SceneConfig)}
-    return dataclasses.replace(scene, renderer=name) if "renderer" in fields else scene
 
 
 def _setup():
@@ -105,7 +100,7 @@ def _compare(ws: Worlds, refs: list[World], step: int):
 
 def _run(renderer: str):
     scenes, timings, seeds = _setup()
-    scenes = [_renderer(s, renderer) for s in scenes]
+    scenes = [dataclasses.replace(s, renderer=renderer) for s in scenes]
     refs = [World(s, C.DEFAULT, t, seed) for s, t, seed in zip(scenes, timings, seeds)]
     rng = np.random.default_rng(0)
     seen = {"stale": 0, "limit": 0, "snap": 0, "bounce": 0, "refresh_mixed": 0}
@@ -139,9 +134,6 @@ def test_bit_identical_to_worlds_pybullet():
 
 
 def test_bit_identical_to_worlds_torch_renderer():
-    pytest.importorskip("aifpaper.render")
-    if "renderer" not in {f.name for f in dataclasses.fields(SceneConfig)}:
-        pytest.skip("World has no torch renderer to compare with")
     _run("torch")
 
 
@@ -186,11 +178,25 @@ def test_torch_projection_is_close():
     assert np.allclose(C.clip(tuv.numpy(), C.DEFAULT), C.clip(uv, C.DEFAULT), rtol=0, atol=1e-12)
 
 
-def test_stale_draws_in_chunks_are_one_at_a_time():
-    one = np.random.default_rng([7, 0x57A1E])
-    chunked = np.random.default_rng([7, 0x57A1E])
-    values = [one.random() for _ in range(200)]
-    assert np.array_equal(np.concatenate([chunked.random(n) for n in (WS.CHUNK, 1, 0, 37, WS.CHUNK, 34)]), values)
+def test_stalls_are_the_stalls_stream_drawn_once_per_refresh():
+    """Worlds draws its stalls CHUNK at a time; they must be one draw per refresh (steps > 0) of the world's
+    "stalls" stream, np.random.default_rng([seed, salt]) drawn one at a time, whatever the period and the
+    live mask, and a world with p = 0 draws none."""
+    periods, ps, seeds = [1, 2, 3, 1], [0.3, 0.5, 0.7, 0.0], [7, 0, 2**40 + 7, 5]
+    timings = [Timing(sensor_period_steps=n, stale_prop_p=p) for n, p in zip(periods, ps)]
+    streams = [np.random.default_rng([s, S.STREAMS["stalls"]]) for s in seeds]
+    steps, stale, seen = [0] * 4, [False] * 4, [0] * 4
+    with Worlds([trial.INVISIBLE] * 4, timings=timings, seeds=seeds, renderer=lambda *a: a[-1]) as ws:
+        for i in range(3 * WS.CHUNK + 5):  # past three refills, with unused draws left at each
+            live = [i % 5 != 4, True, i % 7 != 0, True]
+            ws.step(live)
+            for w in range(4):
+                steps[w] += live[w]
+                if live[w] and steps[w] % periods[w] == 0 and ps[w] > 0:
+                    stale[w] = bool(streams[w].random() < ps[w])
+                    seen[w] += stale[w]
+            assert ws.prop_stale.tolist() == stale, f"step {i}"
+    assert all(n > 3 for n in seen[:3]), seen
 
 
 def test_callable_renderer_groups_scenes():

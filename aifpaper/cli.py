@@ -185,8 +185,19 @@ def _train(args) -> int:
 
     from . import vae as V
 
-    if args.calibrated and args.fitted:
-        raise ValueError("give --calibrated or --fitted, not both")
+    if sum(map(bool, (args.calibrated, args.fitted, args.record))) > 1:
+        raise ValueError("give one of --calibrated, --fitted and --record")
+    if args.record:
+        if args.resume or args.max_minutes is not None:
+            raise ValueError("--resume and --max-minutes apply to training a VAE, not to --record")
+        from .analysis import network
+
+        rec = network.record(args.record)
+        path = network.save(rec)
+        per = [round(p["mean"], 2) for p in rec["training"]["validation"]["per_ball"]]
+        print(f"wrote {path}: {rec['training']['epochs_run']} epochs, held-out mean error per ball {per} px, "
+              f"lambda_max(J^T J) {rec['lambda_max_jtj']:.1f}, fit loss {rec['loss']['loss']:.3f}")  # fmt: skip
+        return 0
     if args.calibrated:
         if args.resume or args.max_minutes is not None:
             raise ValueError("--resume and --max-minutes apply to training a VAE, not to --calibrated")
@@ -492,6 +503,12 @@ def parser() -> argparse.ArgumentParser:
         action="store_true",
         help="fit the thesis perception model into data/fitted/ "
         "(a grid over the blob decoder's contrast and width, minutes)",
+    )
+    t.add_argument(
+        "--record",
+        metavar="DIR",
+        help="measure a trained thesis-network bundle DIR (aifpaper train --thesis --out DIR) and write its "
+        "record, data/thesis-network.json (its training and perception; notebook 08), instead of training",
     )
     t.add_argument("--frames", type=int, default=47_000, help="training frames")
     t.add_argument("--out", default=str(paths.build("vae", "vae.pt")), help="the bundle (folder, or its model.pt)")

@@ -1,0 +1,128 @@
+"""The thesis's own network (notebook 08): how the ResNet VAE, trained by the thesis recipe, perceives.
+
+The thesis network (encoder="resnet", decoder="resnet", 9.43 M parameters; aifpaper train --thesis) is too
+large to ship (38 MB of weights) and too slow to train here to the thesis's 250 epochs. What ships instead is
+its record, data/thesis-network.json, written by `record` from a bundle of it (aifpaper train --record DIR):
+
+- its training: the recipe, epochs run, wall time, machine, and the held-out coordinate error per ball after
+  every epoch (its card and history);
+- its perception: the statistics vector (calibration.statistics_vector) of our fit-set counterpart trials
+  (fit.fit_set_trials' specs) run with its own encoder and decoder under the `thesis-relax` sensing (stale
+  proprioception, no injected encoder error: its first encodings are its own) and the original's focus sets
+  built on its encoder, the fit's loss against the original's fit set, and lambda_max(J^T J), its centre gain.
+
+So notebook 08 can answer, from the committed record, whether the thesis's own architecture trained as the
+thesis trained it shows the original's gain, reach and encoder error.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+
+import pandas as pd
+
+from .. import calibration
+from ..plumbing import atomic, paths
+
+RECORD = paths.data("thesis-network.json")
+"""The committed record of the thesis network (written by `save`)."""
+CONDITION = "thesis-relax"
+"""Whose sensing the network's statistics are measured under: stale proprioception, no encoder error."""
+SEEDS = (0,)
+"""Seeds of the fit-set counterpart trials (the ResNet runs about 100x slower than the shipped models)."""
+
+
+def record(
+    bundle: str | Path, seeds=SEEDS, length: int | None = None, gain_rows: int = 32, progress: bool = True
+) -> dict:
+    """The record of a thesis-network bundle (a folder written by aifpaper train --thesis): its training and
+    its perception, as described in the module docstring. length: of each trial (default fit.LENGTH);
+    gain_rows: focus-set rows per object at which lambda_max(J^T J) is measured (coordinate_gain's n)."""
+    import time
+
+    from .. import fit
+    from ..condition import original_focus
+    from ..vae import load_focus, load_vae, read_card, read_history
+    from ..vae.calibrated import coordinate_gain
+
+    t0 = time.perf_counter()
+    vae, own = load_vae(bundle), load_focus(bundle)
+    if vae.config.encoder != "resnet" or vae.config.decoder != "resnet":
+        raise ValueError(
+            f"{bundle}: a {vae.config.encoder} encoder and {vae.config.decoder} decoder, not the thesis network "
+            "(encoder and decoder 'resnet'; aifpaper train --thesis)"
+        )
+    focus = original_focus(own, vae.config.n_coord)
+    if progress:
+        print(f"running the fit-set counterpart trials with {bundle} under {CONDITION} (seeds {list(seeds)})")
+    stats = fit.run_point(vae, focus, CONDITION, seeds=seeds, length=length or fit.LENGTH)
+    card, history = read_card(bundle), read_history(bundle)
+    return {
+        "what": "the thesis network (encoder and decoder 'resnet') trained by the thesis recipe on this CPU; its "
+        f"perception measured under {CONDITION} sensing with the original's focus sets (aifpaper.analysis.network)",
+        "parameters": sum(p.numel() for p in vae.parameters()),
+        "decoder_vjp_ms_batch1_1thread": card.get("decoder_vjp_ms_batch1_1thread"),
+        "training": {
+            k: card.get(k)
+            for k in (
+                "description",
+                "epochs_planned",
+                "epochs_run",
+                "stopped_early",
+                "wall_time_s",
+                "machine",
+                "torch",
+                "config",
+                "validation",
+            )
+        },  # fmt: skip
+        "history": [
+            {k: e[k] for k in ("epoch", "train_loss", "val_loss", "val_err_mean", "val_err_p95", "seconds")}
+            for e in history["epochs"]
+        ],  # fmt: skip
+        "condition": CONDITION,
+        "seeds": list(seeds),
+        "lambda_max_jtj": coordinate_gain(vae, focus, n=gain_rows)["lambda_max"],
+        "statistics": stats,
+        "loss": calibration.fit_loss(stats, calibration.fit_vector()),
+        "wall_time_s": time.perf_counter() - t0,
+    }
+
+
+def save(rec: Mapping, path: str | Path = RECORD) -> Path:
+    """Write a record (atomically) as indented JSON; returns the path."""
+    path = Path(path)
+    atomic.write_text(path, json.dumps(rec, indent=1, allow_nan=True) + "\n")
+    return path
+
+
+def load(path: str | Path = RECORD) -> dict:
+    """The committed record (a ValueError naming the file and how to write it when it is missing)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path} is missing: write it with `aifpaper train --record DIR` from a thesis-network "
+                         "bundle (aifpaper train --thesis --out DIR)")  # fmt: skip
+    return json.loads(path.read_text())
+
+
+def training_table(rec: Mapping) -> pd.DataFrame:
+    """One row per epoch: train and held-out loss, held-out mean and p95 coordinate error per ball (px), and
+    the epoch's wall time (s)."""
+    rows = []
+    for e in rec["history"]:
+        (mr, mb), (pr, pb) = e["val_err_mean"], e["val_err_p95"]
+        rows.append({"epoch": e["epoch"], "train_loss": e["train_loss"], "val_loss": e["val_loss"],
+                     "red_mean_px": mr, "blue_mean_px": mb, "red_p95_px": pr, "blue_p95_px": pb,
+                     "seconds": e["seconds"]})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def beside(stats: pd.DataFrame, rec: Mapping, name: str = "thesis network") -> pd.DataFrame:
+    """The statistics table of notebook 08 (factors.statistics_table) with the network's vector as one more
+    column, and its ratio to the original's fit set."""
+    out = stats.copy()
+    out[name] = out["statistic"].map(rec["statistics"])
+    out[f"{name} ratio"] = out[name] / out["fit"]
+    return out

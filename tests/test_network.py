@@ -84,3 +84,57 @@ def test_beside_adds_the_network_and_its_ratio_to_the_fit_set():
     assert out["thesis network"].tolist() == [3.0, 1.0]
     np.testing.assert_array_equal(out["thesis network ratio"].to_numpy(), [1.5, 0.25])
     assert "thesis network" not in stats
+
+
+def fake_record(red: float, blue: float) -> tuple[dict, pd.DataFrame, pd.DataFrame]:
+    """A record whose statistics are the original fit set's x 1.25, with the statistics and loss tables."""
+    from aifpaper.analysis import factors
+
+    stats = calibration.original_vector().assign(thesis=lambda d: d["fit"] * 1.5, ideal=lambda d: d["fit"] * 3)
+    for c in ("thesis", "ideal"):
+        stats[f"{c} ratio"] = stats[c] / stats["fit"]
+    rec = {
+        "training": {"epochs_run": 5, "epochs_planned": 250, "wall_time_s": 9000.0,
+                     "validation": {"per_ball": [{"mean": red, "p95": 9.5}, {"mean": blue, "p95": 8.5}]}},
+        "history": EPOCHS, "lambda_max_jtj": 512.0, "condition": "thesis-relax",
+        "statistics": dict(zip(stats["statistic"], stats["fit"] * 1.25)),
+    }  # fmt: skip
+    both = network.beside(stats, rec)
+    return rec, both, factors.loss_table(both)
+
+
+def test_summary_states_the_records_numbers_beside_the_originals():
+    rec, stats, losses = fake_record(4.25, 3.5)
+    s = network.summary(rec, stats, losses, {"fitted": 396.0, "ideal": 1200.0})
+    orig = dict(zip(stats["statistic"], stats["fit"]))
+    assert (s["epochs"], s["hours"], s["red_mean"], s["blue_p95"]) == (5, 2.5, 4.25, 8.5)
+    assert s["first_epoch_mean"] == 10.5 and s["lam"] == 512.0 and s["lam_fitted"] == 396.0
+    assert s["near"] == pytest.approx(1.25 * np.mean([orig[k] for k in network.NEAR]), rel=1e-12)
+    assert s["first_median"] == pytest.approx(1.25 * orig["first_error_median_px"], rel=1e-12)
+    # a vector at 1.25x the original is closer than one at 1.5x: log(1.25)^2 per statistic against log(1.5)^2
+    assert s["loss"] == pytest.approx(math.log(1.25) ** 2, rel=1e-9) and s["closer_than_thesis"]
+    assert not s["within_thesis_bar"]
+    assert network.summary(*fake_record(1.9, 2.0)[:3], {"fitted": 1, "ideal": 1})["within_thesis_bar"]
+
+
+def test_the_notebook_paragraph_words_the_summary():
+    from aifpaper.analysis import prose
+
+    rec, stats, losses = fake_record(4.25, 3.5)
+    text = prose.render("08_thesis_network", network.summary(rec, stats, losses, {"fitted": 396.0, "ideal": 1200.0}))
+    assert "for 5 of\nits 250 epochs" in text and "2.5 hours" in text and "4.25 / 3.50 px" in text
+    assert "not yet within the thesis's own bar" in text and "more like the original" in text
+    rec, stats, losses = fake_record(1.5, 1.75)
+    text = prose.render("08_thesis_network", network.summary(rec, stats, losses, {"fitted": 396.0, "ideal": 1200.0}))
+    assert "That is within the thesis's own bar" in text and "1.50 / 1.75 px" in text
+
+
+def test_a_template_with_an_undefined_value_is_an_error(tmp_path):
+    import jinja2
+
+    from aifpaper.analysis import prose
+
+    (tmp_path / "t.md.j2").write_text("{{ a | px(1) }} and {{ b }}\n")
+    assert prose.render("t", {"a": 1.26, "b": "x"}, where=tmp_path) == "1.3 and x\n"
+    with pytest.raises(jinja2.UndefinedError, match="'b' is undefined"):
+        prose.render("t", {"a": 1.0}, where=tmp_path)

@@ -21,6 +21,7 @@ import json
 from collections.abc import Mapping
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from .. import calibration
@@ -125,4 +126,38 @@ def beside(stats: pd.DataFrame, rec: Mapping, name: str = "thesis network") -> p
     out = stats.copy()
     out[name] = out["statistic"].map(rec["statistics"])
     out[f"{name} ratio"] = out[name] / out["fit"]
+    return out
+
+
+NEAR = ("relax_target_1-2", "relax_target_2-3", "relax_target_3-5")
+"""The relaxation-profile bins (belief error 1-5 px) where the original's vision still corrected the belief."""
+FAR = ("relax_target_5-8", "relax_target_8-12", "relax_target_12-20")
+"""The bins (5-20 px) beyond its reach."""
+
+
+def summary(rec: Mapping, stats: pd.DataFrame, losses: pd.DataFrame, lams: Mapping[str, float]) -> dict:
+    """The numbers notebook 08's thesis-network paragraph states (notebooks/templates/08_thesis_network.md.j2):
+    training (epochs, hours, held-out errors per ball, px), centre gain beside the fitted and ideal models'
+    (lams: stability.model_lambdas()), the mean relaxation rate per step in the NEAR and FAR bins and the first
+    encoding's median error (px) beside the original fit set's, and the fit loss beside the other vectors'
+    (losses: factors.loss_table of `beside(stats, rec)`)."""
+    tr = rec["training"]
+    (red, blue) = tr["validation"]["per_ball"]
+    v = rec["statistics"]
+    orig = dict(zip(stats["statistic"], stats["fit"]))
+    loss = dict(zip(losses["vector"], losses["loss"]))
+    mean = lambda d, keys: float(np.nanmean([d[k] for k in keys]))  # noqa: E731
+    out = {
+        "epochs": tr["epochs_run"], "planned": tr["epochs_planned"], "hours": tr["wall_time_s"] / 3600,
+        "red_mean": red["mean"], "blue_mean": blue["mean"], "red_p95": red["p95"], "blue_p95": blue["p95"],
+        "first_epoch_mean": float(np.mean(rec["history"][0]["val_err_mean"])),
+        "lam": rec["lambda_max_jtj"], "lam_fitted": lams["fitted"], "lam_ideal": lams["ideal"],
+        "near": mean(v, NEAR), "near_original": mean(orig, NEAR),
+        "far": mean(v, FAR), "far_original": mean(orig, FAR),
+        "first_median": v["first_error_median_px"], "first_median_original": orig["first_error_median_px"],
+        "loss": loss["thesis network"], "loss_thesis": loss["thesis"], "loss_ideal": loss["ideal"],
+        "loss_check": loss["original check set"], "condition": rec["condition"],
+    }  # fmt: skip
+    out["within_thesis_bar"] = max(out["red_mean"], out["blue_mean"]) <= 2.0
+    out["closer_than_thesis"] = out["loss"] < out["loss_thesis"]
     return out

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from typing import Literal, get_args
 
 import torch
 import torch.nn.functional as F
@@ -135,14 +136,21 @@ class BatchedParams:
         return cls(**{n: col(n) for n in names}, action_rule=rule, noise_std=col("noise_var").sqrt())
 
 
-_MODE_KINDS = {"fixed": 0, "ratio": 1, "toggle": 2}
+ModeKind = Literal["fixed", "ratio", "toggle"]
+MODE_KINDS: tuple[ModeKind, ...] = get_args(ModeKind)
+"""The kinds of ModeSchedule; a batch carries each agent's kind as its index here."""
+FIXED, RATIO = MODE_KINDS.index("fixed"), MODE_KINDS.index("ratio")
+AttentionKind = Literal["needs", "timer"]
+ATTENTION_KINDS: tuple[AttentionKind, ...] = get_args(AttentionKind)
+"""The kinds of Attention."""
 
 
 def _mode_index(kind: Tensor, fixed: Tensor, base: Tensor, alt: Tensor, n: Tensor, block: Tensor, step: Tensor):
-    """The intention-mode index (into intentions.MODES) of the 1-based step(s); all arguments broadcast."""
+    """The intention-mode index (into intentions.MODES) of the 1-based step(s); kind: index into MODE_KINDS;
+    all arguments broadcast."""
     ratio = (step > 1) & ((step - 1) % n == 0)  # switched after steps with step % n == 0
     toggle = ((step - 1) // block) % 2 == 1  # toggled after steps with step % block == 0
-    return torch.where(kind == 0, fixed, torch.where(torch.where(kind == 1, ratio, toggle), alt, base))
+    return torch.where(kind == FIXED, fixed, torch.where(torch.where(kind == RATIO, ratio, toggle), alt, base))
 
 
 @dataclass(frozen=True)
@@ -154,7 +162,7 @@ class ModeSchedule:
     from pair[0] (kinds "ratio" and "toggle"). Default: toggle(5), the committed code (Appendix A "50%").
     """
 
-    kind: str = "toggle"
+    kind: ModeKind = "toggle"
     """"fixed" (always `mode`), "ratio" (pair[1] at steps n + 1, 2n + 1, ..., pair[0] otherwise; thesis
     ratio m = 1/n) or "toggle" (pair[0] for `block` steps, then pair[1] for `block` steps, and so on)."""
     mode: str = "closest"
@@ -167,8 +175,8 @@ class ModeSchedule:
     """Kinds "ratio" and "toggle": (the mode they start with, the mode they switch to); registered modes."""
 
     def __post_init__(self):
-        if self.kind not in _MODE_KINDS:
-            raise ValueError(f"ModeSchedule.kind = {self.kind!r} is not one of {sorted(_MODE_KINDS)}")
+        if self.kind not in MODE_KINDS:
+            raise ValueError(f"ModeSchedule.kind = {self.kind!r} is not one of {sorted(MODE_KINDS)}")
         object.__setattr__(self, "pair", tuple(self.pair))
         if len(self.pair) != 2:
             raise ValueError(f"ModeSchedule.pair = {self.pair!r}: expected two mode names")
@@ -203,7 +211,7 @@ class ModeSchedule:
     def _indices(self) -> tuple[Tensor, ...]:
         return tuple(
             torch.tensor(v)
-            for v in (_MODE_KINDS[self.kind], intentions.index(self.mode), *map(intentions.index, self.pair))
+            for v in (MODE_KINDS.index(self.kind), intentions.index(self.mode), *map(intentions.index, self.pair))
         )
 
     def index(self, steps) -> Tensor:
@@ -223,7 +231,7 @@ class ModeSchedule:
 class Attention:
     """How the attended object j, the one-hot Gamma of Eq. 3.11, is chosen (decisions 5 and 22)."""
 
-    kind: str = "needs"
+    kind: AttentionKind = "needs"
     """"needs": j = argmax of the needs belief mu[0:K] at each step (ties: the lowest index); "timer": the
     internal timer of the attention-shift trials (the needs are ignored)."""
     first: int = 0
@@ -233,8 +241,8 @@ class Attention:
     original's `step % timer == 0` inside `attention()`, so step `period` already attends the next object)."""
 
     def __post_init__(self):
-        if self.kind not in ("needs", "timer"):
-            raise ValueError(f"Attention.kind = {self.kind!r} is not one of ['needs', 'timer']")
+        if self.kind not in ATTENTION_KINDS:
+            raise ValueError(f"Attention.kind = {self.kind!r} is not one of {list(ATTENTION_KINDS)}")
         integer("Attention", "first", self.first, 0)
         integer("Attention", "period", self.period, 1)
 

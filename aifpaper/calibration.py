@@ -65,8 +65,7 @@ CHECK_SET = ("ex1-", "ex2-", "ex3-", "ex5-", "ex6-")
 
 def _inside(log: pd.DataFrame, k: int, cam: CameraConfig = DEFAULT) -> np.ndarray:
     """(T,) True where object k's true projection lies inside the image [0, W) x [0, H)."""
-    uv = metrics.position(log, k, "true")
-    return (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+    return camera.inside(metrics.position(log, k, "true"), cam)
 
 
 def _objects(log: pd.DataFrame) -> list[int]:

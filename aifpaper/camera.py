@@ -124,11 +124,17 @@ def project(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: CameraCon
     return clip(project_unclipped(points, pitch_deg, yaw_deg, cam)[0], cam)
 
 
+def inside(uv, cam: CameraConfig = DEFAULT):
+    """True where pixel coordinates uv (..., 2), px, lie inside the image [0, width) x [0, height): numpy or
+    torch in, the same kind out. The package's one test of "inside the image"."""
+    u, v = uv[..., 0], uv[..., 1]
+    return (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+
+
 def visible(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: CameraConfig = DEFAULT) -> np.ndarray:
     """True where a point is in front of the camera and its projection lies inside the image (...)."""
     uv, in_front = project_unclipped(points, pitch_deg, yaw_deg, cam)
-    inside = (uv[..., 0] >= 0) & (uv[..., 0] < cam.width) & (uv[..., 1] >= 0) & (uv[..., 1] < cam.height)
-    return in_front & inside
+    return in_front & inside(uv, cam)
 
 
 def atan_deg(x: torch.Tensor, f: float) -> torch.Tensor:

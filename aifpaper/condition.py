@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from . import camera as C
 from . import reference, seeds
 from .plumbing import paths
 
@@ -242,7 +243,7 @@ def first_offsets(spec, truth_px: np.ndarray) -> np.ndarray:
     rng = seeds.stream(spec.seed, "first_offsets")
     for k, (u, v) in enumerate(truth):
         draw = rng.standard_normal(2)  # drawn for every ball, so one ball's view does not shift another's draw
-        if 0 <= u < spec.cam.width and 0 <= v < spec.cam.height:
+        if C.inside(np.array([u, v]), spec.cam):
             bias, sd = encoder_error_at(k, (u, v))
             out[k] = bias + sd * draw
     return out

@@ -120,7 +120,7 @@ def _draw_pixel(rng: np.random.Generator, cfg: DatasetConfig, cam: C.CameraConfi
         return rng.uniform(0, cam.width), rng.uniform(0, cam.height)
     while True:  # the margin band: inside the clip range, outside the image
         u, v = rng.uniform(lo, hi), rng.uniform(lo, hi)
-        if not (0 <= u < cam.width and 0 <= v < cam.height):
+        if not C.inside(np.array([u, v]), cam):
             return u, v
 
 

@@ -412,8 +412,7 @@ class World:
             self._prop = self.proprioception()
         uv, in_front = C.project_unclipped(self.pos, *self.orientation(), self.cam)  # once for both (as
         self._uv = C.clip(uv, self.cam)  # projections() and visible(), from one projection)
-        inside = (uv[..., 0] >= 0) & (uv[..., 0] < self.cam.width) & (uv[..., 1] >= 0) & (uv[..., 1] < self.cam.height)
-        self._vis = in_front & inside
+        self._vis = in_front & C.inside(uv, self.cam)
 
     def sense(self) -> tuple[np.ndarray, np.ndarray]:
         """(image (3, H, W) float32, proprioception (2,) degrees) as last refreshed (every sensor period)."""

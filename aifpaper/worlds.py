@@ -193,12 +193,6 @@ def _project(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, cam: C.C
     return torch.from_numpy(uv), torch.from_numpy(front)
 
 
-def _inside(uv: torch.Tensor, cam: C.CameraConfig) -> torch.Tensor:
-    """Projections (..., 2) px inside the image (camera.visible without the in-front test)."""
-    u, v = uv[..., 0], uv[..., 1]
-    return (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
-
-
 def _torch_renderer() -> Callable:
     from .render import render
 
@@ -211,7 +205,8 @@ class Worlds:
     scenes: one SceneConfig per world, all with the same number K of balls (balls, motions, walls and
     background may differ); cam: the camera of every world (a CameraConfig, or one per world, all equal);
     timings: a Timing, or one per world; seeds: one per world (World's seed: random ball directions, stale
-    proprioception), default 0; renderer: "pybullet", "torch" or a callable (module docstring); device: where
+    proprioception), default 0; renderer: "pybullet", "torch" or a callable (module docstring), default None:
+    the scenes' own SceneConfig.renderer (which must agree), the one default of World too; device: where
     the state tensors live. host_shortcuts: None (on the CPU) uses the CPU's shortcuts, the numpy projection
     (bit-identical to World) and skipping controller ticks and refreshes that nobody is due for; False runs on
     the CPU exactly the operations another device runs (no host sync per step), for testing that path.
@@ -229,7 +224,7 @@ class Worlds:
         cam: C.CameraConfig | Sequence[C.CameraConfig] = C.DEFAULT,
         timings: Timing | Sequence[Timing] = _TIMING,
         seeds: Sequence[int] | None = None,
-        renderer: Callable | str = "pybullet",
+        renderer: Callable | str | None = None,
         device: torch.device | str = "cpu",
         host_shortcuts: bool | None = None,
     ):
@@ -259,6 +254,11 @@ class Worlds:
             raise TypeError("Worlds: timings must be Timing objects")
         if not all(isinstance(s, int | np.integer) and not isinstance(s, bool) for s in seeds):
             raise ValueError(f"Worlds: seeds = {seeds!r} must be integers")
+        if renderer is None:
+            own = sorted({s.renderer for s in scenes})
+            if len(own) != 1:
+                raise ValueError(f"Worlds: the scenes name different renderers {own}; give renderer= for all")
+            renderer = own[0]
         if not (callable(renderer) or renderer in ("pybullet", "torch")):
             raise ValueError(f"Worlds: renderer = {renderer!r}; valid: 'pybullet', 'torch' or a callable")
         self.scenes, self.cam, self.timings, self.seeds = scenes, cams[0], timings, [int(s) for s in seeds]
@@ -323,6 +323,8 @@ class Worlds:
                 elif b.motion == "triangle":
                     vel[w, i] = (b.velocity[0], 0.0)
                     lo[w, i, 0], hi[w, i, 0] = -b.bounce_y, b.bounce_y
+                elif b.motion != "static":
+                    raise ValueError(f"Worlds: ball {b.name!r} has motion {b.motion!r}, which Worlds cannot step")
                 moves[w, i] = b.motion != "static"
         tensors = (torch.from_numpy(a).to(self.device) for a in (pos, vel, lo, hi, moves))
         self.pos, self.vel, self._lo, self._hi, self._moves = tensors
@@ -463,7 +465,7 @@ class Worlds:
         self.prop_stale = torch.where(r, stale, self.prop_stale)
         uv, front = _project(self.pos, self.pitch, self.yaw, self.cam, self._cpu)
         self._uv = torch.where(r[:, None, None], C.clip(uv, self.cam), self._uv)
-        self._vis = torch.where(r[:, None], front & _inside(uv, self.cam), self._vis)
+        self._vis = torch.where(r[:, None], front & C.inside(uv, self.cam), self._vis)
 
     def _render(self, r: torch.Tensor) -> torch.Tensor:
         """Images (B, 3, H, W) float32: new ones for the worlds in r, the last ones for the others."""
@@ -504,7 +506,7 @@ class Worlds:
     def visible(self) -> torch.Tensor:
         """(B, K) bool: ball centre in front of the camera and inside the image now (World.visible)."""
         uv, front = _project(self.pos, self.pitch, self.yaw, self.cam, self._cpu)
-        return front & _inside(uv, self.cam)
+        return front & C.inside(uv, self.cam)
 
     def close(self):
         """Disconnect the pybullet renderers' worlds (if any)."""

@@ -113,3 +113,12 @@ def test_behind_property(depth, y, z, pitch, yaw):
     p = np.asarray(C.DEFAULT.position) + R @ np.array([depth, y, z])
     uv = C.project(p, pitch, yaw)
     assert np.abs(uv - 16).max() >= 26 - 1e-9
+
+
+def test_inside_is_the_half_open_image_for_numpy_and_torch():
+    uv = [[0.0, 0.0], [31.999, 31.999], [32.0, 5.0], [5.0, 32.0], [-1e-9, 5.0], [5.0, -1e-9], [16.0, 16.0]]
+    want = [True, True, False, False, False, False, True]
+    assert C.inside(np.array(uv)).tolist() == want
+    assert C.inside(torch.tensor(uv)).tolist() == want
+    wide = C.CameraConfig(width=40)
+    assert C.inside(np.array([[35.0, 5.0], [35.0, 35.0]]), wide).tolist() == [True, False]

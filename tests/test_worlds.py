@@ -255,3 +255,22 @@ def test_validation():
         ws.command([[0.0, math.nan], [1.0, 2.0]], live=[False, True])  # a dead world's command is not read
         with pytest.raises(ValueError, match="bool mask"):
             ws.step(live=[1, 0])
+
+
+def test_the_scenes_renderer_is_the_default_of_worlds_as_of_world():
+    scene = SceneConfig.static(red=(4.0, 0.3, 1.1))
+    for name in ("torch", "pybullet"):
+        s = dataclasses.replace(scene, renderer=name)
+        with World(s) as w, Worlds([s, s]) as ws:
+            assert np.array_equal(ws.sense()[0][0].numpy(), w.render()), name
+    with pytest.raises(ValueError, match="different renderers"):
+        Worlds([scene, dataclasses.replace(scene, renderer="pybullet")])
+
+
+def test_a_motion_worlds_cannot_step_is_an_error(monkeypatch):
+    from aifpaper import world
+
+    monkeypatch.setattr(world, "MOTIONS", (*world.MOTIONS, "spiral"))  # a motion added to World's list only
+    ball = world.Ball("red", (4.0, 0.0, 1.0), motion="spiral")
+    with pytest.raises(ValueError, match="motion 'spiral', which Worlds cannot step"):
+        Worlds([SceneConfig((ball,), renderer="torch")])

@@ -180,6 +180,12 @@ def conditions_names() -> tuple[str, ...]:
     return tuple(conditions)
 
 
+def _training_only(args, what: str) -> None:
+    """A ValueError when options that only training reads come with `what`."""
+    if args.resume or args.max_minutes is not None or args.stop_after_epoch is not None:
+        raise ValueError(f"--resume, --max-minutes and --stop-after-epoch apply to training a VAE, not to {what}")
+
+
 def _train(args) -> int:
     import dataclasses
 
@@ -188,8 +194,7 @@ def _train(args) -> int:
     if sum(map(bool, (args.calibrated, args.fitted, args.record))) > 1:
         raise ValueError("give one of --calibrated, --fitted and --record")
     if args.record:
-        if args.resume or args.max_minutes is not None:
-            raise ValueError("--resume and --max-minutes apply to training a VAE, not to --record")
+        _training_only(args, "--record")
         from .analysis import network
 
         rec = network.record(args.record)
@@ -199,8 +204,7 @@ def _train(args) -> int:
               f"lambda_max(J^T J) {rec['lambda_max_jtj']:.1f}, fit loss {rec['loss']['loss']:.3f}")  # fmt: skip
         return 0
     if args.calibrated:
-        if args.resume or args.max_minutes is not None:
-            raise ValueError("--resume and --max-minutes apply to training a VAE, not to --calibrated")
+        _training_only(args, "--calibrated")
         from .fit import build_calibrated
 
         card = build_calibrated(progress=True)
@@ -209,8 +213,7 @@ def _train(args) -> int:
               f"{cal['model_rate']:.4f} (original baseline {cal['target_rate']:.4f})")  # fmt: skip
         return 0
     if args.fitted:
-        if args.resume or args.max_minutes is not None:
-            raise ValueError("--resume and --max-minutes apply to training a VAE, not to --fitted")
+        _training_only(args, "--fitted")
         from .fit import build_fitted
 
         card = build_fitted(progress=True)
@@ -235,7 +238,8 @@ def _train(args) -> int:
     state = state_folder(out)  # the resumable training state, kept between invocations
     try:
         _, history, card = V.train_and_save(cfg, data_cfg, out, f"aifpaper train: {what}, {args.frames} frames",
-                                            resume=args.resume, max_minutes=args.max_minutes)  # fmt: skip
+                                            resume=args.resume, max_minutes=args.max_minutes,
+                                            stop_after_epoch=args.stop_after_epoch)  # fmt: skip
     except KeyboardInterrupt:
         if (state / STATE).exists():
             print(f"aifpaper train: the state after the last finished epoch is in {state}; rerun with the same "
@@ -524,6 +528,13 @@ def parser() -> argparse.ArgumentParser:
         type=float,
         help="stop after the first epoch that ends past this many minutes of this invocation (the bundle is "
         "written, the state kept for --resume)",
+    )
+    t.add_argument(
+        "--stop-after-epoch",
+        type=_integer("train --stop-after-epoch", "an integer >= 1"),
+        metavar="N",
+        help="train no epoch past epoch N (counted from the start); with --resume from a state at epoch N or "
+        "later, write the bundle of that state without training",
     )
     t.set_defaults(fn=_train)
     tr = add("trial", "run one preset trial and print its metrics")

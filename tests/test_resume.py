@@ -116,6 +116,18 @@ def test_max_minutes_counts_this_invocation_only(frames, at_once, tmp_path):
         V.train(tiny_cfg(), frames, progress=False, resume=True)
 
 
+def test_a_resume_at_its_last_epoch_trains_nothing_and_returns_the_state(frames, stopped):
+    """Stopped after epoch 1; resumed with stop_after_epoch=1: no epoch runs, the model is the state's own."""
+    saved = load_train_state(stopped / STATE)
+    b, hb = V.train(tiny_cfg(), frames, progress=False, out_dir=stopped, resume=True, stop_after_epoch=1)
+    assert [r["epoch"] for r in hb["epochs"]] == [1] and hb["stopped_early"] is True and 1 in hb["recon"]
+    for k, v in b.state_dict().items():
+        assert torch.equal(v, saved["model"][k]), k
+    assert load_train_state(stopped / STATE)["epoch"] == 1  # untouched
+    c, hc = V.train(tiny_cfg(), frames, progress=False, out_dir=stopped, resume=True, stop_after_epoch=2)
+    assert [r["epoch"] for r in hc["epochs"]] == [1, 2] and hc["stopped_early"] is True
+
+
 @pytest.mark.parametrize(
     "change, match",
     [

@@ -227,9 +227,10 @@ def train(
 
     max_minutes: stop after the first epoch that ends past this many minutes of this invocation's training
     (a resumed run's earlier sessions do not count, so 60 minutes now and 60 after a resume make 120);
-    stop_after_epoch: stop once this epoch (1-based, counted from the start of the run) is done (used by
-    tests). Either way the lr schedule still spans cfg.epochs, and a stop before cfg.epochs sets
-    history["stopped_early"].
+    stop_after_epoch: train no epoch past this one (1-based, counted from the start of the run); a run resumed
+    at or past it trains no epoch and returns the resumed model (`aifpaper train --resume --stop-after-epoch`:
+    the bundle of a state, as it is). Either way the lr schedule still spans cfg.epochs, and a stop before
+    cfg.epochs sets history["stopped_early"].
 
     history: {"epochs": [{"epoch", "train_loss", "train_recon", "train_kl", "val_loss", "val_recon",
     "val_kl", "val_err_mean" [per ball, px], "val_err_p95" [per ball, px], "lr", "seconds"}], "recon":
@@ -301,7 +302,8 @@ def train(
         history["stopped_early"] = False
 
     t0 = time.perf_counter()
-    bar = progress_bar(range(done + 1, cfg.epochs + 1), progress, desc=f"train vae ({cfg.encoder} / {cfg.decoder})",
+    last = cfg.epochs if stop_after_epoch is None else min(cfg.epochs, stop_after_epoch)
+    bar = progress_bar(range(done + 1, last + 1), progress, desc=f"train vae ({cfg.encoder} / {cfg.decoder})",
                        initial=done, total=cfg.epochs)  # fmt: skip
     for epoch in bar:
         te = time.perf_counter()
@@ -355,6 +357,11 @@ def train(
             })  # fmt: skip
         if stop:
             break
+    if done >= last and state is not None:  # resumed at or past the last epoch to train: none ran
+        history["stopped_early"] = done < cfg.epochs
+        if done not in history["recon"]:
+            vae.eval()
+            history["recon"][done] = reconstruct(vae, val_images[recon_idx])
     history["wall_s"] = elapsed + time.perf_counter() - t0
     vae.eval()
     return vae, history

@@ -151,7 +151,7 @@ def state_folder(out: str | Path) -> Path:
 
 def train_and_save(cfg, data_cfg, out: str | Path, description: str, carry: Mapping | None = None,
                    progress: bool = True, history_epochs=(), resume: bool = False,
-                   max_minutes: float | None = None):  # fmt: skip
+                   max_minutes: float | None = None, stop_after_epoch: int | None = None):  # fmt: skip
     """Train the VAE config `cfg` on the frames of DatasetConfig `data_cfg` and write the whole bundle `out`
     (weights, training_card, history, focus sets) at once: (model, history, card as written).
 
@@ -164,7 +164,9 @@ def train_and_save(cfg, data_cfg, out: str | Path, description: str, carry: Mapp
     start from scratch when there is none); without resume an earlier state is replaced. max_minutes: stop
     after the first epoch that ends past this many minutes of this invocation's training; the bundle is then
     written with the epochs run (card: stopped_early) and the state is kept, so a later resume continues to
-    cfg.epochs. A run that completes cfg.epochs deletes its state folder once the bundle is written.
+    cfg.epochs. stop_after_epoch: train no epoch past this one (vae.train); with resume from a state at or
+    past it, the bundle of that state is written without training. A run that completes cfg.epochs deletes its
+    state folder once the bundle is written.
     """
     from .. import dataset  # a module attribute: tests replace dataset.collect
     from .train import CHECKPOINT, STATE
@@ -174,7 +176,7 @@ def train_and_save(cfg, data_cfg, out: str | Path, description: str, carry: Mapp
     state = state_folder(out)
     frames = dataset.collect(data_cfg, progress=progress)
     model, history = train(cfg, frames, progress=progress, history_epochs=history_epochs, out_dir=state,
-                             max_minutes=max_minutes, resume=resume)  # fmt: skip
+                             max_minutes=max_minutes, resume=resume, stop_after_epoch=stop_after_epoch)  # fmt: skip
     card, sets, radii = training_card(model, history, frames, data_cfg, description, carry)
     written = files.save_vae(model, out, card, history=history, focus=sets, focus_card={"radius_px": radii})
     if not history.get("stopped_early", False):

@@ -32,7 +32,6 @@ from dataclasses import dataclass, fields
 from typing import Literal, get_args
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor
 
 from . import actions, intentions, numerics
@@ -315,6 +314,7 @@ class Agent:
         seeds: Sequence[int] = (0,),
         cam: CameraConfig | None = None,
         device: torch.device | str | None = None,
+        checks: Literal["eager", "deferred"] | None = None,
     ):
         self.vae, self.cam = vae, cam if cam is not None else CameraConfig()
         self._vjp_chunk = None if isinstance(vae, VAE) else ROW_CHUNK  # None: probed (module docstring)
@@ -330,6 +330,10 @@ class Agent:
             p = next(iter(vae.decoder.parameters()), None)
             device = p.device if p is not None else "cpu"
         self.device = dev = torch.device(device)
+        checks = ("eager" if dev.type == "cpu" else "deferred") if checks is None else checks
+        if checks not in ("eager", "deferred"):
+            raise ValueError(f"Agent: checks = {checks!r}; valid: 'eager', 'deferred' or None")
+        self.checks = checks
 
         if len(focus) != K:
             raise ValueError(f"focus: got {len(focus)} focus sets for K = {K} objects (one (N_k, L) each)")
@@ -360,19 +364,20 @@ class Agent:
         self._rules = tuple(sorted({actions.index(q.action_rule) for q in self.params}))
         self._k_f = self.p.k * self.p.intentions  # the dynamics' gain, 0 without intentions (Eq. 3.6)
         self._no_prop = not all(q.prop_action for q in self.params)
-        self._modes = tuple(col(v) for v in zip(*(m._indices() for m in self.modes)))  # kind, fixed, base, alt
-        self._mode_n = col([m.n for m in self.modes])
-        self._mode_block = col([m.block for m in self.modes])
+        # the mode schedules run on the host (integers, exact anywhere), so each step's modes are known there
+        host = [torch.tensor(v) for v in zip(*(m._indices() for m in self.modes))]  # kind, fixed, base, alt
+        self._modes = (*host, torch.tensor([m.n for m in self.modes]), torch.tensor([m.block for m in self.modes]))
         self._timer = col([a.kind == "timer" for a in self.attention], torch.bool)
         self._timer_first = col([a.first for a in self.attention])
         self._timer_period = col([a.period for a in self.attention])
         self._B_j = torch.cat([torch.ones(n, K + 2, device=dev), self.p.beta[:, None].expand(n, L)], 1)  # Eq. 3.11
         self.mu = None
+        self._bad_input = None
 
     # --- per-agent schedules, vectorised ------------------------------------------------------------------
-    def _modes_for(self, step: int) -> Tensor:
-        s = torch.as_tensor(step, device=self.device)
-        return _mode_index(*self._modes, self._mode_n, self._mode_block, s)
+    def _modes_for(self, step) -> Tensor:
+        """Mode indices (host tensor) of every agent at the 1-based step(s)."""
+        return _mode_index(*self._modes, torch.as_tensor(step))
 
     def _timer_for(self, step: int) -> Tensor:
         return (self._timer_first + step // self._timer_period) % self.K
@@ -380,10 +385,13 @@ class Agent:
     def _schedules(self, step: int) -> tuple[Tensor, Tensor]:
         """(mode index, timer object) of every agent at the 1-based `step`, computed noise_chunk steps at once."""
         if not self._sched_start <= step < self._sched_start + self.noise_chunk:
-            s = torch.arange(step, step + self.noise_chunk, device=self.device)[:, None]  # (chunk, 1)
-            self._sched = (self._modes_for(s), self._timer_for(s))  # (chunk, B) each
+            s = torch.arange(step, step + self.noise_chunk)[:, None]  # (chunk, 1)
+            modes = self._modes_for(s)  # (chunk, B), on the host
+            self._used = [tuple(sorted(set(row))) for row in modes.tolist()]  # the modes of each step
+            self._sched = (modes.to(self.device), self._timer_for(s.to(self.device)))
             self._sched_start = step
         i = step - self._sched_start
+        self._next_used = self._used[i]
         return self._sched[0][i], self._sched[1][i]
 
     def _noise(self) -> Tensor:
@@ -408,7 +416,10 @@ class Agent:
             raise ValueError(f"needs s_n has shape {tuple(s_n.shape)}: expected (B, K) = ({n}, {K})")
         if s_p.shape != (n, 2):
             raise ValueError(f"proprioception s_p has shape {tuple(s_p.shape)}: expected (B, 2) = ({n}, 2)")
-        if not bool(torch.isfinite(torch.cat([s_n, s_p], 1)).all()):  # one check for both on the good path
+        if self.checks == "deferred":  # no host sync: the flag is read by check_inputs
+            bad = ~torch.isfinite(torch.cat([s_n, s_p], 1)).all()
+            self._bad_input = bad if self._bad_input is None else self._bad_input | bad
+        elif not bool(torch.isfinite(torch.cat([s_n, s_p], 1)).all()):  # one check for both on the good path
             if not bool(torch.isfinite(s_n).all()):
                 raise ValueError(f"needs s_n contains NaN or inf: {s_n.tolist()}")
             raise ValueError(f"proprioception s_p contains NaN or inf: {s_p.tolist()}")
@@ -462,7 +473,7 @@ class Agent:
         n, K, cam = self.n_agents, self.K, self.cam
         mu, mu1 = self.mu[:, 0], self.mu[:, 1]
         z = mu[:, K + 2 :]
-        mode, p = self._next_mode, self.p
+        mode, used, p = self._next_mode, self._next_used, self.p
 
         # 1. predictions (Alg. 1 line 3): identity for needs and prop, the decoder for vision
         p_n, p_p = mu[:, :K], mu[:, K : K + 2]
@@ -475,12 +486,12 @@ class Agent:
         pitch, yaw = _lanewise(lambda u, v: pixels_to_angles(u, v, cam), px[..., 0], px[..., 1])
         h_n = p_n[:, None].expand(n, K, K)  # Eq. 3.12
         h_p = p_p[:, None] + torch.stack([pitch, yaw], -1)  # Eq. 3.13
-        h_v, rows = intentions.visual_rows(z, self.focus, mode)  # (B, K, L), Eq. 3.14 (mean) / 3.15 (closest)
+        h_v, rows = intentions.visual_rows(z, self.focus, mode, used)  # (B, K, L), Eq. 3.14 (mean) / 3.15 (closest)
         h = torch.cat([h_n, h_p, h_v], -1)
 
         # 3. attention (Alg. 1 line 5): one-hot Gamma on j, row j of B = [1]*K, [1, 1], [beta]*L
         j = torch.where(self._timer, self._next_timer, p_n.argmax(1))
-        Gamma = F.one_hot(j, K).to(mu.dtype)
+        Gamma = (j[:, None] == torch.arange(K, device=j.device)).to(mu.dtype)  # one_hot, without its sync
         gamma = Gamma[:, :, None] * self._B_j[:, None, :]  # Eq. 3.11
 
         # 4. sensory errors (Alg. 1 line 8); e_v = s_v - P_v lives inside decoder_vjp
@@ -536,6 +547,14 @@ class Agent:
         self._next_mode, self._next_timer = self._schedules(self.step_no + 1)
         self.step_no += 1
         return command
+
+    def check_inputs(self) -> None:
+        """Under checks="deferred": raise the ValueError an eager check would have raised, if any needs or
+        proprioception given since the last call was NaN or inf (one host sync; the flag is then cleared)."""
+        bad, self._bad_input = self._bad_input, None
+        if bad is not None and bool(bad):
+            raise ValueError("needs s_n or proprioception s_p contained NaN or inf (checks='deferred': found at "
+                             f"the check after step {self.step_no - 1})")  # fmt: skip
 
     def mode_names(self) -> list[str]:
         """The name of the intention mode each agent used in the last step."""

@@ -107,14 +107,17 @@ def visual(z: Tensor, focus: FocusSets, mode: Tensor) -> Tensor:
     return visual_rows(z, focus, mode)[0]
 
 
-def visual_rows(z: Tensor, focus: FocusSets, mode: Tensor) -> tuple[Tensor, Tensor]:
+def visual_rows(
+    z: Tensor, focus: FocusSets, mode: Tensor, used: tuple[int, ...] | None = None
+) -> tuple[Tensor, Tensor]:
     """visual() and, per agent and object, the focus-set row its mode took (B, K) long: -1 under a mode that
-    takes no row (mean)."""
+    takes no row (mean). used: the mode indices that occur in `mode`, when the caller knows them (an agent's
+    schedules run on the host), so that no step asks the device which."""
     h = None
     rows = torch.full((z.shape[0], focus.padded.shape[0]), -1, dtype=torch.long, device=z.device)
     for i, (name, fn) in enumerate(MODES.items()):
         use = mode == i
-        if not bool(use.any()):
+        if (i not in used) if used is not None else not bool(use.any()):
             continue
         if name in PICKERS:  # a mode that takes rows: its intention is those rows (fn agrees by contract)
             r = PICKERS[name](z, focus)
@@ -124,5 +127,6 @@ def visual_rows(z: Tensor, focus: FocusSets, mode: Tensor) -> tuple[Tensor, Tens
             h_i = fn(z, focus)
         h = h_i if h is None else torch.where(use[:, None, None], h_i, h)
     if h is None:
-        raise ValueError(f"mode indices {sorted(set(mode.tolist()))} are outside the registry ({len(MODES)} modes)")
+        got = sorted(set(mode.tolist() if used is None else used))
+        raise ValueError(f"mode indices {got} are outside the registry ({len(MODES)} modes)")
     return h, rows

@@ -128,8 +128,16 @@ def step_rows(now: Mapping[str, np.ndarray | torch.Tensor], K: int) -> np.ndarra
     B = len(now["step"])
     parts = [now[g].reshape(B, len(cols)) for g, cols in groups.items() if g != "mode"]
     if isinstance(parts[0], torch.Tensor):
-        return torch.cat([p.to(torch.float64) for p in parts], dim=1).cpu().numpy()
+        return step_tensor(now, K).cpu().numpy()
     return np.concatenate(parts, axis=1)
+
+
+def step_tensor(now: Mapping[str, torch.Tensor], K: int) -> torch.Tensor:
+    """step_rows of tensors of one device, left there: (B, len(numeric_columns(K))) float64 (the sync-free
+    trial loop buffers these and copies them to the host every few steps)."""
+    B = len(now["step"])
+    parts = [now[g].reshape(B, len(cols)) for g, cols in layout(K).items() if g != "mode"]
+    return torch.cat([p.to(torch.float64) for p in parts], dim=1)
 
 
 def frame(data: np.ndarray, mode: np.ndarray, spec: Spec, status: str = "ok", error: str | None = None,

@@ -24,7 +24,7 @@ from . import camera as C
 from . import condition as conditions
 from . import intentions
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
-from .logs import frame, from_agent, numeric_columns, step_rows
+from .logs import frame, from_agent, numeric_columns, step_rows, step_tensor
 from .needs import ConstantNeeds, SinusoidNeeds, SwitchingNeeds
 from .plumbing import allocator
 from .plumbing.cache import jsonable
@@ -282,6 +282,7 @@ def run_trials(
     progress: bool = True,
     on_divergence: str = "raise",
     device: torch.device | str = "cpu",
+    host_shortcuts: bool | None = None,
 ) -> list[pd.DataFrame]:
     """Run the trials in lockstep with one batched agent per condition; one log per spec, in order.
 
@@ -292,7 +293,10 @@ def run_trials(
     intended pixel positions) in ``log.attrs["pov"]``. on_divergence: "raise" (DivergenceError naming the
     step, the quantity and the parameters) or "mark" (that trial's log stops there, attrs status
     "diverged"; the others go on). device: where the worlds, the renderer and the agent run ("cuda" on a
-    GPU); only each step's log rows come back to the host.
+    GPU); off the CPU (or with host_shortcuts=False, which runs the same operations on the CPU) the loop never
+    waits for the device within a step: log rows, modes and live masks are buffered there and copied to the
+    host every FLUSH steps, and the finiteness and divergence checks are read then (a DivergenceError may thus
+    come up to FLUSH - 1 steps after the step it names).
     Before any model loads or world starts, a MemoryError names the estimated need (memory_estimate) and the
     limit (memory_limit) where it is over.
     """
@@ -317,7 +321,7 @@ def run_trials(
     for (name, _), idx in groups.items():
         gvae, gfocus = conditions.load(name) if vae is None else (vae, focus)
         out = run_batch([specs[i] for i in idx], vae=gvae, focus=gfocus, pov_steps=pov_steps, progress=progress,
-                        on_divergence=on_divergence, device=device)  # fmt: skip
+                        on_divergence=on_divergence, device=device, host_shortcuts=host_shortcuts)  # fmt: skip
         for i, log in zip(idx, out):
             logs[i] = log
     return logs
@@ -388,6 +392,7 @@ def run_batch(
     on_divergence: str = "raise",
     device: torch.device | str | None = None,
     clock: Callable[[str], None] | None = None,
+    host_shortcuts: bool | None = None,
 ) -> list[pd.DataFrame]:
     """run_trials for one batch: specs of one model, one renderer, one number of balls and one camera, run in
     lockstep with `vae` and its focus sets `focus` (both required: no condition brings them here); one log per
@@ -395,7 +400,8 @@ def run_batch(
 
     pov_steps, progress, on_divergence ("raise" or "mark", which run_trials checks) and device (None: the CPU)
     as run_trials. clock: a callable clock(label) called after each part of a step with the part's label
-    ("setup", "sense", "reset", "agent", "log", "world"; the bench's profile), or None."""
+    ("setup", "sense", "reset", "agent", "log", "world"; the bench's profile), or None. host_shortcuts: as
+    run_trials (None: the CPU's shortcuts on the CPU, the sync-free loop elsewhere)."""
     K = len(specs[0].scene.balls)
     cam = specs[0].cam
     for s in specs:
@@ -408,10 +414,12 @@ def run_batch(
     tick = _noop if clock is None else clock
     specs = [conditions.resolve(s) for s in specs]
     num = numerics_of(vae.decoder, specs[0].scene.renderer, device)
+    synced = device.type == "cpu" and host_shortcuts is not False  # else: no host sync within a step
     worlds = Worlds([s.scene for s in specs], cam, [s.timing for s in specs], [s.seed for s in specs],
-                    renderer=specs[0].scene.renderer, device=device)  # fmt: skip
+                    renderer=specs[0].scene.renderer, device=device, host_shortcuts=host_shortcuts)  # fmt: skip
     agent = Agent(_on(vae, device), focus, [s.params for s in specs], [s.modes for s in specs],
-                  [s.attention for s in specs], [s.seed for s in specs], cam=cam, device=device)  # fmt: skip
+                  [s.attention for s in specs], [s.seed for s in specs], cam=cam, device=device,
+                  checks="eager" if synced else "deferred")  # fmt: skip
     needs = _needs(specs, device)
     T = max(s.length for s in specs)
     B = len(specs)
@@ -424,6 +432,7 @@ def run_batch(
     dt = torch.tensor([s.timing.sim_dt_per_step for s in specs], dtype=torch.float64, device=device)
     lengths = np.array([s.length for s in specs])
     tick("setup")
+    buffer = None if synced else _Buffer(B, len(numeric_columns(K)), lengths, device)
     try:
         for step in bar(range(1, T + 1), progress, desc=f"{B} trial(s)"):
             image, s_p = worlds.sense()
@@ -436,24 +445,30 @@ def run_batch(
                 tick("reset")
             cmd = agent.step(s_n, s_p, image)
             tick("agent")
-            _check_divergence(agent, recs, alive, on_divergence, step)
-            live = alive & (step <= lengths)
             now = {"step": torch.full((B, 1), float(step), dtype=torch.float64, device=device),
                    "t": (step * dt)[:, None], "needs": s_n, "true": truth.reshape(B, -1), "visible": visible,
                    "prop_stale": worlds.prop_stale[:, None], "sensed": s_p, "cmd": cmd,
                    **from_agent(agent, cam)}  # fmt: skip
-            row = step_rows(now, K)  # one copy to the host per step: the log
-            idx = np.flatnonzero(live)
-            data[idx, step - 1] = row[idx]
-            mode[idx, step - 1] = mode_names[agent.mode.cpu().numpy()[idx]]
-            for b in idx:
-                recs[b].rows = step
-                if step in pov_steps:
+            if synced:
+                _check_divergence(agent, recs, alive, on_divergence, step)
+                live = alive & (step <= lengths)
+                row = step_rows(now, K)  # one copy to the host per step: the log
+                idx = np.flatnonzero(live)
+                data[idx, step - 1] = row[idx]
+                mode[idx, step - 1] = mode_names[agent.mode.cpu().numpy()[idx]]
+                for b in idx:
+                    recs[b].rows = step
+                mask = torch.from_numpy(live).to(device)
+            else:
+                mask = buffer.add(step, step_tensor(now, K), agent)
+            if step in pov_steps:  # a host visit of its own, at the steps asked for
+                for b in np.flatnonzero(mask.cpu().numpy()):
                     recs[b].pov[step] = _pov(agent, b, image[b].cpu(), K)
             tick("log")
-            mask = torch.from_numpy(live).to(device)
             worlds.command(cmd, mask)
             worlds.step(mask)
+            if buffer is not None and (step % FLUSH == 0 or step == T):
+                buffer.flush(data, mode, mode_names, recs, agent, on_divergence)
             tick("world")
     finally:
         worlds.close()
@@ -461,6 +476,53 @@ def run_batch(
             for b, r in enumerate(recs)]  # fmt: skip
     tick("log")
     return logs
+
+
+FLUSH = 64
+"""Steps between host visits of the sync-free loop (run_trials off the CPU): log rows, modes and live masks are
+copied to the host, and the input and divergence checks are read. Equal to worlds.CHUNK, so that the worlds'
+own host visit (their stale-proprioception draws) falls on the same steps."""
+
+
+class _Buffer:
+    """The sync-free loop's log: FLUSH steps of rows, modes and live masks kept on the device."""
+
+    def __init__(self, B: int, C: int, lengths: np.ndarray, device: torch.device):
+        self.rows = torch.empty(B, FLUSH, C, dtype=torch.float64, device=device)
+        self.modes = torch.empty(B, FLUSH, dtype=torch.long, device=device)
+        self.live = torch.zeros(B, FLUSH, dtype=torch.bool, device=device)
+        self.alive = torch.ones(B, dtype=torch.bool, device=device)
+        self.lengths = torch.as_tensor(lengths, device=device)
+        self.first = 1  # the step in column 0
+
+    def add(self, step: int, row: torch.Tensor, agent: Agent) -> torch.Tensor:
+        """Buffer one step; returns the live mask (B,) on the device: not diverged, within its length."""
+        self.alive = self.alive & ~agent.diverged  # a diverged trial's log ends before the step it diverged in
+        live = self.alive & (step <= self.lengths)
+        j = step - self.first
+        self.rows[:, j], self.modes[:, j], self.live[:, j] = row, agent.mode, live
+        return live
+
+    def flush(self, data, mode, mode_names, recs, agent: Agent, on_divergence: str) -> None:
+        """Copy the buffered steps into the host log (data, mode, recs), then read the deferred checks."""
+        n = agent.step_no - self.first  # steps buffered since the last flush
+        rows, modes = self.rows[:, :n].cpu().numpy(), self.modes[:, :n].cpu().numpy()
+        live = self.live[:, :n].cpu().numpy()
+        b, j = np.nonzero(live)
+        data[b, self.first - 1 + j] = rows[b, j]
+        mode[b, self.first - 1 + j] = mode_names[modes[b, j]]
+        for k in np.flatnonzero(live.any(1)):
+            recs[k].rows = self.first + int(np.flatnonzero(live[k])[-1])
+        self.first += n
+        agent.check_inputs()
+        if bool(agent.diverged.any()):
+            if on_divergence == "raise":
+                agent.raise_if_diverged()
+            for r in agent.divergence_report():
+                rec = recs[r["agent"]]
+                if rec.status == "ok":
+                    rec.status = "diverged"
+                    rec.error = f"non-finite {r['quantity']} at step {r['step']} ({rec.spec.params})"
 
 
 def _check_divergence(agent: Agent, recs, alive, on_divergence: str, step: int):

@@ -414,8 +414,6 @@ class Worlds:
         if self._closed:
             raise RuntimeError("Worlds.step after close()")
         m = self._mask(live)
-        if self._calls == CHUNK:
-            self._refill()
         self._calls += 1
         self._move(m)
         clock = torch.where(m, self.clock + self._dt, self.clock)
@@ -429,6 +427,8 @@ class Worlds:
         self.t = torch.where(m, self.t + self._dt, self.t)
         self.steps = self.steps + m
         self._refresh(m & (self.steps % self._period == 0))
+        if self._calls == CHUNK:  # at the end of a step, where the trial loop flushes its log (trial.FLUSH)
+            self._refill()
 
     def _move(self, m: torch.Tensor):
         """World._move_balls for the worlds in m: y and z advance, then bounce off the turning points."""

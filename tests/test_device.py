@@ -2,19 +2,22 @@
 
 On an accelerator the runner keeps worlds, renderer and agent on the device: the worlds skip none of their
 masked operations (no host sync per step), project with torch instead of numpy, and the decoder runs by
-autograd (the fused kernel is CPU code). `Worlds(host_shortcuts=False)` and AIFPAPER_FUSED=0 run exactly those
-operations here, so the code a GPU runs is tested on every machine.
+autograd (the fused kernel is CPU code), and the trial loop reads nothing back from the device between its
+flushes. `run_trials(host_shortcuts=False)` and AIFPAPER_FUSED=0 run exactly those operations here, so the
+code a GPU runs is tested on every machine.
 """
 
+import collections
 import dataclasses
-import functools
 
 import numpy as np
 import pandas as pd
 import pytest
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
 
-from aifpaper import sweep, trial
+from aifpaper import sweep, trial, worlds
+from aifpaper.agent import AgentParams, DivergenceError
 from aifpaper.logs import columns
 from aifpaper.trial import presets, run_trials, with_seeds
 from aifpaper.worlds import Worlds
@@ -41,8 +44,7 @@ def test_the_accelerator_operations_give_the_cpu_logs(monkeypatch):
     trig and sums compute within rounding of numpy's (the agent never sees them)."""
     monkeypatch.setenv("AIFPAPER_FUSED", "0")  # both runs: the decoder as on a GPU
     ref = run_trials(_specs(), progress=False)
-    monkeypatch.setattr(trial, "Worlds", functools.partial(Worlds, host_shortcuts=False))
-    dev = run_trials(_specs(), progress=False, device="cpu")
+    dev = run_trials(_specs(), progress=False, device="cpu", host_shortcuts=False)
     for a, b in zip(ref, dev):
         assert len(a) == len(b) and a.attrs["status"] == b.attrs["status"] == "ok"
         rest = [c for c in a.columns if c not in TRUTH]
@@ -98,8 +100,7 @@ def test_point_of_view_frames_through_the_device_path(monkeypatch):
     numpy copies that later steps do not overwrite."""
     spec = _specs()[0]
     ref = run_trials([spec], progress=False, pov_steps=[1, 7, STEPS])[0]
-    monkeypatch.setattr(trial, "Worlds", functools.partial(Worlds, host_shortcuts=False))
-    dev = run_trials([spec], progress=False, pov_steps=[1, 7, STEPS], device="cpu")[0]
+    dev = run_trials([spec], progress=False, pov_steps=[1, 7, STEPS], device="cpu", host_shortcuts=False)[0]
     assert sorted(dev.attrs["pov"]) == [1, 7, STEPS]
     for step, frame in dev.attrs["pov"].items():
         for key in ("image", "prediction", "believed", "intended"):
@@ -109,3 +110,71 @@ def test_point_of_view_frames_through_the_device_path(monkeypatch):
             frame["attended"] == ref.attrs["pov"][step]["attended"] and frame["mode"] == ref.attrs["pov"][step]["mode"]
         )
     assert not np.array_equal(dev.attrs["pov"][1]["prediction"], dev.attrs["pov"][STEPS]["prediction"])
+
+
+def test_the_sync_free_loop_marks_and_raises_divergence_as_the_cpu_loop(tiny_vae, tiny_focus):
+    bad = dataclasses.replace(presets["precision_baseline"], length=150, params=AgentParams(pi_vis=1e30, alpha=0.0))
+    good = dataclasses.replace(presets["precision_baseline"], length=150)
+    ref = run_trials([good, bad, good], tiny_vae, tiny_focus, progress=False, on_divergence="mark")
+    dev = run_trials([good, bad, good], tiny_vae, tiny_focus, progress=False, on_divergence="mark",
+                     host_shortcuts=False)  # fmt: skip
+    assert [lg.attrs["status"] for lg in dev] == ["ok", "diverged", "ok"]
+    for a, b in zip(ref, dev):
+        assert len(a) == len(b) and a.attrs["error"] == b.attrs["error"]
+        rest = [c for c in a.columns if c not in TRUTH]
+        pd.testing.assert_frame_equal(a[rest], b[rest], check_exact=True)
+    with pytest.raises(DivergenceError, match="step"):
+        run_trials([bad], tiny_vae, tiny_focus, progress=False, host_shortcuts=False)
+
+
+class _HostVisits(TorchDispatchMode):
+    """Counts, per step of the trial loop, the operations that make a device wait for the host: reading a
+    value (aten._local_scalar_dense: item, bool, int), nonzero, and copies to host memory (.cpu, .numpy,
+    .tolist, counted by wrapping the methods: on the CPU they dispatch nothing)."""
+
+    SYNCS = ("aten._local_scalar_dense.default", "aten.nonzero.default")
+
+    def __init__(self, monkeypatch):
+        super().__init__()
+        self.step, self.seen = 0, collections.Counter()
+        for name in ("cpu", "numpy", "tolist"):
+            monkeypatch.setattr(torch.Tensor, name, self._counted(name, getattr(torch.Tensor, name)))
+
+    def _counted(self, name, method):
+        def counted(t, *args, **kwargs):
+            self.seen[self.step, name] += 1
+            return method(t, *args, **kwargs)
+
+        return counted
+
+    def clock(self, label: str) -> None:
+        self.step += label == "sense"  # the first part of every step
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        if str(func) in self.SYNCS:
+            self.seen[self.step, str(func)] += 1
+        return func(*args, **(kwargs or {}))
+
+
+def _blank(pos, pitch, yaw, radius, color, background, cam, out):
+    """A renderer without host visits (the torch renderer's hull test still asks nonzero, once per refresh)."""
+    img = torch.full((pos.shape[0], 3, cam.height, cam.width), float(background)) if out is None else out
+    return img.fill_(float(background))
+
+
+def test_the_sync_free_loop_visits_the_host_only_at_its_flushes(monkeypatch):
+    monkeypatch.setattr(worlds, "_torch_renderer", lambda: _blank)
+    spec = dataclasses.replace(presets["shift_moving"], length=2 * trial.FLUSH + 12)  # stale proprioception too
+    specs = with_seeds(spec, [0, 1, 2])
+    vae, focus = trial.conditions.load(spec.condition)
+    visits = _HostVisits(monkeypatch)
+    with visits:
+        trial.run_batch(specs, vae=vae, focus=focus, progress=False, device="cpu", clock=visits.clock,
+                        host_shortcuts=False)  # fmt: skip
+    steps = {s for s, _ in visits.seen}
+    flushes = {trial.FLUSH, 2 * trial.FLUSH, spec.length}
+    assert steps <= {0, 1} | flushes, sorted(steps - ({0, 1} | flushes))  # 0: setup, 1: the reset encodes
+    assert flushes <= steps  # the counter sees the flushes' copies
+    with _HostVisits(monkeypatch) as cpu:  # the CPU's own loop, for contrast: it visits every step
+        trial.run_batch(specs[:1], vae=vae, focus=focus, progress=False, clock=cpu.clock)
+    assert set(range(2, spec.length + 1)) <= {s for s, _ in cpu.seen}

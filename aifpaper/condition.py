@@ -49,9 +49,10 @@ VAES = {
     "three-calibrated": paths.data("three-calibrated"),
     "fitted": paths.data("fitted"),
 }
-"""The shipped models, by name (three: the K = 3 model; three-calibrated: its calibrated counterpart,
-objects.build_calibrated3): each a bundle folder (model.pt, card.json with every member's SHA-256,
-focus_<k>.csv, ...; aifpaper.vae.files), checked as a whole on every load."""
+"""The shipped models the conditions perceive with, by name (three: the K = 3 model; three-calibrated: its
+calibrated counterpart, objects.build_calibrated3; data/four/ is no condition's): each a bundle folder
+(model.pt, card.json with every member's SHA-256, focus_<k>.csv, ...; aifpaper.vae.files), checked as a whole
+on every load."""
 
 
 @dataclass(frozen=True)

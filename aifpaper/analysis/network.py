@@ -32,7 +32,7 @@ RECORD = paths.data("thesis-network.json")
 CONDITION = "thesis-relax"
 """Whose sensing the network's statistics are measured under: stale proprioception, no encoder error."""
 SEEDS = (0,)
-"""Seeds of the fit-set counterpart trials (the ResNet runs about 100x slower than the shipped models)."""
+"""Seeds of the fit-set counterpart trials (one: the ResNet steps many times slower than the shipped models)."""
 
 
 def record(

@@ -150,6 +150,31 @@ def original_focus(own: list[torch.Tensor], n_coord: int) -> list[torch.Tensor]:
     return out
 
 
+@dataclass(frozen=True)
+class Model:
+    """A VAE with the focus sets that belong to it: what an agent perceives and intends with."""
+
+    vae: object
+    """The VAE (aifpaper.vae.VAE)."""
+    focus: tuple
+    """One (N_k, L) tensor of latent rows per object: its encoder's means of frames with object k centred."""
+    name: str
+    """Where it came from: a condition name or a bundle folder."""
+
+    @classmethod
+    def of(cls, what) -> Model:
+        """A condition's model (`what` a condition name: its VAE and focus sets, loaded once per process) or a
+        bundle's (`what` a folder or a path: its model.pt and its own focus sets); a Model is returned as is."""
+        if isinstance(what, Model):
+            return what
+        if isinstance(what, str) and what in conditions:
+            v, f = load(what)
+            return cls(v, tuple(f), what)
+        from .vae import load_focus, load_vae
+
+        return cls(load_vae(what), tuple(load_focus(what)), str(what))
+
+
 def vae(name: str):
     """A fresh copy of the condition `name`'s VAE, loaded from its bundle ("thesis" -> data/fitted/, "ideal" ->
     data/ideal/, ...; every member hash-checked), in eval mode: one the caller may change."""

@@ -283,11 +283,15 @@ def run_trials(
     on_divergence: str = "raise",
     device: torch.device | str = "cpu",
     host_shortcuts: bool | None = None,
+    model=None,
 ) -> list[pd.DataFrame]:
     """Run the trials in lockstep with one batched agent per condition; one log per spec, in order.
 
-    vae: None (each spec's condition brings its model and focus sets, aifpaper.condition) or a VAE that
-    replaces them for every spec; focus: the focus sets to use with it (default: the shipped model's own).
+    What the agents perceive with: by default each spec's condition brings its model and focus sets
+    (aifpaper.condition). model: one for every spec instead: a condition name, a bundle folder, or an
+    aifpaper.condition.Model (a VAE with its own focus sets). vae and focus: the same as two values; focus
+    without vae is an error, and vae without focus takes the focus sets of the bundle it was loaded from
+    (aifpaper.vae.load_vae records it), an error for a VAE that was not loaded from one.
     Each spec's condition always sets its sensing (stale proprioception).
     pov_steps: 1-based steps at which to keep point-of-view frames (sensed image, prediction, believed and
     intended pixel positions) in ``log.attrs["pov"]``. on_divergence: "raise" (DivergenceError naming the
@@ -308,12 +312,9 @@ def run_trials(
     for s in specs:
         if not isinstance(s, TrialSpec):
             raise TypeError(f"run_trials expects TrialSpec objects, got {type(s).__name__}")
+    vae, focus = _model_of(model, vae, focus)
     device = usable_device(device)
     check_memory(specs, vae, device)
-    if focus is None and vae is not None:
-        from .vae import load_focus
-
-        focus = load_focus()
     groups: dict[tuple, list[int]] = {}  # one batch per model and renderer
     for i, s in enumerate(specs):
         groups.setdefault(_batch(s, vae), []).append(i)
@@ -325,6 +326,26 @@ def run_trials(
         for i, log in zip(idx, out):
             logs[i] = log
     return logs
+
+
+def _model_of(model, vae, focus) -> tuple:
+    """run_trials' (vae, focus) from its model / vae / focus arguments (its docstring's rules)."""
+    if model is not None:
+        if vae is not None or focus is not None:
+            raise ValueError("run_trials: give model= or vae= and focus=, not both")
+        m = conditions.Model.of(model)
+        return m.vae, list(m.focus)
+    if focus is not None and vae is None:
+        raise ValueError("run_trials: focus sets without a vae: they belong to one; give vae= too, or model=")
+    if vae is not None and focus is None:
+        bundle = getattr(vae, "bundle", None)
+        if bundle is None:
+            raise ValueError("run_trials: a vae without focus sets, and it was not loaded from a bundle: give "
+                             "focus= (its own focus sets), or model=")  # fmt: skip
+        from .vae import load_focus
+
+        focus = load_focus(bundle)
+    return vae, focus
 
 
 def usable_device(device: torch.device | str) -> torch.device:

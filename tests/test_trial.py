@@ -111,3 +111,22 @@ def test_bad_specs():
         dataclasses.replace(presets["focus_moving"], needs=ap.needs.ConstantNeeds((1.0,)))
     with pytest.raises(ValueError, match="target"):
         dataclasses.replace(presets["focus_moving"], target=5)
+
+
+def test_model_vae_and_focus_belong_together(tiny_vae, tiny_focus):
+    spec = dataclasses.replace(presets["focus_static_visible_red"], length=4)
+    with pytest.raises(ValueError, match="focus sets without a vae"):
+        run_trials([spec], focus=tiny_focus, progress=False)
+    with pytest.raises(ValueError, match="not loaded from a bundle"):
+        run_trials([spec], tiny_vae, progress=False)
+    with pytest.raises(ValueError, match="not both"):
+        run_trials([spec], tiny_vae, tiny_focus, model="ideal", progress=False)
+    import aifpaper as ap
+
+    (by_name,) = run_trials([spec], model="ideal", progress=False)  # a condition's model, its focus sets
+    (by_bundle,) = run_trials([spec], model=ap.condition.VAES["ideal"], progress=False)
+    (by_vae,) = run_trials([spec], ap.load_vae(), progress=False)  # the bundle it came from: its own focus sets
+    (own,) = run_trials([spec], ap.load_vae(), ap.load_focus(), progress=False)
+    for log in (by_name, by_bundle, by_vae):
+        pd.testing.assert_frame_equal(log, own, check_exact=True)
+    assert ap.load_vae(ap.condition.VAES["fitted"]).bundle == str(ap.condition.VAES["fitted"])

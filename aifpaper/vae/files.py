@@ -511,6 +511,7 @@ def load_vae(
         vae.load_state_dict(state)
     except RuntimeError as err:
         raise ValueError(f"VAE checkpoint {p['pt']} does not fit its config {cfg}: {err}; {REGENERATE}") from err
+    vae.bundle = str(p["pt"].parent)  # where it came from: its own focus sets are there
     return vae.eval()
 
 

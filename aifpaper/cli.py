@@ -248,8 +248,8 @@ def _train(args) -> int:
     per = [None if p["mean"] is None else round(p["mean"], 2) for p in card["validation"]["per_ball"]]
     print(f"saved the bundle {out} (model, card, history, focus sets); held-out mean error per ball {per} px")
     if history.get("stopped_early"):
-        print(f"stopped after epoch {len(history['epochs'])} of {cfg.epochs} (--max-minutes); the training state "
-              f"is kept in {state}: rerun with the same options and --resume to continue")  # fmt: skip
+        print(f"stopped after epoch {len(history['epochs'])} of {cfg.epochs} (--max-minutes, --stop-after-epoch); "
+              f"the state is kept in {state}: rerun with the same options and --resume to continue")  # fmt: skip
     return 0
 
 

@@ -1,10 +1,15 @@
 """`aifpaper bench`: how fast the agent, the runner, the renderer and the VAE are on this machine.
 
 Every number is the median of repeated timings, and every ratio compares two things measured in this same run
-(the machine may be shared, so absolute numbers are noisy; the ratios are the result). Timing uses untrained
-VAEs (the cost of a network does not depend on its weights), or data/ideal/model.pt for the compact numbers
-when it exists, so the bench runs on a fresh clone. The agent and the runner use one torch thread
-(decision 29 in docs/decisions.md); `threads` in the JSON records that.
+(the machine may be shared, so absolute numbers are noisy; the ratios are the result). The JSON's `machine`
+entry names the CPU (its model, the avx2 / fma / avx512f flags, the kernel's ISA) and the load average when
+the bench started and when it ended. The run_trials and run_sweep rates are measured both in wall time and
+in this process's CPU time (time.process_time), and both are stored: another job on a shared core stretches
+the first much more than the second. Timing uses untrained VAEs (the cost of a network does not depend on its
+weights), or data/ideal/model.pt for the compact numbers when it exists, so the bench runs on a fresh clone.
+The agent and the runner use one torch thread (decision 29 in docs/decisions.md); `threads` in the JSON
+records that. The pool sweep (`parallel_sweep`) runs a fixed sweep in this process and then on a process pool
+(aifpaper.sweep.process_pool), back to back, for the ratio of their wall times.
 
 FLOP counting (`vjp_fraction_of_peak`): a forward hook records the input and output shapes of every Linear,
 Conv2d and ConvTranspose2d of the decoder; a multiply-add counts as 2 FLOPs:
@@ -16,9 +21,17 @@ Conv2d and ConvTranspose2d of the decoder; a multiply-add counts as 2 FLOPs:
 The agent's VJP is one forward pass and one backward pass to the input only (no weight gradients are
 formed), and the backward-to-input of each of these layers costs as many FLOPs as its forward pass, so the
 forward + VJP counts 2x the forward FLOPs (not the 3x of a training step, which also forms the weight
-gradients). Elementwise work (bias, ReLU, upsampling, the error image) is not counted. The peak is a
-float32 (n x n) @ (n x n) matmul on one thread, 2 n^3 FLOPs, timed in alternation with the VJP (the
-`matmul_peak_gflops` key is a separate, earlier measurement of the same product).
+gradients). Elementwise work (bias, ReLU, upsampling, the error image) is not counted.
+
+The peak (`peak_gflops`, `peak`) is what one core does at the kernel's vector width: the fused kernel's FMA
+loop (aif_fma_peak in aifpaper/vae/fused.c, built with the kernel's flags: 12 independent chains of vector fused
+multiply-adds, 2 FLOPs per lane), timed on one thread in CPU time. Where the kernel's library is unavailable
+it is the float32 (n x n) @ (n x n) matmul on one thread instead (2 n^3 FLOPs, also in CPU time), and `peak`
+says so. The VJP is timed in CPU time in alternation with it, so that a load change on a shared machine hits
+both. The ceiling is the peak over the decoder FLOPs of one agent-step, and every agent-steps/s rate is also
+stored as a fraction of its model's ceiling (`fraction_of_ceiling`: rate x FLOPs per agent-step / peak, so
+rate / ceiling for the compact model). `matmul_peak_gflops` (MKL's matmul in wall time, the earlier peak)
+and `ceiling_matmul_agent_steps_per_s` are kept for comparison.
 """
 
 from __future__ import annotations
@@ -52,16 +65,23 @@ ORIGINAL_HZ = 20.0  # the original ran ROS2 + Gazebo at a fixed 20 Hz
 
 
 # -- timing helpers -----------------------------------------------------------------------------------------
-def _median_time(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
-    """Median wall time of fn() over `repeats` calls, after `warmup` untimed calls, seconds."""
+def _median_times(fn: Callable[[], object], repeats: int, warmup: int = 1) -> tuple[float, float]:
+    """(median wall time, median CPU time of this process) of fn() over `repeats` calls, after `warmup`
+    untimed calls, seconds."""
     for _ in range(warmup):
         fn()
-    times = []
+    walls, cpus = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        cpus.append(time.process_time() - c0)
+        walls.append(time.perf_counter() - t0)
+    return statistics.median(walls), statistics.median(cpus)
+
+
+def _median_time(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
+    """Median wall time of fn() over `repeats` calls, after `warmup` untimed calls, seconds."""
+    return _median_times(fn, repeats, warmup)[0]
 
 
 @dataclass(frozen=True)
@@ -71,7 +91,10 @@ class Sizes:
     repeats: int
     """Timings per measurement (the median is reported)."""
     matmul_n: int
-    """Square matrix size of the matmul peak measurement."""
+    """Square matrix size of the matmul measurement (the earlier peak, and the peak where the kernel is
+    unavailable)."""
+    fma_iterations: int
+    """Rounds of the kernel's FMA loop per timing of the peak."""
     agent_steps: int
     """Agent steps per timing of one batch."""
     seq_agents: int
@@ -100,22 +123,25 @@ class Sizes:
     """Per architecture: (batch, optimizer steps per timing, warm-up calls, repeats)."""
     vjp_batches: tuple[int, ...]
     """Batches of the decoder VJP timing; the first is reported (the agent's largest batch)."""
+    parallel: tuple[int, int, int]
+    """(cells, steps per trial, workers) of the run_sweep timing on a process pool against one process."""
 
 
 SIZES = {
-    "tiny": Sizes(repeats=3, matmul_n=512, agent_steps=3, seq_agents=4, resnet_steps=1, trial_length=4,
-                  trial_batches=(1, 8), trial_repeats=1, sweep=(2, 3), growth_lengths=(2, 4), growth_batch=2,
-                  objects=(1, 2), renders=20, collect_frames=20,
-                  train={"compact": (8, 1, 0, 1), "resnet": (4, 1, 0, 1)}, vjp_batches=(64,)),
-    "quick": Sizes(repeats=5, matmul_n=1024, agent_steps=20, seq_agents=16, resnet_steps=3,
+    "tiny": Sizes(repeats=3, matmul_n=512, fma_iterations=1 << 20, agent_steps=3, seq_agents=4, resnet_steps=1,
+                  trial_length=4, trial_batches=(1, 8), trial_repeats=1, sweep=(2, 3), growth_lengths=(2, 4),
+                  growth_batch=2, objects=(1, 2), renders=20, collect_frames=20,
+                  train={"compact": (8, 1, 0, 1), "resnet": (4, 1, 0, 1)}, vjp_batches=(64,), parallel=(64, 3, 2)),
+    "quick": Sizes(repeats=5, matmul_n=1024, fma_iterations=1 << 24, agent_steps=20, seq_agents=16, resnet_steps=3,
                    trial_length=50, trial_batches=BATCHES, trial_repeats=2, sweep=(64, 300),
                    growth_lengths=(25, 50, 100), growth_batch=64, objects=(1, 2, 3, 4), renders=200, collect_frames=200,
-                   train={"compact": (64, 1, 1, 2), "resnet": (8, 1, 0, 1)}, vjp_batches=(256, 1024)),
-    "full": Sizes(repeats=7, matmul_n=2048, agent_steps=60, seq_agents=64, resnet_steps=10,
+                   train={"compact": (64, 1, 1, 2), "resnet": (8, 1, 0, 1)}, vjp_batches=(256, 1024),
+                   parallel=(128, 40, 2)),
+    "full": Sizes(repeats=7, matmul_n=2048, fma_iterations=1 << 25, agent_steps=60, seq_agents=64, resnet_steps=10,
                   trial_length=150, trial_batches=BATCHES, trial_repeats=3, sweep=(64, 300),
                   growth_lengths=(50, 150, 300), growth_batch=64, objects=(1, 2, 3, 4), renders=1000,
                   collect_frames=1000, train={"compact": (64, 3, 1, 5), "resnet": (64, 1, 1, 3)},
-                  vjp_batches=(256, 1024)),
+                  vjp_batches=(256, 1024), parallel=(256, 300, 2)),
 }  # fmt: skip
 """The bench's sizes: full, quick (under a minute) and tiny (the test's, a few seconds)."""
 
@@ -146,13 +172,72 @@ def _inputs(B: int, K: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, 
     return s_n, s_p, image
 
 
+# -- the machine --------------------------------------------------------------------------------------------
+ISA_FLAGS = ("avx2", "fma", "avx512f")
+"""The CPU flags the JSON's machine entry records: the kernel's AVX2 + FMA build, and AVX-512 (native numerics)."""
+
+
+def cpu_model(cpuinfo: str | None = None) -> str:
+    """The CPU's model name: the first "model name" of /proc/cpuinfo (or the given text), else platform's."""
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            cpuinfo = ""
+    for line in cpuinfo.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() == "model name" and value.strip():
+            return value.strip()
+    return platform.processor() or platform.machine()
+
+
+def _load_average() -> list[float] | None:
+    """os.getloadavg(): runnable processes averaged over 1, 5 and 15 minutes; None where the platform has none."""
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except (AttributeError, OSError):
+        return None
+
+
+def machine_entry() -> dict:
+    """The JSON's `machine`: CPU count and model, the ISA flags that matter (ISA_FLAGS) and the kernel's ISA,
+    torch, Python, the numerics record, and the load average at the start (run adds the one at the end)."""
+    flags = fused.cpu_flags()
+    return {"cpu_count": os.cpu_count(), "cpu_model": cpu_model(), "isa": {f: f in flags for f in ISA_FLAGS},
+            "kernel_isa": fused.kernel_record()["kernel_isa"], "torch": torch.__version__,
+            "python": platform.python_version(), "processor": platform.processor() or platform.machine(),
+            "numerics": numerics_of(V.load_vae().decoder, SceneConfig.renderer),
+            "load_average_start": _load_average()}  # fmt: skip
+
+
 # -- the measurements ---------------------------------------------------------------------------------------
-def matmul_peak_gflops(n: int, repeats: int) -> float:
-    """Single-thread float32 matmul rate, GFLOP/s (2 n^3 FLOPs per product)."""
+def matmul_peak_gflops(n: int, repeats: int, cpu: bool = False) -> float:
+    """Single-thread float32 matmul rate, GFLOP/s (2 n^3 FLOPs per product), in wall time (cpu: CPU time)."""
     g = torch.Generator().manual_seed(0)
     a, b = torch.randn(n, n, generator=g), torch.randn(n, n, generator=g)
     out = torch.empty(n, n)
-    return 2 * n**3 / _median_time(lambda: torch.mm(a, b, out=out), repeats, warmup=2) / 1e9
+    return 2 * n**3 / _median_times(lambda: torch.mm(a, b, out=out), repeats, warmup=2)[int(cpu)] / 1e9
+
+
+def fma_peak_gflops(iterations: int, repeats: int) -> float:
+    """The kernel's FMA loop (fused.fma_loop: `iterations` rounds) on this thread, GFLOP/s in CPU time (median
+    of `repeats` timings after one untimed call). RuntimeError where the kernel is unavailable."""
+    flops = fused.fma_loop(iterations)[0]
+    return flops / _median_times(lambda: fused.fma_loop(iterations), repeats)[1] / 1e9
+
+
+def peak(sizes: Sizes, repeats: int | None = None) -> dict:
+    """The peak of one core in CPU time (module docstring): {"gflops", "source" ("fma_loop", or "matmul" where
+    the kernel is unavailable), "clock", "why" (why the FMA loop was not used, else None), "isa" (the kernel's
+    ISA), and the loop's iterations or the matmul's n}."""
+    repeats = sizes.repeats if repeats is None else repeats
+    isa = fused.kernel_record()["kernel_isa"]
+    if fused.available():
+        return {"gflops": fma_peak_gflops(sizes.fma_iterations, repeats), "source": "fma_loop",
+                "clock": "process_time", "why": None, "isa": isa, "iterations": sizes.fma_iterations}  # fmt: skip
+    return {"gflops": matmul_peak_gflops(sizes.matmul_n, repeats, cpu=True), "source": "matmul",
+            "clock": "process_time", "why": f"the kernel is unavailable ({fused.why_unavailable()}): MKL's matmul",
+            "isa": isa, "matmul_n": sizes.matmul_n}  # fmt: skip
 
 
 def agent_rate(vae: V.VAE, focus, B: int, steps: int, repeats: int) -> float:
@@ -198,42 +283,107 @@ def _faults() -> int:
 
 def trial_rate(B: int, length: int, repeats: int, vae: V.VAE | None = None, focus=None) -> dict:
     """The whole run_trials call (worlds, render, agent, logs) for B `shift_moving` trials of `length` steps:
-    {"agent_steps_per_s", "page_faults_per_step"} (minor faults per lockstep step, median over the timings).
+    {"agent_steps_per_s" (wall time), "agent_steps_per_cpu_s" (this process's CPU time), "page_faults_per_step"}
+    (minor faults per lockstep step), each the median over the timings.
 
     vae None: the trials' own condition brings its model (the default condition's, as a user runs them)."""
     from .trial import presets, run_trials, with_seeds
 
     specs = with_seeds(dataclasses.replace(presets["shift_moving"], length=length), range(B))
     run_trials(specs[:1], vae, focus, progress=False)  # loads the model, builds the kernels
-    times, faults = [], []
+    walls, cpus, faults = [], [], []
     for _ in range(repeats):
-        f0, t0 = _faults(), time.perf_counter()
+        f0, t0, c0 = _faults(), time.perf_counter(), time.process_time()
         run_trials(specs, vae, focus, progress=False)
-        times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+        walls.append(time.perf_counter() - t0)
         faults.append((_faults() - f0) / length)
-    return {"agent_steps_per_s": B * length / statistics.median(times),
+    return {"agent_steps_per_s": B * length / statistics.median(walls),
+            "agent_steps_per_cpu_s": B * length / statistics.median(cpus),
             "page_faults_per_step": statistics.median(faults)}  # fmt: skip
 
 
-def sweep_rate(cells: int, steps: int) -> dict:
-    """A fixed run_sweep without its cache: `cells` values of alpha (0.1-0.9) x one seed of `focus_moving`
-    trials of `steps` steps, in its default batches; agent-steps/s counts every row the logs hold."""
-    from .sweep import run_sweep
+def _sweep_args(cells: int, steps: int) -> tuple:
+    """(base, grid) of the fixed sweep: `cells` values of alpha (0.1-0.9) of `focus_moving`, `steps` steps."""
     from .trial import presets
 
     base = dataclasses.replace(presets["focus_moving"], length=steps)
-    grid = [{"alpha": round(0.1 + 0.8 * i / max(cells - 1, 1), 6)} for i in range(cells)]
-    t0 = time.perf_counter()
+    return base, [{"alpha": round(0.1 + 0.8 * i / max(cells - 1, 1), 6)} for i in range(cells)]
+
+
+def sweep_rate(cells: int, steps: int) -> dict:
+    """A fixed run_sweep without its cache, in this process: `cells` values of alpha (0.1-0.9) x one seed of
+    `focus_moving` trials of `steps` steps, in its default batches; seconds in wall and CPU time, agent-steps/s
+    of each (every row the logs hold)."""
+    from .sweep import run_sweep
+
+    base, grid = _sweep_args(cells, steps)
+    t0, c0 = time.perf_counter(), time.process_time()
     df = run_sweep(base, grid, seeds=[0], cache=False, progress=False)
-    sec = time.perf_counter() - t0
-    return {"cells": cells, "steps": steps, "seconds": sec, "agent_steps_per_s": cells * steps / sec,
+    cpu, sec = time.process_time() - c0, time.perf_counter() - t0
+    return {"cells": cells, "steps": steps, "seconds": sec, "cpu_seconds": cpu,
+            "agent_steps_per_s": cells * steps / sec, "agent_steps_per_cpu_s": cells * steps / cpu,
             "diverged": int((df["status"] != "ok").sum())}  # fmt: skip
 
 
+PAUSE_S = 0.5
+"""How long each worker's clock reading sleeps (_worker_clock), seconds."""
+
+
+def _worker_clock(pause_s: float) -> tuple[int, float]:
+    """(pid, CPU seconds so far) of the pool worker that runs it, after sleeping `pause_s` (so that each of a
+    pool's workers takes one of as many calls submitted at once)."""
+    time.sleep(pause_s)
+    return os.getpid(), time.process_time()
+
+
+def _worker_clocks(pool, workers: int) -> dict[int, float]:
+    """Every worker's CPU seconds so far, by pid (fewer entries where one worker took two calls)."""
+    return dict(f.result() for f in [pool.submit(_worker_clock, PAUSE_S) for _ in range(workers)])
+
+
+def parallel_sweep(cells: int, steps: int, workers: int) -> dict:
+    """The fixed sweep (sweep_rate's, without its cache) in this process against a pool of `workers`
+    (sweep.process_pool; run_sweep splits the cells into tasks for it), back to back.
+
+    "one_process" and "pool": wall and CPU seconds (the pool's: this process's and its workers' during the
+    sweep; None where a worker could not be told apart) and agent-steps/s; "pool_start_s": wall seconds to
+    start the workers (a fresh interpreter each, importing torch and aifpaper), not in the pool's seconds;
+    "speedup": one process's wall time over the pool's (without and with its start), "cpu_ratio": the pool's CPU
+    time over one process's; "same_rows": whether the two DataFrames are equal."""
+    from .sweep import process_pool, run_sweep
+
+    base, grid = _sweep_args(cells, steps)
+    kw = dict(seeds=[0], cache=False, progress=False)
+    t0, c0 = time.perf_counter(), time.process_time()
+    one = run_sweep(base, grid, **kw)
+    one_cpu, one_s = time.process_time() - c0, time.perf_counter() - t0
+    t0 = time.perf_counter()
+    with process_pool(workers) as pool:
+        before = _worker_clocks(pool, workers)
+        start_s = time.perf_counter() - t0 - PAUSE_S
+        t0, c0 = time.perf_counter(), time.process_time()
+        two = run_sweep(base, grid, executor=pool, workers=workers, **kw)
+        parent_cpu, pool_s = time.process_time() - c0, time.perf_counter() - t0
+        after = _worker_clocks(pool, workers)
+    same = len(before) == workers and set(before) == set(after)
+    pool_cpu = parent_cpu + sum(after[p] - before[p] for p in before) if same else None
+    rows = cells * steps
+    return {"cells": cells, "steps": steps, "workers": workers,
+            "one_process": {"seconds": one_s, "cpu_seconds": one_cpu, "agent_steps_per_s": rows / one_s,
+                            "agent_steps_per_cpu_s": rows / one_cpu},
+            "pool": {"seconds": pool_s, "cpu_seconds": pool_cpu, "parent_cpu_seconds": parent_cpu,
+                     "agent_steps_per_s": rows / pool_s},
+            "pool_start_s": start_s, "speedup": one_s / pool_s, "speedup_with_start": one_s / (pool_s + start_s),
+            "cpu_ratio": None if pool_cpu is None else pool_cpu / one_cpu,
+            "same_rows": bool(one.equals(two))}  # fmt: skip
+
+
 def objects_rate(K: int, B: int, length: int) -> dict:
-    """run_trials agent-steps/s with K static balls and an untrained K-object model of the shipped shape
-    (the cost of a network does not depend on its weights); rows counts the logged steps (a diverging
-    untrained agent stops early and is counted as far as it ran)."""
+    """run_trials agent-steps/s (wall and CPU time) with K static balls and an untrained K-object model of the
+    shipped shape (the cost of a network does not depend on its weights), and that model's decoder FLOPs per
+    agent-step; rows counts the logged steps (a diverging untrained agent stops early and is counted as far
+    as it ran)."""
     from . import colors
     from .needs import ConstantNeeds
     from .trial import TrialSpec, run_trials, with_seeds
@@ -245,10 +395,12 @@ def objects_rate(K: int, B: int, length: int) -> dict:
                      other=None if K == 1 else 1, condition="ideal")  # fmt: skip
     specs = with_seeds(spec, range(B))
     run_trials(specs[:1], vae, _focus(vae), progress=False, on_divergence="mark")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     logs = run_trials(specs, vae, _focus(vae), progress=False, on_divergence="mark")
+    cpu, sec = time.process_time() - c0, time.perf_counter() - t0
     rows = sum(len(log) for log in logs)
-    return {"K": K, "rows": rows, "agent_steps_per_s": rows / (time.perf_counter() - t0)}
+    return {"K": K, "rows": rows, "agent_steps_per_s": rows / sec, "agent_steps_per_cpu_s": rows / cpu,
+            "flop_per_agent_step": _agent_flops(vae)}  # fmt: skip
 
 
 PROFILE_PARTS = ("setup", "reset", "render", "world", "decoder_forward", "decoder_vjp", "agent_rest", "sense",
@@ -417,10 +569,11 @@ def _agent_flops(vae: V.VAE) -> int:
     return 2 * decoder_flops(vae.decoder, torch.zeros(1, vae.latent_dim))
 
 
-def vjp_rate(vae: V.VAE, batch: int, repeats: int, matmul_n: int, autograd: bool = False) -> dict:
-    """The agent's batched decoder forward + VJP at `batch` (seconds, counted GFLOP, GFLOP/s) and its fraction
-    of the matmul peak, the two timed in alternation so that a load change on a shared machine hits both.
-    autograd: time the autograd path (chunked, vae.model) instead of the fused kernel."""
+def vjp_rate(vae: V.VAE, batch: int, repeats: int, sizes: Sizes, autograd: bool = False) -> dict:
+    """The agent's batched decoder forward + VJP at `batch` (wall and CPU seconds, counted GFLOP, GFLOP/s in
+    CPU time) and its fraction of the peak (`peak`, one timing per repeat), the two timed in alternation so
+    that a load change on a shared machine hits both. autograd: time the autograd path (chunked, vae.model)
+    instead of the fused kernel."""
     from .vae.model import autograd_vjp, decoder_vjp
 
     _, _, image = _inputs(batch, vae.config.n_objects)
@@ -428,18 +581,21 @@ def vjp_rate(vae: V.VAE, batch: int, repeats: int, matmul_n: int, autograd: bool
     flops = batch * (2 * decoder_flops(vae.decoder, z[:1]) if autograd else _agent_flops(vae))
     vjp = autograd_vjp if autograd else decoder_vjp
     fn = lambda: vjp(vae.decoder, z, image)  # noqa: E731
-    secs, peaks = [], []
+    secs, cpus, peaks = [], [], []
     for _ in range(repeats):
-        secs.append(_median_time(fn, 1))
-        peaks.append(matmul_peak_gflops(matmul_n, 1))
-    sec, peak = statistics.median(secs), statistics.median(peaks)
-    gflops = flops / sec / 1e9
+        wall, cpu = _median_times(fn, 1)
+        secs.append(wall)
+        cpus.append(cpu)
+        peaks.append(peak(sizes, 1)["gflops"])
+    sec, cpu, top = statistics.median(secs), statistics.median(cpus), statistics.median(peaks)
+    gflops = flops / cpu / 1e9
     return {
         "seconds": sec,
+        "cpu_seconds": cpu,
         "gflop": flops / 1e9,
         "gflops": gflops,
-        "peak_gflops": peak,
-        "fraction_of_peak": gflops / peak,
+        "peak_gflops": top,
+        "fraction_of_peak": gflops / top,
         "path": "autograd"
         if autograd
         else "fused"
@@ -455,33 +611,92 @@ def reproduce_default() -> dict:
 
 
 # -- the run ------------------------------------------------------------------------------------------------
+def fractions_of_ceiling(res: dict) -> dict:
+    """Every agent-steps/s rate of a run's results as a fraction of its model's ceiling (the peak over the
+    model's decoder FLOPs per agent-step; for the compact model res["ceiling_agent_steps_per_s"]), keyed like
+    the rates. The pool's sweep rate is taken against `workers` cores' ceilings."""
+    ceiling = res["ceiling_agent_steps_per_s"]
+    top = res["peak_gflops"] * 1e9
+
+    def per(rates: dict) -> dict:
+        return {k: r / ceiling for k, r in rates.items()}
+
+    b1 = res["agent_steps_per_s_b1"]
+    g, sw, par = res["growth"], res["sweep"], res["parallel_sweep"]
+    return {
+        "agent_steps_per_s_b1": {"compact": b1["compact"] / ceiling,
+                                 "resnet": b1["resnet"] * res["resnet_flop_per_agent_step"] / top},
+        "agent_steps_per_s": per(res["agent_steps_per_s"]),
+        "trial_steps_per_s": per(res["trial_steps_per_s"]),
+        "trial_steps_per_cpu_s": per(res["trial_steps_per_cpu_s"]),
+        "sweep": {"wall": sw["agent_steps_per_s"] / ceiling, "cpu": sw["agent_steps_per_cpu_s"] / ceiling},
+        "growth_length": per(g["length"]),
+        "growth_length_cpu": per(g["length_cpu"]),
+        "growth_objects": {K: {"wall": r["agent_steps_per_s"] * r["flop_per_agent_step"] / top,
+                               "cpu": r["agent_steps_per_cpu_s"] * r["flop_per_agent_step"] / top}
+                           for K, r in g["objects"].items()},
+        "parallel_sweep": {"one_process": par["one_process"]["agent_steps_per_s"] / ceiling,
+                           "pool": par["pool"]["agent_steps_per_s"] / (par["workers"] * ceiling)},
+    }  # fmt: skip
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.0f}%"
+
+
 def _table(res: dict) -> str:
-    peak = res["matmul_peak_gflops"]
-    rows = [("machine", f"{res['machine']['cpu_count']} CPUs, torch {res['machine']['torch']}, "
-                        f"{res['threads']} thread(s) for agent work"),
-            ("matmul peak (1 thread)", f"{peak:,.1f} GFLOP/s")]  # fmt: skip
+    m, p, f = res["machine"], res["peak"], res["fraction_of_ceiling"]
+    isa = ", ".join(k for k, v in m["isa"].items() if v) or "none of " + "/".join(ISA_FLAGS)
+    load = f"load average {m['load_average_start']} at the start, {m['load_average_end']} at the end"
+    rows = [("machine", f"{m['cpu_model']}, {m['cpu_count']} CPUs ({isa}; kernel {m['kernel_isa']}), torch "
+                        f"{m['torch']}, {res['threads']} thread(s) for agent work"),
+            ("load", load),
+            ("peak (1 thread, CPU time)", f"{p['gflops']:,.1f} GFLOP/s from the {p['source']}"
+                                          + (f" ({p['why']})" if p["why"] else ""))]  # fmt: skip
+    mm = res["matmul_peak_gflops"]
+    rows.append(("matmul (MKL, 1 thread, wall time)", f"{mm:,.1f} GFLOP/s = {_pct(mm / p['gflops'])} of the peak"))
+    ceiling, L = res["ceiling_agent_steps_per_s"], res["trial_length"]
+    flop = res["decoder_flop_per_agent_step"]
+    rows.append(("ceiling (decoder FLOPs at the peak)",
+                 f"{ceiling:,.0f} agent-steps/s ({flop / 1e6:.2f} MFLOP per agent-step)"))  # fmt: skip
     for arch in ARCHS:
-        r = res["agent_steps_per_s_b1"][arch]
-        rows.append((f"agent B=1 ({arch})", f"{r:,.0f} steps/s = {res['agent_b1_vs_20hz'][arch]:,.1f}x 20 Hz"))
+        r, frac = res["agent_steps_per_s_b1"][arch], f["agent_steps_per_s_b1"][arch]
+        rows.append((f"agent B=1 ({arch})", f"{r:,.0f} steps/s = {res['agent_b1_vs_20hz'][arch]:,.1f}x 20 Hz, "
+                     f"{_pct(frac)} of its ceiling"))  # fmt: skip
     for B in BATCHES:
         r, s = res["agent_steps_per_s"][str(B)], res["batched_speedup"][str(B)]
-        rows.append((f"agent B={B} (compact)", f"{r:,.0f} agent-steps/s = {s:,.1f}x one at a time"))
-    ceiling, L = res["ceiling_agent_steps_per_s"], res["trial_length"]
-    rows.append(("ceiling (decoder FLOPs at the peak)", f"{ceiling:,.0f} agent-steps/s"))
+        frac = _pct(f["agent_steps_per_s"][str(B)])
+        rows.append((f"agent B={B} (compact)", f"{r:,.0f} agent-steps/s = {s:,.1f}x one at a time, {frac} of the "
+                     "ceiling"))  # fmt: skip
     for B, r in res["trial_steps_per_s"].items():
-        faults = res["page_faults_per_step"][B]
-        rows.append((f"run_trials B={B}, {L} steps", f"{r:,.0f} agent-steps/s = {100 * r / ceiling:.0f}% of the "
-                     f"ceiling; {faults:,.1f} page faults per step"))  # fmt: skip
+        cpu, faults = res["trial_steps_per_cpu_s"][B], res["page_faults_per_step"][B]
+        rows.append((f"run_trials B={B}, {L} steps", f"{r:,.0f} agent-steps/s wall = {_pct(r / ceiling)}, {cpu:,.0f} "
+                     f"CPU = {_pct(cpu / ceiling)} of the ceiling; {faults:,.1f} page faults per step"))  # fmt: skip
     sw = res["sweep"]
     rows.append((f"run_sweep {sw['cells']} cells x {sw['steps']} steps",
-                 f"{sw['agent_steps_per_s']:,.0f} agent-steps/s ({sw['seconds']:.1f} s)"))  # fmt: skip
+                 f"{sw['agent_steps_per_s']:,.0f} agent-steps/s wall ({sw['seconds']:.1f} s) = "
+                 f"{_pct(f['sweep']['wall'])}, {sw['agent_steps_per_cpu_s']:,.0f} CPU ({sw['cpu_seconds']:.1f} s) = "
+                 f"{_pct(f['sweep']['cpu'])} of the ceiling"))  # fmt: skip
+    par = res["parallel_sweep"]
+    one, pool = par["one_process"], par["pool"]
+    if par["cpu_ratio"] is None:
+        cpu = "n/a (the workers' clocks could not be told apart)"
+    else:
+        cpu = f"{par['cpu_ratio']:.2f}x ({pool['cpu_seconds']:.1f} s vs {one['cpu_seconds']:.1f} s)"
+    rows.append((f"run_sweep {par['cells']} cells x {par['steps']} steps, {par['workers']} workers vs 1 process",
+                 f"{par['speedup']:.2f}x the speed in wall time ({pool['seconds']:.1f} s vs {one['seconds']:.1f} s; "
+                 f"{par['speedup_with_start']:.2f}x with the pool's {par['pool_start_s']:.1f} s start), CPU time {cpu}"
+                 + ("" if par["same_rows"] else "; THE ROWS DIFFER")))  # fmt: skip
     for name, prof in res["profile"].items():
         parts = ", ".join(f"{k} {100 * v:.0f}%" for k, v in prof["fractions"].items())
         rows.append((f"profile B={prof['B']} ({name})", parts))
     g = res["growth"]
-    rows.append((f"growth with length, B={g['batch']}", ", ".join(f"L={L}: {r:,.0f}" for L, r in g["length"].items())))
-    rows.append((f"growth with K, B={g['batch']}",
-                 ", ".join(f"K={K}: {r['agent_steps_per_s']:,.0f}" for K, r in g["objects"].items())))  # fmt: skip
+    rows.append((f"growth with length, B={g['batch']}", ", ".join(
+        f"L={n}: {r:,.0f} wall, {g['length_cpu'][n]:,.0f} CPU ({_pct(f['growth_length_cpu'][n])})"
+        for n, r in g["length"].items())))  # fmt: skip
+    rows.append((f"growth with K, B={g['batch']}", ", ".join(
+        f"K={K}: {r['agent_steps_per_s']:,.0f} wall, {r['agent_steps_per_cpu_s']:,.0f} CPU "
+        f"({_pct(f['growth_objects'][K]['cpu'])})" for K, r in g["objects"].items())))  # fmt: skip
     rows.append(("render, one world at a time", f"torch {res['render_fps']:,.0f} frames/s, pybullet "
                  f"{res['render_fps_pybullet']:,.0f} frames/s"))  # fmt: skip
     batched = ", ".join(f"B={B}: {r:,.0f}" for B, r in res["render_fps_batched"].items())
@@ -491,10 +706,10 @@ def _table(res: dict) -> str:
         label = f"train ({arch}, batch {res['train_batch'][arch]}, {res['train_threads']} threads)"
         rows.append((label, f"{res['train_images_per_s'][arch]:,.1f} images/s"))
     for v in res["vjp_by_batch"].values():
-        detail = f"{v['gflop']:.3f} GFLOP in {1e3 * v['seconds']:.1f} ms"
-        frac, peak = 100 * v["fraction_of_peak"], v["peak_gflops"]
+        detail = f"{v['gflop']:.3f} GFLOP in {1e3 * v['cpu_seconds']:.1f} ms CPU"
+        frac, top = 100 * v["fraction_of_peak"], v["peak_gflops"]
         rows.append(
-            (f"decoder fwd+VJP B={v['batch']}", f"{v['gflops']:,.1f} GFLOP/s = {frac:.0f}% of {peak:,.0f} ({detail})")
+            (f"decoder fwd+VJP B={v['batch']}", f"{v['gflops']:,.1f} GFLOP/s = {frac:.0f}% of {top:,.0f} ({detail})")
         )
     if "reproduce_default_s" in res:
         rows.append(("reproduce --profile default", f"{res['reproduce_default_s']['total']:,.0f} s"))
@@ -510,14 +725,14 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
     """
     cfg = SIZES["tiny" if _tiny else "quick" if quick else "full"]
     threads_before = torch.get_num_threads()
-    machine = {"cpu_count": os.cpu_count(), "torch": torch.__version__, "python": platform.python_version(),
-               "processor": platform.processor() or platform.machine(),
-               "numerics": numerics_of(V.load_vae().decoder, SceneConfig.renderer)}  # fmt: skip
+    machine = machine_entry()
     res: dict = {"quick": bool(quick), "machine": machine}
     t_start = time.perf_counter()
     try:
         torch.set_num_threads(1)
         res["threads"] = torch.get_num_threads()
+        res["peak"] = peak(cfg)
+        res["peak_gflops"] = res["peak"]["gflops"]
         res["matmul_peak_gflops"] = matmul_peak_gflops(cfg.matmul_n, cfg.repeats)
         vaes = _vaes()
         focus = {arch: _focus(v) for arch, v in vaes.items()}
@@ -527,6 +742,7 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
         b1["resnet"] = agent_rate(vaes["resnet"], focus["resnet"], 1, cfg.resnet_steps, max(2, cfg.repeats // 2))
         res["agent_steps_per_s_b1"] = b1
         res["agent_b1_vs_20hz"] = {a: r / ORIGINAL_HZ for a, r in b1.items()}
+        res["resnet_flop_per_agent_step"] = _agent_flops(vaes["resnet"])
 
         rates, speedup = {}, {}
         for B in BATCHES:  # B = 1 is the baseline itself: speedup 1 by definition
@@ -543,30 +759,36 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
         res["trial_length"] = cfg.trial_length
         trials = {str(B): trial_rate(B, cfg.trial_length, cfg.trial_repeats) for B in cfg.trial_batches}
         res["trial_steps_per_s"] = {B: r["agent_steps_per_s"] for B, r in trials.items()}
+        res["trial_steps_per_cpu_s"] = {B: r["agent_steps_per_cpu_s"] for B, r in trials.items()}
         res["page_faults_per_step"] = {B: r["page_faults_per_step"] for B, r in trials.items()}
         res["sweep"] = sweep_rate(*cfg.sweep)
+        res["parallel_sweep"] = parallel_sweep(*cfg.parallel)
         B_max = max(cfg.trial_batches)
         res["profile"] = {"fused": trial_profile(B_max, cfg.trial_length, True),
                           "autograd": trial_profile(B_max, cfg.trial_length, False)}  # fmt: skip
         Bg = cfg.growth_batch
+        growth = {str(L): trial_rate(Bg, L, 1) for L in cfg.growth_lengths}
         res["growth"] = {
             "batch": Bg,
-            "length": {str(L): trial_rate(Bg, L, 1)["agent_steps_per_s"] for L in cfg.growth_lengths},
+            "length": {L: r["agent_steps_per_s"] for L, r in growth.items()},
+            "length_cpu": {L: r["agent_steps_per_cpu_s"] for L, r in growth.items()},
             "objects": {str(K): objects_rate(K, Bg, cfg.trial_length) for K in cfg.objects},
         }
         flops = _agent_flops(c_vae)
         res["decoder_flop_per_agent_step"] = flops
-        res["ceiling_agent_steps_per_s"] = res["matmul_peak_gflops"] * 1e9 / flops
+        res["ceiling_agent_steps_per_s"] = res["peak_gflops"] * 1e9 / flops
+        res["ceiling_matmul_agent_steps_per_s"] = res["matmul_peak_gflops"] * 1e9 / flops
+        res["fraction_of_ceiling"] = fractions_of_ceiling(res)
         res["render_fps"] = render_fps(cfg.renders, cfg.repeats)
         res["render_fps_pybullet"] = render_fps(cfg.renders, cfg.repeats, "pybullet")
         res["render_fps_batched"] = {str(B): batched_render_fps(B, cfg.repeats) for B in cfg.trial_batches}
         res["collect_fps"] = collect_fps(cfg.collect_frames, max(1, cfg.repeats // 2))
 
-        vjps = [vjp_rate(c_vae, B, cfg.repeats, cfg.matmul_n) | {"batch": B} for B in cfg.vjp_batches]
+        vjps = [vjp_rate(c_vae, B, cfg.repeats, cfg) | {"batch": B} for B in cfg.vjp_batches]
         res["vjp"] = vjps[0] | {"what": "compact decoder, forward + backward to the input (vae.decoder_vjp)"}
         res["vjp_by_batch"] = {str(v["batch"]): v for v in vjps}
         res["vjp_fraction_of_peak"] = vjps[0]["fraction_of_peak"]
-        res["vjp_autograd"] = vjp_rate(c_vae, cfg.vjp_batches[0], cfg.repeats, cfg.matmul_n, autograd=True)
+        res["vjp_autograd"] = vjp_rate(c_vae, cfg.vjp_batches[0], cfg.repeats, cfg, autograd=True)
 
         torch.set_num_threads(threads_before)  # training may use every core
         res["train_batch"] = {a: cfg.train[a][0] for a in ARCHS}
@@ -575,6 +797,7 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
     finally:
         torch.set_num_threads(threads_before)
     res["bench_s"] = time.perf_counter() - t_start
+    machine["load_average_end"] = _load_average()
     if reproduce:
         res["reproduce_default_s"] = reproduce_default()
     print(_table(res))
@@ -584,4 +807,5 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
     return res
 
 
-__all__ = ["run", "decoder_flops", "matmul_peak_gflops"]
+__all__ = ["run", "cpu_model", "decoder_flops", "fma_peak_gflops", "fractions_of_ceiling", "matmul_peak_gflops",
+           "peak"]  # fmt: skip

@@ -7,7 +7,10 @@ A repeated or interrupted sweep recomputes only the cells it has no cached resul
 holds its resolved trial spec, the model's weights, the focus sets and the hash of the package's source
 files (aifpaper.plumbing.cache.source_hash), so no edit to the code or the models can bring back a stale entry; each
 entry carries its own checksum, and a damaged one is removed and recomputed with a warning.
-"""
+
+On a process pool (an executor, or `workers` > 1) the trials are split into tasks for its workers (task_count);
+a row's bits depend neither on its batch nor on the process that ran it, so the DataFrame and the cache entries
+are those of one process, and no key names the pool. run_trials_pooled does the same for run_trials."""
 
 from __future__ import annotations
 
@@ -16,9 +19,12 @@ import hashlib
 import io
 import itertools
 import json
+import math
+import multiprocessing
+import os
 import sys
 from collections.abc import Mapping, Sequence
-from concurrent.futures import Executor, as_completed
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -131,6 +137,124 @@ def summarize_log(log: pd.DataFrame) -> dict:
     return row | orig | {f"{k}_vector": v for k, v in vec.items()}
 
 
+# -- process pools ------------------------------------------------------------------------------------------
+MIN_TASK_TRIALS = 32
+"""The fewest trials per task where a pool's trials are split further than batch_size: a smaller batch costs
+more per agent-step than one more worker wins back (measured on a 2-core machine, run_trials on one thread did
+about 0.6x the agent-steps/s of B = 64 at B = 16, and 0.8x at B = 32)."""
+MIN_TASK_STEPS = 20_000
+"""The fewest agent-steps (trials x steps) per task for which run_sweep and run_trials_pooled start a pool of
+their own: each worker is a fresh interpreter that imports torch and aifpaper and loads its models (seconds),
+which the work has to pay back."""
+
+
+def default_workers() -> int:
+    """The workers of a default pool, and what an executor is taken to have where no `workers` is given:
+    os.cpu_count() (1 where it is unknown)."""
+    return os.cpu_count() or 1
+
+
+def _check_workers(workers: int | None) -> int:
+    """`workers` checked (an integer >= 1); None: default_workers()."""
+    if workers is None:
+        return default_workers()
+    if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
+        raise ValueError(f"workers = {workers!r} must be an integer >= 1 or None")
+    return workers
+
+
+def _init_worker(mode: str) -> None:
+    """A pool worker's start. Unpickling this function imports aifpaper first, which pins the arithmetic before
+    numpy and torch load; the worker then checks that it runs the caller's numerics and sets torch to one
+    thread, as the agent loop runs."""
+    if numerics.MODE != mode:
+        raise RuntimeError(f"pool worker: numerics {numerics.MODE!r}, but the caller runs {mode!r}")
+    torch.set_num_threads(1)
+
+
+def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
+    """A process pool of `workers` (None: default_workers()) for run_sweep and run_trials_pooled; the caller shuts
+    it down (a `with` block). Its workers start by "spawn": each is a fresh interpreter that sees this process's
+    environment as it is now (torch is not safe to fork once used, and a forkserver would hand on the
+    environment of when it started), and runs _init_worker first."""
+    workers = _check_workers(workers)
+    ctx = multiprocessing.get_context("spawn")
+    return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(numerics.MODE,))
+
+
+def _split(trials: int, workers: int, steps: int | None = None) -> int:
+    """Tasks worth making of `trials` trials for `workers` workers: 2 x workers, as far as each keeps
+    MIN_TASK_TRIALS trials and, where `steps` (the agent-steps of all of them) is given, MIN_TASK_STEPS."""
+    split = min(2 * workers, trials // MIN_TASK_TRIALS)
+    return split if steps is None else min(split, steps // MIN_TASK_STEPS)
+
+
+def task_count(trials: int, workers: int, batch_size: int, steps: int | None = None) -> int:
+    """How many tasks `trials` trials make for a pool of `workers` (before they are split by model): at least
+    ceil(trials / batch_size), and where that is fewer, 2 x workers (so that the last task is not left to one
+    worker while the others idle), as far as each task keeps MIN_TASK_TRIALS trials and, where `steps` (the
+    agent-steps of all the trials) is given, MIN_TASK_STEPS agent-steps."""
+    least = math.ceil(trials / batch_size)
+    return least if workers <= 1 else max(least, _split(trials, workers, steps))
+
+
+def _chunks(items: Sequence[int], size: int) -> list[list[int]]:
+    """`items` in consecutive chunks of at most `size`, as even as that allows."""
+    n = math.ceil(len(items) / size)
+    bounds = [i * len(items) // n for i in range(n + 1)]
+    return [list(items[a:b]) for a, b in zip(bounds, bounds[1:])]
+
+
+class _OwnPool:
+    """A pool of `workers` started for one call and shut down after it: the workers are waited for, except after
+    an exception or an interrupt (what has not started is cancelled and the call returns at once)."""
+
+    def __init__(self, workers: int):
+        self.pool = process_pool(workers)
+
+    def __enter__(self) -> ProcessPoolExecutor:
+        return self.pool
+
+    def __exit__(self, kind, err, tb) -> None:
+        self.pool.shutdown(wait=kind is None, cancel_futures=True)
+
+
+def run_trials_pooled(
+    specs: Sequence[TrialSpec],
+    vae=None,
+    focus=None,
+    pov_steps: Sequence[int] = (),
+    on_divergence: str = "raise",
+    workers: int | None = None,
+    executor: Executor | None = None,
+) -> list[pd.DataFrame]:
+    """run_trials(specs, vae, focus, pov_steps, progress=False, on_divergence) on a process pool: the same logs,
+    in order, bit for bit (a trial's log depends neither on its batch nor on the process that ran it).
+
+    executor: a pool to run on, of `workers` workers (None: default_workers()); the specs are split into
+    task_count tasks. Without one: a pool of `workers` (None: default_workers()) started for the call where
+    the specs make at least two tasks of MIN_TASK_TRIALS trials and MIN_TASK_STEPS agent-steps, else (and with
+    workers=1) run_trials in this process. A pool's workers load the conditions' models themselves."""
+    specs = list(specs)
+    w = _check_workers(workers)
+    if executor is None:
+        if w <= 1 or _split(len(specs), w, sum(s.length for s in specs)) < 2:
+            return run_trials(specs, vae, focus, pov_steps=pov_steps, progress=False, on_divergence=on_divergence)
+        with _OwnPool(w) as pool:
+            return run_trials_pooled(specs, vae, focus, pov_steps, on_divergence, w, pool)
+    if not specs:
+        raise ValueError("run_trials: no specs given")
+    size = math.ceil(len(specs) / task_count(len(specs), w, len(specs)))
+    futures = [executor.submit(run_trials, [specs[i] for i in part], vae, focus, pov_steps=pov_steps, progress=False,
+                               on_divergence=on_divergence) for part in _chunks(range(len(specs)), size)]  # fmt: skip
+    try:
+        return [log for fut in futures for log in fut.result()]
+    except BaseException:
+        for fut in futures:
+            fut.cancel()
+        raise
+
+
 def run_batch(specs: Sequence[TrialSpec], vae, focus, device: torch.device | str = "cpu") -> list[dict]:
     """Run one batch of trials (in this process, on `device`) and return one summary row per spec."""
     logs = run_trials(specs, vae, focus, progress=False, on_divergence="mark", device=device)
@@ -149,21 +273,29 @@ def run_sweep(
     cache_dir: Path | None = None,
     progress: bool = True,
     device: torch.device | str = "cpu",
+    workers: int | None = None,
 ) -> pd.DataFrame:
     """Run every cell of `grid` for every seed; one row per (cell, seed), in grid order then seed order.
 
     vae/focus: None: each spec's condition brings its model and focus sets (aifpaper.condition); a VAE (and
     focus sets, default the shipped ones) replaces them for every cell. A grid may vary "condition".
-    executor: any concurrent.futures.Executor (a ProcessPoolExecutor,
-    a Dask ``client.get_executor()``); None runs the batches in this process. Every cell is validated
-    before any trial runs. device: where each batch's worlds, renderer and agents run (run_trials); results
-    are cached per device type too, since a GPU's rounding differs from the CPU's.
+    executor: any concurrent.futures.Executor (a ProcessPoolExecutor, process_pool(), a Dask
+    ``client.get_executor()``); None runs the batches in this process, or on a pool of its own (workers).
+    batch_size: the most trials per batch. workers: with an executor, how many workers it has (None:
+    default_workers(), since an executor's own count is not public), and the trials are split into task_count
+    tasks, more than batch_size alone makes where that keeps every worker busy; without one, None or 1 runs
+    the batches in this process, and more starts a pool of that many for the call (process_pool) where the
+    trials make two tasks or more of MIN_TASK_TRIALS trials and MIN_TASK_STEPS agent-steps. The rows and the
+    cache entries are the same either way.
+    Every cell is validated before any trial runs. device: where each batch's worlds, renderer and agents
+    run (run_trials); results are cached per device type too, since a GPU's rounding differs from the CPU's.
     """
     seeds = list(seeds)  # TrialSpec validates each (no silent coercion of 1.7, "3" or True)
     if not seeds:
         raise ValueError("run_sweep: no seeds given")
     if not (isinstance(batch_size, int) and batch_size >= 1):
         raise ValueError(f"run_sweep: batch_size = {batch_size!r} must be an integer >= 1")
+    w = _check_workers(workers) if executor is not None or workers is not None else 1
     cells = expand(grid)
     jobs = [(c, s, apply(base, c, s)) for c in cells for s in seeds]  # validates every value first
     names = sorted({spec.condition for _, _, spec in jobs})
@@ -194,10 +326,14 @@ def run_sweep(
                 results[k] = row
     first = {k: i for i, k in reversed(list(enumerate(keys)))}  # a repeated cell runs once
     todo = sorted(i for k, i in first.items() if k not in results)
+    steps = sum(jobs[i][2].length for i in todo)
+    own = executor is None and w > 1 and _split(len(todo), w, steps) >= 2  # a pool of its own pays
+    pooled = executor is not None or own
+    size = math.ceil(len(todo) / task_count(len(todo), w, batch_size)) if pooled and todo else batch_size
     batches = []
-    for c in names:  # one model per batch
+    for c in names:  # one model per batch; on a pool, tasks as even as task_count allows
         mine = [i for i in todo if jobs[i][2].condition == c]
-        batches += [mine[i : i + batch_size] for i in range(0, len(mine), batch_size)]
+        batches += _chunks(mine, size) if pooled else [mine[i : i + size] for i in range(0, len(mine), size)]
 
     def done(batch, rows):
         for i, row in zip(batch, rows):
@@ -207,20 +343,29 @@ def run_sweep(
             if row["status"] != "ok":
                 journal.note("diverged", trial=jobs[i][2].name, cell=jobs[i][0], seed=jobs[i][1], error=row["error"])
 
-    bar = progress_bar(None, progress and bool(todo), total=len(todo), desc=f"sweep {base.name}")
-    try:
-        if executor is None:
-            for batch in batches:
-                done(batch, run_batch([jobs[i][2] for i in batch], *models[jobs[batch[0]][2].condition], device))
-                bar.update(len(batch))
-        else:
-            futures = {
-                executor.submit(run_batch, [jobs[i][2] for i in b], *models[jobs[b[0]][2].condition], device): b
-                for b in batches
-            }
+    def run_on(pool: Executor) -> None:
+        futures = {pool.submit(run_batch, [jobs[i][2] for i in b], *models[jobs[b[0]][2].condition], device): b
+                   for b in batches}  # fmt: skip
+        try:
             for fut in as_completed(futures):
                 done(futures[fut], fut.result())
                 bar.update(len(futures[fut]))
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            raise
+
+    bar = progress_bar(None, progress and bool(todo), total=len(todo), desc=f"sweep {base.name}")
+    try:
+        if own:
+            with _OwnPool(w) as pool:
+                run_on(pool)
+        elif executor is not None:
+            run_on(executor)
+        else:
+            for batch in batches:
+                done(batch, run_batch([jobs[i][2] for i in batch], *models[jobs[batch[0]][2].condition], device))
+                bar.update(len(batch))
     except KeyboardInterrupt:
         where = f"cached in {folder}; rerun the same sweep to compute only the rest" if cache else "not cached"
         print(f"run_sweep interrupted: {len(results)} of {len(set(keys))} trials done, {where}", file=sys.stderr)

@@ -218,7 +218,8 @@ def test_cli_train_resume(tmp_path, monkeypatch, capsys):
     # a limit shorter than one epoch: the bundle of epoch 1 is written and the state kept
     assert cli.main([*base, "--max-minutes", "1e-9"]) == 0
     printed = capsys.readouterr().out
-    assert f"saved the bundle {out}" in printed and "stopped after epoch 1 of 2 (--max-minutes, --stop-after-epoch)" in printed
+    assert f"saved the bundle {out}" in printed
+    assert "stopped after epoch 1 of 2 (--max-minutes, --stop-after-epoch)" in printed
     assert str(state) in printed and (state / STATE).is_file()
     card = V.verify(out)
     assert card["epochs_run"] == 1 and card["stopped_early"] is True

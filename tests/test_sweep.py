@@ -1,13 +1,16 @@
-"""Sweeps: grid expansion, the per-cell cache, resuming a killed sweep, equality with run_trials."""
+"""Sweeps: grid expansion, the per-cell cache, resuming a killed sweep, equality with run_trials, the split for a
+process pool (the same rows, in the same order, bit for bit)."""
 
 import dataclasses
+from concurrent.futures import Executor, Future
 
 import pandas as pd
 import pytest
+import torch
 
 from aifpaper import sweep
 from aifpaper.agent import ModeSchedule
-from aifpaper.trial import presets, run_trials
+from aifpaper.trial import presets, run_trials, with_seeds
 
 BASE = dataclasses.replace(presets["precision_baseline"], length=30)
 
@@ -93,3 +96,73 @@ def test_process_pool_matches_in_process(tiny_vae, tiny_focus, tmp_path):
 def test_sweep_seeds_are_never_coerced(seed):
     with pytest.raises(ValueError, match=rf"TrialSpec.seed = {seed!r} is outside the valid range"):
         sweep.run_sweep(presets["precision_baseline"], {"alpha": [0.5]}, seeds=[seed], cache=False, progress=False)
+
+
+class _Recorder(Executor):
+    """An executor that runs each task at once in this process and records the trials per task."""
+
+    def __init__(self):
+        self.sizes = []
+
+    def submit(self, fn, specs, *args, **kwargs):
+        self.sizes.append(len(specs))
+        fut = Future()
+        fut.set_result(fn(specs, *args, **kwargs))
+        return fut
+
+
+def test_task_count_splits_for_the_workers_where_it_pays(monkeypatch):
+    monkeypatch.setattr(sweep, "MIN_TASK_TRIALS", 32)
+    assert sweep.task_count(64, 1, 64) == 1  # one process: batch_size alone
+    assert sweep.task_count(64, 2, 64) == 2  # two tasks of 32, not four of 16
+    assert sweep.task_count(256, 2, 64) == 4 and sweep.task_count(256, 2, 256) == 4  # 2 x workers
+    assert sweep.task_count(256, 2, 16) == 16  # batch_size still caps a task
+    assert sweep.task_count(20, 2, 64) == 1  # too few trials to split
+    assert sweep.task_count(256, 2, 256, steps=256 * 100) == 1  # too little work for a pool of its own
+    assert [len(c) for c in sweep._chunks(list(range(10)), 3)] == [2, 3, 2, 3]
+
+
+def test_split_sweep_gives_the_same_rows_in_the_same_order(tiny_vae, tiny_focus, monkeypatch):
+    monkeypatch.setattr(sweep, "MIN_TASK_TRIALS", 2)  # 12 trials make 2 x workers tasks of 3
+    grid, seeds = {"alpha": [0.1, 0.3, 0.5, 0.7, 0.9, 0.2]}, [0, 1]
+    kw = dict(vae=tiny_vae, focus=tiny_focus, cache=False, progress=False)
+    alone = sweep.run_sweep(BASE, grid, seeds, **kw)
+    ex = _Recorder()
+    split = sweep.run_sweep(BASE, grid, seeds, executor=ex, workers=2, **kw)
+    assert ex.sizes == [3, 3, 3, 3]  # the default batch_size (64) would have made one task
+    pd.testing.assert_frame_equal(alone, split, check_exact=True)
+    assert alone.attrs == split.attrs
+
+
+def test_pool_workers_compute_the_same_bits(tiny_vae, tiny_focus, monkeypatch):
+    """A spawned pool (process_pool): its workers start with torch at one thread and give the rows and logs
+    of one process, bit for bit, numerics records included."""
+    monkeypatch.setattr(sweep, "MIN_TASK_TRIALS", 2)
+    grid, seeds = {"alpha": [0.2, 0.6]}, [0, 1]
+    kw = dict(vae=tiny_vae, focus=tiny_focus, cache=False, progress=False)
+    specs = with_seeds(dataclasses.replace(presets["focus_moving"], length=25), range(5))
+    alone = sweep.run_sweep(BASE, grid, seeds, **kw)
+    logs = run_trials(specs, progress=False)
+    with sweep.process_pool(2) as ex:
+        assert {ex.submit(torch.get_num_threads).result() for _ in range(4)} == {1}
+        split = sweep.run_sweep(BASE, grid, seeds, executor=ex, workers=2, **kw)
+        pooled = sweep.run_trials_pooled(specs, executor=ex, workers=2)
+    pd.testing.assert_frame_equal(alone, split, check_exact=True)
+    assert alone.attrs == split.attrs
+    assert len(pooled) == len(logs)
+    for a, b in zip(logs, pooled):
+        pd.testing.assert_frame_equal(a, b, check_exact=True)
+        assert a.attrs["numerics"] == b.attrs["numerics"] and a.attrs["seed"] == b.attrs["seed"]
+
+
+def test_small_runs_start_no_pool(monkeypatch):
+    def no_pool(*a, **k):
+        raise AssertionError("a pool was started")
+
+    monkeypatch.setattr(sweep, "process_pool", no_pool)
+    specs = with_seeds(dataclasses.replace(presets["focus_moving"], length=20), range(2))
+    assert len(sweep.run_trials_pooled(specs, workers=2)) == 2  # 40 agent-steps: this process
+    with pytest.raises(ValueError, match="workers"):
+        sweep.run_trials_pooled(specs, workers=0)
+    with pytest.raises(RuntimeError, match="numerics"):
+        sweep._init_worker("native" if sweep.numerics.MODE == "pinned" else "pinned")

@@ -17,8 +17,8 @@ import pandas as pd
 
 from .. import calibration, fit, reference
 from ..plumbing.profiles import Profile
-from ..sweep import run_sweep
-from ..trial import presets, run_trials
+from ..sweep import default_workers, run_sweep, run_trials_pooled
+from ..trial import presets
 from . import claims, fragility, modes, precisions, runs
 
 CONDITIONS = ("ideal", "ideal+vae", "ideal+decoder", "ideal+focus", "ideal+async", "ideal+encoder", "thesis-relax",
@@ -36,22 +36,23 @@ CELLS = ({"alpha": 0.5}, {"alpha": 1.0}, {"pi_vis": 1e-4}, {"pi_vis": 6e-3}, {"p
 """Baseline-trial cells of the failure claims (alpha = 0.5 and pi_vis = 6e-3 are the baseline itself)."""
 
 
-def run(profile: Profile, conditions=CONDITIONS, vjp_scale: float = 1.0) -> dict:
+def run(profile: Profile, conditions=CONDITIONS, vjp_scale: float = 1.0, workers: int | None = None) -> dict:
     """Run every trial of the factor analysis; returns {"t51": {condition: table_5_1}, "baseline": {condition:
     [logs]}, "sweep": run_sweep DataFrame (a "condition" column), "moving": {condition: [logs]}}. vjp_scale:
-    the agents' AgentParams.vjp_scale (analysis.fragility.LAST_BIT for the perturbed replicate)."""
-    t51, baseline = {}, {}
-    for c in conditions:
-        got = runs.run_presets([*T51, "precision_baseline"], profile, n_seeds=profile.seeds_table, condition=c,
-                               vjp_scale=vjp_scale)  # fmt: skip
-        baseline[c] = got.pop("precision_baseline")
-        t51[c] = modes.table_5_1(got)
+    the agents' AgentParams.vjp_scale (analysis.fragility.LAST_BIT for the perturbed replicate). workers:
+    processes to run the trials and the sweep on (None: every core, sweep.default_workers(); 1: this process),
+    each part on a pool of its own where it pays (sweep.run_trials_pooled, run_sweep); the results are the same."""
+    workers = default_workers() if workers is None else workers
+    got = runs.run_conditions([*T51, "precision_baseline"], profile, conditions, n_seeds=profile.seeds_table,
+                              workers=workers, vjp_scale=vjp_scale)  # fmt: skip
+    baseline = {c: got[c].pop("precision_baseline") for c in conditions}
+    t51 = {c: modes.table_5_1(got[c]) for c in conditions}
     base = fragility.perturbed(presets["precision_baseline"], vjp_scale)
     base = dataclasses.replace(base, length=profile.length(400))
     grid = [{"condition": c, **cell} for c in conditions for cell in CELLS]
-    sweep = run_sweep(base, grid, seeds=range(profile.seeds_table), batch_size=256, progress=False)
-    moving = {c: runs.run_presets(["focus_moving"], profile, condition=c, vjp_scale=vjp_scale)["focus_moving"]
-              for c in conditions}  # fmt: skip
+    sweep = run_sweep(base, grid, seeds=range(profile.seeds_table), batch_size=256, progress=False, workers=workers)
+    moving = runs.run_conditions(["focus_moving"], profile, conditions, workers=workers, vjp_scale=vjp_scale)
+    moving = {c: m["focus_moving"] for c, m in moving.items()}
     return {"t51": t51, "baseline": baseline, "sweep": sweep, "moving": moving}
 
 
@@ -175,12 +176,15 @@ def counts(v: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(per).fillna(0).astype(int)
 
 
-def fit_set_trials(profile: Profile, conditions=CONDITIONS, seed: int = 0) -> dict[str, dict[str, pd.DataFrame]]:
+def fit_set_trials(
+    profile: Profile, conditions=CONDITIONS, seed: int = 0, workers: int | None = None
+) -> dict[str, dict[str, pd.DataFrame]]:
     """Our counterpart of the original's fit set under each condition: the precision baseline with every value
     of the four Appendix B.2 grids (ex8) and focus_moving (ex4), one seed each, in one batch.
-    {condition: {name: log}}, names "<parameter>=<value>" and "focus_moving"."""
+    {condition: {name: log}}, names "<parameter>=<value>" and "focus_moving". workers: processes (None: every
+    core; 1: this process), where the trials pay for a pool (sweep.run_trials_pooled); the logs are the same."""
     jobs = [(c, name, spec) for c in conditions for name, spec in fit.fit_set_specs(c, profile.length(400), seed)]
-    logs = run_trials([spec for *_, spec in jobs], progress=False)
+    logs = run_trials_pooled([spec for *_, spec in jobs], workers=workers)
     out: dict[str, dict[str, pd.DataFrame]] = {c: {} for c in conditions}
     for (c, name, _), log in zip(jobs, logs):
         out[c][name] = log

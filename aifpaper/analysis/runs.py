@@ -10,8 +10,8 @@ import pandas as pd
 
 from .. import metrics, reference
 from ..plumbing.profiles import Profile
-from ..sweep import METRICS, summarize_log
-from ..trial import TrialSpec, presets, run_trials
+from ..sweep import METRICS, run_trials_pooled, summarize_log
+from ..trial import TrialSpec, presets
 
 THESIS_METRICS = ("reach_error", "reach_time", "reach_stability", "perception_error", "perception_error_other",
                   "perception_stability", "perception_stability_other", "opm")  # fmt: skip
@@ -35,25 +35,43 @@ def specs_for(
 
 
 def run_presets(
-    names: Sequence[str], profile: Profile, n_seeds=None, pov_steps=(), condition: str = "thesis", **changes
+    names: Sequence[str],
+    profile: Profile,
+    n_seeds=None,
+    pov_steps=(),
+    condition: str = "thesis",
+    workers: int | None = None,
+    **changes,
 ):
     """Run several presets x seeds in one batch under one condition; returns {name: [log per seed]}. `changes`:
-    TrialSpec fields, and vjp_scale (specs_for)."""
-    specs = [s for n in names for s in specs_for(n, profile, n_seeds, condition=condition, **changes)]
-    logs = run_trials(specs, pov_steps=pov_steps, progress=False)
-    out: dict[str, list[pd.DataFrame]] = {n: [] for n in names}
-    for s, log in zip(specs, logs):
-        out[s.name].append(log)
-    return out
+    TrialSpec fields, and vjp_scale (specs_for). workers: processes to run on (None: every core,
+    sweep.default_workers(); 1: this process), where the trials pay for a pool (sweep.run_trials_pooled); the
+    logs are the same."""
+    return run_conditions(names, profile, (condition,), n_seeds, pov_steps, workers, **changes)[condition]
 
 
 CONDITIONS = ("thesis", "ideal")
 """The named conditions of notebooks 03-07 (aifpaper.conditions): figures from the first, tables from both."""
 
 
-def run_conditions(names: Sequence[str], profile: Profile, conditions: Sequence[str] = CONDITIONS, **kw) -> dict:
-    """run_presets under each condition: {condition: {name: [log per seed]}}."""
-    return {c: run_presets(names, profile, condition=c, **kw) for c in conditions}
+def run_conditions(
+    names: Sequence[str],
+    profile: Profile,
+    conditions: Sequence[str] = CONDITIONS,
+    n_seeds=None,
+    pov_steps=(),
+    workers: int | None = None,
+    **changes,
+) -> dict:
+    """run_presets under each condition, all in one call: {condition: {name: [log per seed]}}. workers: processes
+    to run on (None: every core, sweep.default_workers(); 1: this process), where the trials pay for a pool
+    (sweep.run_trials_pooled); the logs are the same."""
+    specs = [s for c in conditions for n in names for s in specs_for(n, profile, n_seeds, condition=c, **changes)]
+    logs = run_trials_pooled(specs, pov_steps=pov_steps, workers=workers)
+    out: dict[str, dict[str, list[pd.DataFrame]]] = {c: {n: [] for n in names} for c in conditions}
+    for s, log in zip(specs, logs):
+        out[s.condition][s.name].append(log)
+    return out
 
 
 def by_condition(tables: Mapping[str, pd.DataFrame]) -> pd.DataFrame:

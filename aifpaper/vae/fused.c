@@ -310,3 +310,32 @@ int aif_vjp(int64_t B, int K, int F, const float *w, const float *z, const float
         fn(&n, z + b * L, img + b * 3 * PIX, pred + b * 3 * PIX, g + b * L);
     return 0;
 }
+
+/* The floating-point peak of one core at this build's vector width, for the bench (aifpaper.bench): `iterations`
+ * rounds of CHAINS independent accumulators, each one vector fused multiply-add per round (a * x + b, which
+ * -ffp-contract=fast makes one instruction where the ISA has FMA). CHAINS chains cover two FMA ports of 4 to 5
+ * cycles' latency; 12 of them, the multiplier and the addend fit the 16 registers of AVX2. Each accumulator
+ * converges to b / (1 - a) = 1, so no value becomes subnormal or infinite. Returns the sum of every lane, so the
+ * compiler cannot drop the loop; aif_fma_flops gives its FLOPs per round. */
+#define CHAINS 12
+
+int aif_fma_flops(void) { return 2 * CHAINS * LANES; } /* FLOPs per round: a multiply-add is 2 per lane */
+
+float aif_fma_peak(int64_t iterations)
+{
+    const vec zero = {0};
+    const vec a = zero + 0.999f, b = zero + 1e-3f;
+    vec acc[CHAINS];
+    for (int c = 0; c < CHAINS; c++)
+        acc[c] = zero + (float)(c + 2); /* none at the fixed point 1, which the compiler would fold */
+    for (int64_t n = 0; n < iterations; n++) {
+#pragma GCC unroll 12
+        for (int c = 0; c < CHAINS; c++)
+            acc[c] = acc[c] * a + b;
+    }
+    float t = 0.0f;
+    for (int c = 0; c < CHAINS; c++)
+        for (int l = 0; l < W; l++)
+            t += acc[c][l];
+    return t;
+}

@@ -250,6 +250,8 @@ def _load() -> ctypes.CDLL:
     lib.aif_packed_size.argtypes, lib.aif_packed_size.restype = [i32, i32], i64
     lib.aif_pack.argtypes, lib.aif_pack.restype = [i32, i32, ctypes.c_float, *[ptr] * 11], i32
     lib.aif_vjp.argtypes, lib.aif_vjp.restype = [i64, i32, i32, *[ptr] * 5], i32
+    lib.aif_fma_flops.argtypes, lib.aif_fma_flops.restype = [], i32
+    lib.aif_fma_peak.argtypes, lib.aif_fma_peak.restype = [i64], ctypes.c_float
     return lib
 
 
@@ -381,6 +383,18 @@ def fused_vjp(decoder: nn.Module, z: torch.Tensor, image: torch.Tensor) -> tuple
     if B and lib.aif_vjp(B, K, F, w.data_ptr(), z.data_ptr(), image.data_ptr(), pred.data_ptr(), g.data_ptr()):
         raise ValueError(f"fused_vjp: K = {K}, F = {F} out of range")
     return pred, g
+
+
+def fma_loop(iterations: int) -> tuple[int, float]:
+    """Run the library's FMA loop (aif_fma_peak in fused.c: independent chains of vector fused multiply-adds at
+    the kernel's vector width) for `iterations` rounds on the calling thread, with the GIL released: (the FLOPs
+    it did, a multiply-add counted as 2 per lane; its result, the sum of every lane). The bench times it for its
+    peak. RuntimeError when the kernel is not available."""
+    lib = None if disabled() else _library()
+    if lib is None:
+        raise RuntimeError(f"fma_loop: the kernel is not available ({why_unavailable()})")
+    result = lib.aif_fma_peak(int(iterations))
+    return max(int(iterations), 0) * lib.aif_fma_flops(), float(result)
 
 
 def flops_per_row(decoder: nn.Module) -> int:

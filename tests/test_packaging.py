@@ -27,7 +27,7 @@ EXTRAS: dict[str, list[str]] = PROJECT["optional-dependencies"]
 # the modules whose imports are an extra's, not the core's: the book (aifpaper book) and the notebook runner
 # (aifpaper reproduce, inside cli's functions; its module level is the core's like every other module's)
 MODULE_EXTRA = {"aifpaper/book.py": "book", "aifpaper/plumbing/sanitise.py": "book", "aifpaper/cli.py": "notebooks",
-                "aifpaper/analysis/rl.py": "notebooks"}  # fmt: skip
+                "aifpaper/analysis/rl.py": "notebooks", "aifpaper/analysis/prose.py": "notebooks"}  # fmt: skip
 FREEZE_LEAVES_OUT = {"pip", "setuptools", "wheel", "distribute"}  # `pip freeze` (make lock) never lists them
 NOT_CORE = {"jupyterlab", "notebook", "papermill", "nbclient", "ipykernel", "nbconvert", "playwright", "dask"}
 

@@ -122,7 +122,8 @@ def test_the_notebook_paragraph_words_the_summary():
 
     rec, stats, losses = fake_record(4.25, 3.5)
     text = prose.render("08_thesis_network", network.summary(rec, stats, losses, {"fitted": 396.0, "ideal": 1200.0}))
-    assert "for 5 of\nits 250 epochs" in text and "2.5 hours" in text and "4.25 / 3.50 px" in text
+    assert "for 5 of\nits 250 epochs" in text and "2.5 hours" in text and "of the 3 hours" in text
+    assert "4.25 / 3.50 px" in text and "512.00 per latent unit², 1.2929 of the\n  396" in text
     assert "not yet within the thesis's own bar" in text and "more like the original" in text
     rec, stats, losses = fake_record(1.5, 1.75)
     text = prose.render("08_thesis_network", network.summary(rec, stats, losses, {"fitted": 396.0, "ideal": 1200.0}))

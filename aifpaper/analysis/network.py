@@ -31,6 +31,9 @@ RECORD = paths.data("thesis-network.json")
 """The committed record of the thesis network (written by `save`)."""
 CONDITION = "thesis-relax"
 """Whose sensing the network's statistics are measured under: stale proprioception, no encoder error."""
+BUDGET_HOURS = 3.0
+"""CPU hours of training this project gives the thesis network (aifpaper train --thesis --max-minutes,
+--stop-after-epoch, --resume); a run stops at the last epoch boundary inside them."""
 SEEDS = (0,)
 """Seeds of the fit-set counterpart trials (one: the ResNet steps many times slower than the shipped models)."""
 
@@ -151,7 +154,9 @@ def summary(rec: Mapping, stats: pd.DataFrame, losses: pd.DataFrame, lams: Mappi
         "epochs": tr["epochs_run"], "planned": tr["epochs_planned"], "hours": tr["wall_time_s"] / 3600,
         "red_mean": red["mean"], "blue_mean": blue["mean"], "red_p95": red["p95"], "blue_p95": blue["p95"],
         "first_epoch_mean": float(np.mean(rec["history"][0]["val_err_mean"])),
+        "budget": BUDGET_HOURS,
         "lam": rec["lambda_max_jtj"], "lam_fitted": lams["fitted"], "lam_ideal": lams["ideal"],
+        "lam_ratio": rec["lambda_max_jtj"] / lams["fitted"],
         "near": mean(v, NEAR), "near_original": mean(orig, NEAR),
         "far": mean(v, FAR), "far_original": mean(orig, FAR),
         "first_median": v["first_error_median_px"], "first_median_original": orig["first_error_median_px"],

@@ -767,3 +767,64 @@ def test_an_entry_removed_by_another_process_meanwhile_is_no_error(tmp_path):
 
     with pytest.warns(UserWarning, match=r"is implausible \(stale\); removed it, recomputing$"):
         assert cache.read_json(f, "k", check=removed_meanwhile) is None
+
+
+# -- nbstrip.refresh and nbstrip.restore, in this process (the lab tests run them through make) --------------
+FILTER = (  # an output stripper of its own, so that git never runs the (maybe mutated) module as a script
+    "import json, sys; nb = json.load(sys.stdin); "
+    "[c.update(outputs=[], execution_count=None) for c in nb['cells'] if c['cell_type'] == 'code']; "
+    "sys.stdout.write(json.dumps(nb, indent=1) + chr(10))"
+)
+GIT = {"GIT_CONFIG_NOSYSTEM": "1", "GIT_CONFIG_GLOBAL": os.devnull}
+GIT |= {f"GIT_{who}_{what}": v for who in ("AUTHOR", "COMMITTER") for what, v in (("NAME", "t"), ("EMAIL", "t@x.org"))}
+
+
+def _notebook(outputs: bool, title: str = "# One") -> str:
+    out = [{"output_type": "stream", "name": "stdout", "text": ["2\n"]}] if outputs else []
+    cell = {"cell_type": "code", "execution_count": 1 if outputs else None, "id": "a", "metadata": {},
+            "source": ["1 + 1"], "outputs": out}  # fmt: skip
+    md = {"cell_type": "markdown", "id": "b", "metadata": {}, "source": [title]}
+    nb = {"cells": [md, cell], "metadata": {}, "nbformat": 4, "nbformat_minor": 5}
+    return json.dumps(nb, indent=1) + "\n"
+
+
+@pytest.fixture
+def lab_repo(tmp_path, monkeypatch):
+    for k, v in GIT.items():
+        monkeypatch.setenv(k, v)
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=tmp_path, capture_output=True, text=True, check=True).stdout
+
+    git("init", "-q")
+    git("config", "filter.strip.clean", f'{sys.executable} -c "{FILTER}"')
+    git("config", "filter.strip.required", "true")
+    (tmp_path / ".gitattributes").write_text("*.ipynb filter=strip\n")
+    for name in ("ran.ipynb", "edited.ipynb"):
+        (tmp_path / name).write_text(_notebook(False))
+    git("add", ".")
+    git("commit", "-q", "-m", "notebooks")
+    return tmp_path, git
+
+
+def test_refresh_records_only_a_notebook_git_lists_without_a_change(lab_repo):
+    repo, git = lab_repo
+    ran, edited = repo / "ran.ipynb", repo / "edited.ipynb"
+    ran.write_text(_notebook(True))  # run in place: outputs, the same stripped form
+    edited.write_text(_notebook(True, "# Two"))  # a real change
+    assert git("status", "--porcelain") == " M edited.ipynb\n M ran.ipynb\n"
+    assert nbstrip.refresh([ran, edited]) == [str(ran)]
+    assert git("status", "--porcelain") == " M edited.ipynb\n" and git("diff", "--cached", "--name-only") == ""
+    assert nbstrip.refresh([ran, edited]) == []  # ran is clean now: nothing to record
+    assert nbstrip.refresh([repo / "untracked.ipynb"]) == []
+
+
+def test_restore_writes_back_the_committed_form(lab_repo):
+    repo, git = lab_repo
+    ran = repo / "ran.ipynb"
+    committed = git("show", "HEAD:ran.ipynb")
+    ran.write_text(_notebook(True, "# Two"))
+    assert nbstrip.restore([ran]) == [str(ran)]
+    assert ran.read_text() == committed and git("status", "--porcelain") == ""
+    with pytest.raises(RuntimeError, match="not a notebook git tracks"):
+        nbstrip.restore([repo / "untracked.ipynb"])

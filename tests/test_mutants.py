@@ -828,3 +828,10 @@ def test_restore_writes_back_the_committed_form(lab_repo):
     assert ran.read_text() == committed and git("status", "--porcelain") == ""
     with pytest.raises(RuntimeError, match="not a notebook git tracks"):
         nbstrip.restore([repo / "untracked.ipynb"])
+
+
+def test_reals_takes_a_single_number():
+    assert checks.reals("Spec", "xs", [2.5]) == (2.5,)
+    assert checks.reals("Spec", "xs", (1, 2.0), n=2) == (1.0, 2.0)
+    with pytest.raises(ValueError, match="Spec.xs = \\[\\] is outside the valid range"):
+        checks.reals("Spec", "xs", [])

@@ -23,11 +23,13 @@ import pandas as pd
 from .. import reference
 from ..metrics import CENTER, REACH_PX
 from ..vae.workflow import colour_centroid
+from . import prose
 from .claims import at
 from .focus import FINAL_PX, MAX_REACH_STEPS, PURSUIT_PX, UNSEEN_PX, UNSEEN_WINDOW, shift_checks
 from .fragility import FRAGILE, LAST_BIT, counted, is_fragile, twins
 from .modes import BAND_SDS, BEST_RATIO, MODE_CLAIMS, belief_terms, in_band_counts
 from .precisions import FAIL_PX, failed, rel_spread, sweep_reference
+from .prose import decimals, finite, num, pct
 
 NEAR_CENTRE_PX = 4.0
 """A believed position closer than this to the image centre is "near the centre", px."""
@@ -40,55 +42,31 @@ CLIPPED_PX = float(np.hypot(42.0 - CENTER[0], 42.0 - CENTER[1]))
 # --- formatting --------------------------------------------------------------------------------------------
 
 
-def _finite(x) -> bool:
-    try:
-        return bool(np.isfinite(float(x)))
-    except (TypeError, ValueError):
-        return False
-
-
-def _decimals(x: float, sig: int = 3) -> int:
-    """Decimals that show x with `sig` significant digits (0 for large numbers)."""
-    return 0 if not _finite(x) or float(x) == 0 else max(0, sig - 1 - int(np.floor(np.log10(abs(float(x))))))
-
-
-def num(x, digits: int | None = None, sig: int = 3) -> str:
-    """x with `digits` decimals, else with `sig` significant digits (never an exponent); "n/a" if not a number."""
-    if not _finite(x):
-        return "n/a"
-    return f"{float(x):,.{_decimals(x, sig) if digits is None else digits}f}"
-
-
 def pm(mean, sd) -> str:
     """Mean and sd as "mean ± sd", the sd to the mean's decimals; the mean alone where the sd is undefined."""
-    d = _decimals(mean)
-    return num(mean, d) if not _finite(sd) else f"{num(mean, d)} ± {num(sd, d)}"
+    d = decimals(mean)
+    return num(mean, d) if not finite(sd) else f"{num(mean, d)} ± {num(sd, d)}"
 
 
 def span(values: Iterable, digits: int | None = None) -> str:
     """The range "lo-hi" of the finite values (one number where both print the same), "n/a" without any."""
-    v = [float(x) for x in values if _finite(x)]
+    v = [float(x) for x in values if finite(x)]
     if not v:
         return "n/a"
     lo, hi = min(v), max(v)
-    d = _decimals(max(abs(lo), abs(hi))) if digits is None else digits
+    d = decimals(max(abs(lo), abs(hi))) if digits is None else digits
     a, b = num(lo, d), num(hi, d)
     return a if a == b else f"{a}-{b}"
 
 
 def printed(x) -> str:
     """A value of the thesis's own tables as printed there (at most its two decimals, no trailing zeros)."""
-    return "n/a" if not _finite(x) else f"{float(x):g}"
-
-
-def pct(ratio) -> str:
-    """A ratio as a percentage with two significant digits ("71 %")."""
-    return "n/a" if not _finite(ratio) else f"{num(100 * float(ratio), sig=2)} %"
+    return "n/a" if not finite(x) else f"{float(x):g}"
 
 
 def value(v: float) -> str:
     """A swept parameter value as the notebooks write it: 0.05, 2.5e-3, 1e-4."""
-    if not _finite(v) or abs(v) >= 0.01 or v == 0:
+    if not finite(v) or abs(v) >= 0.01 or v == 0:
         return f"{v:g}"
     mantissa, exponent = f"{v:e}".split("e")
     return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
@@ -279,38 +257,17 @@ def reversals(trajectory: Mapping) -> np.ndarray:
 
 def simulation(summary: Mapping, trajectory: Mapping) -> str:
     """Notebook 01: the world against the original. summary: dataset.summary of the sampled frames;
-    trajectory: world.trajectory of the moving balls."""
+    trajectory: world.trajectory of the moving balls. Worded by notebooks/templates/01_simulation.md.j2."""
     turns = reversals(trajectory)
-    dt = float(np.diff(trajectory["t"][:2])[0])
     orig_gap = float(np.diff(ORIGINAL_REVERSALS).mean())
-    rows = ", ".join(map(str, ORIGINAL_REVERSALS))
-    if len(turns) > 1:
-        gap = float(np.diff(turns).mean())
-        alike = "as in" if abs(gap - orig_gap) <= 0.1 * orig_gap else f"against every ≈ {num(orig_gap, 0)} in"
-        moving = (
-            f"The moving balls reverse every ≈ {num(gap, 0)} steps (one step = {num(dt, 4)} s of simulated time, the "
-            f"rate the logs show, not the nominal 20 Hz), {alike} the original logs (ex5: rows {rows})"
-        )
-    else:
-        when = f"once, at step {turns[0]}" if len(turns) else "never"
-        moving = (
-            f"In the {len(trajectory['t'])} steps drawn the moving balls reverse {when} (the original logs "
-            f"reverse every ≈ {num(orig_gap, 0)} steps, ex5: rows {rows})"
-        )
-    lines = [
-        "* The camera, the projections and the frame conventions match the original's sanity values exactly "
-        "(tests: a ball at (4, 2.5, 1) projects to u = 4.0829 px; rendered ball centroids lie within 0.5 px of "
-        "`project()` over 60 random positions and four orientations).",
-        "* The balls are drawn flat (pure red, pure blue on gray 0.8) from pybullet's segmentation mask; Gazebo "
-        "anti-aliased their edges, so our frames have hard edges. Gazebo's exact ambient shading is not modelled.",
-        f"* {moving}.",
-        "* The training frames are drawn, not filmed: the thesis recorded balls moving randomly inside the walls; "
-        "we sample pixel positions directly, which covers the view plus margins evenly (the coverage histograms). "
-        f"In this run's sample of {summary['frames']:,} frames, {pct(summary['any_out_of_view'])} have a ball out "
-        f"of view and {pct(summary['overlapping'])} have the balls touching or overlapping (both in view, centres "
-        "closer than two apparent radii, 4.8 px).",
-    ]
-    return "\n".join(lines)
+    gap = float(np.diff(turns).mean()) if len(turns) > 1 else None
+    values = {
+        "turns": [int(t) for t in turns], "steps": len(trajectory["t"]), "gap": gap, "orig_gap": orig_gap,
+        "alike": gap is not None and abs(gap - orig_gap) <= 0.1 * orig_gap,
+        "dt": float(np.diff(trajectory["t"][:2])[0]), "rows": ", ".join(map(str, ORIGINAL_REVERSALS)),
+        "frames": summary["frames"], "out_of_view": summary["any_out_of_view"], "overlapping": summary["overlapping"],
+    }  # fmt: skip
+    return prose.render("01_simulation", values).rstrip("\n")
 
 
 # --- notebook 02 -------------------------------------------------------------------------------------------
@@ -332,122 +289,61 @@ def traversal_shifts(images: np.ndarray) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def _traversal_text(shifts: pd.DataFrame) -> str:
+def _traversal_values(shifts: pd.DataFrame) -> dict:
     coords = shifts.columns[:4]
     own = np.array([shifts.iloc[i, i] for i in range(len(coords))])
     cross = np.array([shifts.iloc[i, [j for j in range(len(coords)) if j != i]].max() for i in range(len(coords))])
     free = shifts.iloc[len(coords) :].to_numpy()
     free_max = float(np.nanmax(free)) if free.size and np.isfinite(free).any() else np.nan
-    ok = bool(np.isfinite(own).all() and (own > 3 * np.nan_to_num(cross, nan=np.inf)).all())
-    head = (
-        "Each coordinate latent moves its own ball along its own axis"
-        if ok
-        else "Not every coordinate latent moves only its own ball along its own axis"
-    )
-    text = (
-        f"{head}: over the traversal its own coordinate moves by {span(own)} px, every other one by at most "
-        f"{num(np.nanmax(cross), sig=2)} px"
-    )
-    if _finite(free_max):
-        text += f"; the free latents move the balls by at most {num(free_max, sig=2)} px"
-        if free_max < 1.0:
-            text += " (they carry no information in this world: nothing varies but the two positions)"
-    return text + "."
+    return {
+        "separate": bool(np.isfinite(own).all() and (own > 3 * np.nan_to_num(cross, nan=np.inf)).all()),
+        "own": span(own), "cross": float(np.nanmax(cross)), "free_max": free_max if finite(free_max) else None,
+    }  # fmt: skip
 
 
-def _accuracy_text(err: Mapping) -> str:
-    from ..vae import HELD_OUT
-
-    means, p95s = [p["mean"] for p in err["per_ball"]], [p["p95"] for p in err["per_ball"]]
-    ours = all(_finite(m) and m <= 1.0 for m in means) and all(_finite(p) and p <= 2.0 for p in p95s)
-    thesis = all(_finite(p) and p < 2.0 for p in p95s)
-    head = f"{'beats' if thesis else 'does not beat'} the thesis's bar"
-    head += " and meets ours" if ours else ", and misses ours" if thesis else ""
-    return (
-        f"* **Coordinate accuracy {head}.** On {HELD_OUT['n_frames']:,} freshly rendered held-out frames the "
-        f"coordinate latents of visible balls are within {num(means[0])} px (red) and {num(means[1])} px (blue) of "
-        f"the true projections on average, {num(p95s[0])} / {num(p95s[1])} px at the 95th percentile (thesis: "
-        "about ±2 px; our bar: 1.0 / 2.0 px)."
-    )
-
-
-def _prior_text(err: Mapping, card: Mapping, prior: pd.DataFrame) -> str:
+def _prior_values(err: Mapping, card: Mapping, prior: pd.DataFrame) -> dict:
     (thesis, tvar), (ours, ovar) = ((c, float(c.rsplit("_", 1)[-1])) for c in (prior.columns[0], prior.columns[-1]))
     tm, tp = prior.loc["mean_px", thesis], prior.loc["p95_px", thesis]
-    means, p95s = [p["mean"] for p in err["per_ball"]], [p["p95"] for p in err["per_ball"]]
     frames = card.get("dataset", {}).get("train", {}).get("n_frames")
-    free = card.get("prior_var_free", np.nan)
-    text = (
-        f"* **The prior variance.** With the thesis's variance {tvar:g} the encoder's posterior std of the "
-        f"coordinate latents is {num(prior.loc['posterior_std_px', thesis])} px (1 latent unit is 16 px)"
-        f"{' and the coordinates are not reliably tied to the balls' if max(tm) > 1.0 else ''}: with the shipped "
-        f"architecture and the short protocol of the table above, red comes out at {num(tm[0])} / {num(tp[0])} px "
-        f"and blue at {num(tm[1])} / {num(tp[1])} px (mean / p95). With {ovar:g} (ours; posterior std "
-        f"{num(prior.loc['posterior_std_px', ours])} px) both balls are at {span(prior.loc['mean_px', ours])} / "
-        f"{span(prior.loc['p95_px', ours])} px after the same protocol."
-    )
-    if _finite(frames):
-        text += (
-            f" This run's model (variance {card.get('prior_var_coord', np.nan):g}, {card.get('epochs_run')} epochs, "
-            f"{int(frames):,} frames) reaches {span(means)} / {span(p95s)} px."
-        )
-    return text + (" The free latents keep the thesis's variance 1." if free == 1 else f" The free latents: {free:g}.")
+    return {
+        "tvar": f"{tvar:g}", "ovar": f"{ovar:g}", "t_std": prior.loc["posterior_std_px", thesis],
+        "o_std": prior.loc["posterior_std_px", ours], "untied": max(tm) > 1.0, "tm": list(tm), "tp": list(tp),
+        "o_mean": span(prior.loc["mean_px", ours]), "o_p95": span(prior.loc["p95_px", ours]),
+        "frames": int(frames) if finite(frames) else None, "var_coord": f"{card.get('prior_var_coord', np.nan):g}",
+        "epochs_run": card.get("epochs_run"),
+        "means": span([p["mean"] for p in err["per_ball"]]), "p95s": span([p["p95"] for p in err["per_ball"]]),
+        "free": card.get("prior_var_free", np.nan), "free_g": f"{card.get('prior_var_free', np.nan):g}",
+    }  # fmt: skip
 
 
-def _architecture_text(card: Mapping) -> str:
-    seconds = float(card.get("wall_time_s", np.nan))
-    took = f"{num(seconds / 60, sig=2)} minutes" if seconds >= 60 else f"{num(seconds, 0)} s"
-    return (
-        '* **Architecture.** The thesis\'s ResNet VAE is available (`encoder="resnet", decoder="resnet"`, '
-        "parameter counts tested: 5.33 M and 4.10 M) but would take about a day to train here; this run's compact "
-        f"model took {took}. Its decoder is a keypoint bottleneck (Gaussian heatmaps of the coordinate latents + a "
-        f"per-pixel MLP of {card.get('params', {}).get('decoder', 0):,} parameters), a stronger inductive bias than "
-        "the thesis's generic decoder: the balls' positions in the predicted image come straight from the latents. "
-        "A generic upsampling decoder gave the same coordinate accuracy but drew faint blurs, and in the trials the "
-        "agent's perception error then stayed near 3 px (see the experiment table): the decoder's sharpness sets "
-        "how strongly vision moves the belief."
-    )
-
-
-def _intention_text(intentions: Mapping) -> str:
+def _intention_values(intentions: Mapping) -> dict:
     px = np.asarray(intentions["pixels"], dtype=float)
     red, blue = (colour_centroid(intentions["images"][0], ch)[2] for ch in BALL_CHANNELS.values())
-    behind = np.hypot(*(px[0, 1] - px[0, 0])) < NEAR_CENTRE_PX
-    text = (
-        f"* **The mean-mode intention (Fig. 5.15).** The mean of the red focus set puts red at {_xy(*px[0, 0])} and "
-        f"blue at {_xy(*px[0, 1])}"
-    )
-    text += ', near the centre too: "behind" red, as in the original' if behind else ", not behind red"
-    text += " (original: blue at (15.6, 14.4) px)."
-    if red == 0 and blue > 0:
-        text += (
-            " Decoded, that latent shows a single blob, drawn blue: our decoder has learned no consistent front/back "
-            "order for coincident balls (both balls lie on the plane x = 4, so which one hides the other depends on "
-            "the view), so it does not draw red in front, which the original's decoder did."
-        )
-    elif red > 0:
-        text += f" Decoded, that latent draws red ({red} px{f' and blue, {blue} px' if blue else ''})."
-    return text + " Notebook 05 shows what this changes in the trials."
+    return {"red_at": _xy(*px[0, 0]), "blue_at": _xy(*px[0, 1]), "red": red, "blue": blue,
+            "behind": bool(np.hypot(*(px[0, 1] - px[0, 0])) < NEAR_CENTRE_PX)}  # fmt: skip
 
 
 def vae(err: Mapping, card: Mapping, prior: pd.DataFrame, intentions: Mapping, traversal: np.ndarray) -> str:
-    """Notebook 02: the VAE of this run against the thesis.
+    """Notebook 02: the VAE of this run against the thesis. Worded by notebooks/templates/02_vae.md.j2.
 
     err: vae.coordinate_errors on the held-out frames; card: the model's card; prior: the shipped card's
     prior-variance comparison (rows mean_px, p95_px, posterior_std_px; columns thesis_var_<v>, ours_var_<v>);
     intentions: vae.mean_intentions; traversal: the traversal images (chapter4.traversal_images).
     """
-    return "\n".join(
-        [
-            f"*This run's model: {card.get('description', 'n/a')}.*",
-            "",
-            _accuracy_text(err),
-            _prior_text(err, card, prior),
-            _architecture_text(card),
-            f"* **Traversals.** {_traversal_text(traversal_shifts(traversal))}",
-            _intention_text(intentions),
-        ]
-    )
+    from ..vae import HELD_OUT
+
+    means, p95s = [p["mean"] for p in err["per_ball"]], [p["p95"] for p in err["per_ball"]]
+    seconds = float(card.get("wall_time_s", np.nan))
+    values = {
+        "description": card.get("description", "n/a"), "held_out": HELD_OUT["n_frames"], "means": means,
+        "p95s": p95s, "thesis_bar": all(finite(p) and p < 2.0 for p in p95s),
+        "our_bar": all(finite(m) and m <= 1.0 for m in means) and all(finite(p) and p <= 2.0 for p in p95s),
+        "took": f"{num(seconds / 60, sig=2)} minutes" if seconds >= 60 else f"{num(seconds, 0)} s",
+        "decoder_params": card.get("params", {}).get("decoder", 0),
+        "prior": _prior_values(err, card, prior), "trav": _traversal_values(traversal_shifts(traversal)),
+        "mi": _intention_values(intentions),
+    }  # fmt: skip
+    return prose.render("02_vae", values).rstrip("\n")
 
 
 # --- notebook 03 -------------------------------------------------------------------------------------------
@@ -504,12 +400,12 @@ def _focus_spread(tables: pd.DataFrame, checks: pd.DataFrame, conds: list[str]) 
     stats = {c: [_ours(tables, c, t, "reach_time") for t in invisible] for c in conds}
     balls = ["red" if "red" in t else "blue" for t in invisible]
     first, *rest = conds
-    if not any(_finite(s) for _, s in stats[first]):
+    if not any(finite(s) for _, s in stats[first]):
         return "* **The spread over seeds** is not measured in this run (one seed, or no reach, per trial)."
-    varies = any(_finite(s) and s > 0 for _, s in stats[first])
+    varies = any(finite(s) and s > 0 for _, s in stats[first])
     said = joined(
         [
-            f"{pm(m, s)} steps ({b})" if _finite(m) else f"undefined ({b}: no reach)"
+            f"{pm(m, s)} steps ({b})" if finite(m) else f"undefined ({b}: no reach)"
             for (m, s), b in zip(stats[first], balls)
         ]
     )
@@ -520,12 +416,12 @@ def _focus_spread(tables: pd.DataFrame, checks: pd.DataFrame, conds: list[str]) 
     text += ": a stale proprioceptive reading stalls the saccade for a refresh." if varies else "."
     text += " The original's repeated baseline runs took 82-102 steps."
     for c in rest:
-        if all(_finite(s) and s == 0 for _, s in stats[c]):
+        if all(finite(s) and s == 0 for _, s in stats[c]):
             same = joined(list(dict.fromkeys(num(m, 0) for m, _ in stats[c])))
             text += (
                 f" Under `{c}` every seed takes exactly {same} steps, because a seed there only draws the action noise."
             )
-        elif any(_finite(m) for m, _ in stats[c]):
+        elif any(finite(m) for m, _ in stats[c]):
             text += f" Under `{c}` it is {joined([pm(m, s) for m, s in stats[c]])} steps."
     return text
 
@@ -580,7 +476,7 @@ def _focus_pursuit(tables: pd.DataFrame, checks: pd.DataFrame, lams: Mapping | N
     after = {c: _col(checks, c, trial, "mean_px_after_reach").median() for c in conds}
     verdicts = {c: "reproduced" if after[c] <= PURSUIT_PX else "not reproduced" for c in conds}
     stays = [
-        f"{num(after[c])} px under `{c}`" if _finite(after[c]) else f"undefined under `{c}`, which never reaches it"
+        f"{num(after[c])} px under `{c}`" if finite(after[c]) else f"undefined under `{c}`, which never reaches it"
         for c in conds
     ]
     first = conds[0]
@@ -591,8 +487,8 @@ def _focus_pursuit(tables: pd.DataFrame, checks: pd.DataFrame, lams: Mapping | N
     )
     rt = {c: _ours(tables, c, trial, "reach_time") for c in conds}
     orig = _get(tables, "original", trial=trial, metric="reach_time")
-    later = all(_finite(m) and m > orig for m, _ in rt.values())
-    takes = joined([f"{pm(*rt[c])} steps under `{c}`" if _finite(rt[c][0]) else f"none under `{c}`" for c in conds])
+    later = all(finite(m) and m > orig for m, _ in rt.values())
+    takes = joined([f"{pm(*rt[c])} steps under `{c}`" if finite(rt[c][0]) else f"none under `{c}`" for c in conds])
     text += (
         f" The first reach still takes longer than in the original: {takes}, against {num(orig, 0)} in the original."
         if later
@@ -1187,13 +1083,13 @@ def _high_pi_text(df: pd.DataFrame, conds: list[str], high: list[float], lams: M
         gains = joined([num(_gain(lams, c, v), sig=2) for v in high])
         text += f" Under `{c}` {_fail_words(k, n, where)}"
         if k > n / 2:
-            if all(_finite(_gain(lams, c, v)) and _gain(lams, c, v) > 2 for v in high):
+            if all(finite(_gain(lams, c, v)) and _gain(lams, c, v) > 2 for v in high):
                 text += f" (the per-step visual gain is about {gains}: the belief diverges and the camera swings away)"
             if origs and all(o["failed"] for o in origs):
                 text += f", as in the original ({span(o['reach_error'] for o in origs)} px)"
             text += "."
             continue
-        if _MODEL.get(c) in _DECODER and all(_finite(_gain(lams, c, v)) and _gain(lams, c, v) < 2 for v in high):
+        if _MODEL.get(c) in _DECODER and all(finite(_gain(lams, c, v)) and _gain(lams, c, v) < 2 for v in high):
             text += (
                 f": the {_DECODER[_MODEL[c]]}'s gain stays at {gains} there, below the divergence bound of 2 "
                 "(notebook 08)"
@@ -1341,7 +1237,7 @@ def precisions(df: pd.DataFrame, claims: pd.DataFrame, outliers: pd.DataFrame, l
                 o = _original("k", ks[0])
                 times = [f"{num(slow[c]['reach_time'] if slow[c] else None, 0)} steps under `{c}`" for c in conds]
                 bases = [num(base[c]["reach_time"] if base[c] else None, 0) for c in conds]
-                if any(slow[c] and _finite(slow[c]["reach_time"]) for c in conds):
+                if any(slow[c] and finite(slow[c]["reach_time"]) for c in conds):
                     text += (
                         f" At k = {value(ks[0])} the reach takes {joined(times)} (median; at the baseline k = 0.06: "
                         f"{joined(bases)}; original {num(o['reach_time'] if o is not None else None, 0)})."
@@ -1415,7 +1311,7 @@ def _label(claim: str) -> str:
 
 
 def _signed(x: float) -> str:
-    return "n/a" if not _finite(x) else f"{x:+.2f}"
+    return "n/a" if not finite(x) else f"{x:+.2f}"
 
 
 def factors(
@@ -1516,7 +1412,7 @@ def factors(
     lines.append(text)
 
     r = {c: ratio(_FORGETS_CLAIM, c) for c in conds}
-    carriers = [c for c in singles if _finite(r["thesis"]) and r[c] >= 0.5 * r["thesis"] > 0]
+    carriers = [c for c in singles if finite(r["thesis"]) and r[c] >= 0.5 * r["thesis"] > 0]
     head = (
         f"**The unseen ball is forgotten (Table 5.1) because of the {FACTOR[carriers[0]]}.**"
         if len(carriers) == 1
@@ -1595,12 +1491,12 @@ def factors(
             )
         if (lost.claim == "a high pi_vis is unstable").any():
             g_ideal, g_cal = _gain(lams, "ideal", 5e-2), _gain(lams, "thesis", 1e-1)
-            if _finite(g_ideal):
+            if finite(g_ideal):
                 text += (
                     " The high-π_vis failure needs the sharp decoder, whose gain at π_vis = 0.05 is about "
                     f"{num(g_ideal, sig=2)}."
                 )
-            if _finite(g_cal) and g_cal < 2:
+            if finite(g_cal) and g_cal < 2:
                 text += (
                     " The thesis decoder stays below the divergence bound there: its gain is "
                     f"{num(g_cal, sig=2)} at π_vis = 0.1."
@@ -1622,7 +1518,7 @@ def factors(
     relax = "thesis-relax" if "thesis-relax" in conds else "thesis"
     o, ours = stat(rate, "original"), stat(rate, relax)
     g, target = calibration.get("model_rate", np.nan), calibration.get("target_rate", np.nan)
-    matched = _finite(ours) and 0.5 <= ours / o <= 2
+    matched = finite(ours) and 0.5 <= ours / o <= 2
     head = (
         f"**Under `{relax}` the closed-loop relaxation slope matches the original's too.**"
         if matched
@@ -1681,7 +1577,7 @@ STATISTIC_RATIO = (0.67, 1.5)
 
 
 def _onset(pi: float) -> str:
-    return f"from {value(pi)} on" if _finite(pi) else "never in the sweep"
+    return f"from {value(pi)} on" if finite(pi) else "never in the sweep"
 
 
 _GROUP_WORDS = {"relax_target": "the target's relaxation profile", "relax_other": "the other ball's relaxation",

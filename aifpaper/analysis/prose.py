@@ -10,7 +10,34 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
+import numpy as np
+
 from ..plumbing import paths
+
+
+def finite(x) -> bool:
+    """Whether x is a finite number (False for anything float() cannot read)."""
+    try:
+        return bool(np.isfinite(float(x)))
+    except (TypeError, ValueError):
+        return False
+
+
+def decimals(x: float, sig: int = 3) -> int:
+    """Decimals that show x with `sig` significant digits (0 for large numbers)."""
+    return 0 if not finite(x) or float(x) == 0 else max(0, sig - 1 - int(np.floor(np.log10(abs(float(x))))))
+
+
+def num(x, digits: int | None = None, sig: int = 3) -> str:
+    """x with `digits` decimals, else with `sig` significant digits (never an exponent); "n/a" if not a number."""
+    if not finite(x):
+        return "n/a"
+    return f"{float(x):,.{decimals(x, sig) if digits is None else digits}f}"
+
+
+def pct(ratio) -> str:
+    """A ratio as a percentage with two significant digits ("71 %")."""
+    return "n/a" if not finite(ratio) else f"{num(100 * float(ratio), sig=2)} %"
 
 
 def folder() -> Path:
@@ -29,4 +56,5 @@ def render(name: str, values: Mapping, where: Path | None = None) -> str:
         autoescape=False,  # Markdown, not HTML: the book sanitises the rendered page
     )
     env.filters["px"] = lambda x, digits=2: f"{x:.{digits}f}"
+    env.filters["num"], env.filters["pct"] = num, pct
     return env.get_template(f"{name}.md.j2").render(**values)

@@ -124,20 +124,21 @@ def step_rows(now: Mapping[str, np.ndarray | torch.Tensor], K: int) -> np.ndarra
     """One step's log rows (B, len(numeric_columns(K))) float64 from each column group's values (B, n_group),
     in the units of the module docstring: numpy arrays, or tensors of one device, joined there and copied to
     the host at once."""
-    groups = layout(K)
-    B = len(now["step"])
-    parts = [now[g].reshape(B, len(cols)) for g, cols in groups.items() if g != "mode"]
-    if isinstance(parts[0], torch.Tensor):
+    if isinstance(now["step"], torch.Tensor):
         return step_tensor(now, K).cpu().numpy()
-    return np.concatenate(parts, axis=1)
+    return np.concatenate(_parts(now, K), axis=1)
 
 
 def step_tensor(now: Mapping[str, torch.Tensor], K: int) -> torch.Tensor:
     """step_rows of tensors of one device, left there: (B, len(numeric_columns(K))) float64 (the sync-free
     trial loop buffers these and copies them to the host every few steps)."""
+    return torch.cat([p.to(torch.float64) for p in _parts(now, K)], dim=1)
+
+
+def _parts(now: Mapping, K: int) -> list:
+    """The column groups of `now` in the log's order, each as (B, n_group)."""
     B = len(now["step"])
-    parts = [now[g].reshape(B, len(cols)) for g, cols in layout(K).items() if g != "mode"]
-    return torch.cat([p.to(torch.float64) for p in parts], dim=1)
+    return [now[g].reshape(B, len(cols)) for g, cols in layout(K).items() if g != "mode"]
 
 
 def frame(data: np.ndarray, mode: np.ndarray, spec: Spec, status: str = "ok", error: str | None = None,

@@ -471,7 +471,7 @@ def run_batch(
                    "prop_stale": worlds.prop_stale[:, None], "sensed": s_p, "cmd": cmd,
                    **from_agent(agent, cam)}  # fmt: skip
             if synced:
-                _check_divergence(agent, recs, alive, on_divergence, step)
+                alive[_mark_divergence(agent, recs, on_divergence)] = False
                 live = alive & (step <= lengths)
                 row = step_rows(now, K)  # one copy to the host per step: the log
                 idx = np.flatnonzero(live)
@@ -536,27 +536,23 @@ class _Buffer:
             recs[k].rows = self.first + int(np.flatnonzero(live[k])[-1])
         self.first += n
         agent.check_inputs()
-        if bool(agent.diverged.any()):
-            if on_divergence == "raise":
-                agent.raise_if_diverged()
-            for r in agent.divergence_report():
-                rec = recs[r["agent"]]
-                if rec.status == "ok":
-                    rec.status = "diverged"
-                    rec.error = f"non-finite {r['quantity']} at step {r['step']} ({rec.spec.params})"
+        _mark_divergence(agent, recs, on_divergence)
 
 
-def _check_divergence(agent: Agent, recs, alive, on_divergence: str, step: int):
+def _mark_divergence(agent: Agent, recs, on_divergence: str) -> list[int]:
+    """Raise (on_divergence "raise") or mark the recorders of agents that diverged and were not marked yet
+    (status "diverged", the error naming step, quantity and parameters); returns the newly marked indices."""
     if not bool(agent.diverged.any()):
-        return
+        return []
     if on_divergence == "raise":
         agent.raise_if_diverged()
+    new = []
     for r in agent.divergence_report():
-        b = r["agent"]
-        if alive[b]:
-            alive[b] = False
-            recs[b].status = "diverged"
-            recs[b].error = f"non-finite {r['quantity']} at step {r['step']} ({recs[b].spec.params})"
+        rec = recs[r["agent"]]
+        if rec.status == "ok":
+            rec.status, rec.error = "diverged", f"non-finite {r['quantity']} at step {r['step']} ({rec.spec.params})"
+            new.append(r["agent"])
+    return new
 
 
 def _pov(agent: Agent, b: int, image: torch.Tensor, K: int) -> dict:

@@ -198,11 +198,17 @@ def statistics_table(trials: Mapping[str, Mapping[str, pd.DataFrame]]) -> pd.Dat
     table = calibration.original_vector()
     for c, logs in trials.items():
         pis = {float(n.split("=")[1]): lg for n, lg in logs.items() if n.startswith("pi_vis=")}
-        v = calibration.statistics_vector(logs, pis)
-        table[c] = table["statistic"].map(v)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            table[f"{c} ratio"] = table[c] / table["fit"]
+        table = with_vector(table, c, calibration.statistics_vector(logs, pis))
     return table
+
+
+def with_vector(stats: pd.DataFrame, name: str, vector: Mapping[str, float]) -> pd.DataFrame:
+    """A statistics table (statistics_table) with one more vector as the column `name`, and "<name> ratio",
+    its ratio to the original's fit set (a new table; `stats` is left as it is)."""
+    out = stats.assign(**{name: stats["statistic"].map(vector)})
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out[f"{name} ratio"] = out[name] / out["fit"]
+    return out
 
 
 def loss_table(stats: pd.DataFrame) -> pd.DataFrame:

@@ -26,6 +26,7 @@ import pandas as pd
 
 from .. import calibration
 from ..plumbing import atomic, paths
+from .factors import with_vector
 
 RECORD = paths.data("thesis-network.json")
 """The committed record of the thesis network (written by `save`)."""
@@ -125,11 +126,8 @@ def training_table(rec: Mapping) -> pd.DataFrame:
 
 def beside(stats: pd.DataFrame, rec: Mapping, name: str = "thesis network") -> pd.DataFrame:
     """The statistics table of notebook 08 (factors.statistics_table) with the network's vector as one more
-    column, and its ratio to the original's fit set."""
-    out = stats.copy()
-    out[name] = out["statistic"].map(rec["statistics"])
-    out[f"{name} ratio"] = out[name] / out["fit"]
-    return out
+    column, and its ratio to the original's fit set (factors.with_vector)."""
+    return with_vector(stats, name, rec["statistics"])
 
 
 NEAR = ("relax_target_1-2", "relax_target_2-3", "relax_target_3-5")

@@ -1,7 +1,8 @@
 """aifpaper: the executable companion of 'Goal-directed visual attention using a deep active inference model'.
 
 import aifpaper as ap
-world = ap.World(ap.SceneConfig.static(red=(4, 2.5, 1), blue=(4, -2.5, 1)))
+worlds = ap.Worlds([ap.SceneConfig.static(red=(4, 2.5, 1), blue=(4, -2.5, 1))])  # a batch of one world
+image, proprioception = worlds.sense()
 logs = ap.run_trials([ap.presets["focus_static_invisible_red"]], vae=ap.load_vae())
 """
 
@@ -18,13 +19,14 @@ from .plumbing import paths, profiles  # noqa: E402
 from .sweep import run_sweep  # noqa: E402
 from .trial import TrialSpec, presets, run_trials, with_seeds  # noqa: E402
 from .vae import VAE, VAEConfig, load_focus, load_vae  # noqa: E402
-from .world import Ball, SceneConfig, Timing, World  # noqa: E402
+from .world import Ball, SceneConfig, Timing  # noqa: E402
+from .worlds import Worlds  # noqa: E402
 
 numerics.check()
 
 __all__ = [
     "AIFPolicy", "Agent", "AgentParams", "Attention", "Ball", "CameraConfig", "DatasetConfig", "DivergenceError",
-    "ModeSchedule", "SceneConfig", "Timing", "TrialSpec", "VAE", "VAEConfig", "World", "calibration", "camera",
+    "ModeSchedule", "SceneConfig", "Timing", "TrialSpec", "VAE", "VAEConfig", "Worlds", "calibration", "camera",
     "collect", "conditions", "intentions", "load_focus", "load_vae", "metrics", "needs", "paths", "presets", "profiles",
     "reference", "run_sweep", "run_trials", "stability", "with_seeds",
 ]  # fmt: skip

@@ -478,16 +478,17 @@ def trial_profile(B: int, length: int, fused_kernel: bool = True) -> dict:
 
 
 def render_fps(n: int, repeats: int, renderer: str = "torch") -> float:
-    """World.render() calls per second (one 32 x 32 image of two balls at a time) with `renderer`."""
+    """Worlds.render() calls per second on a Worlds of one (one 32 x 32 image of two balls at a time) with
+    `renderer`."""
     from .trial import INVISIBLE
-    from .world import World
+    from .worlds import Worlds
 
-    with World(dataclasses.replace(INVISIBLE, renderer=renderer)) as w:
-        orient = [(float(p), float(y)) for p, y in np.random.default_rng(0).uniform(-30, 30, (n, 2))]
+    with Worlds([dataclasses.replace(INVISIBLE, renderer=renderer)]) as w:
+        orient = torch.from_numpy(np.random.default_rng(0).uniform(-30, 30, (n, 1, 2)))
 
         def run():
-            for p, y in orient:
-                w.set_orientation(p, y)
+            for o in orient:
+                w.place(orientation=o)
                 w.render()
 
         return n / _median_time(run, repeats)

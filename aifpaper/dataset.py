@@ -28,7 +28,12 @@ from .plumbing import atomic, paths
 from .plumbing import cache as caches
 from .plumbing.checks import integer, number, reals
 from .plumbing.progress import bar
-from .world import Ball, SceneConfig, World
+from .world import Ball, SceneConfig
+from .worlds import Worlds
+
+CHUNK = 256
+"""Frames placed into one Worlds batch and rendered together (pybullet draws them one by one: the chunk only
+saves the per-frame tensor work)."""
 
 
 @dataclass(frozen=True)
@@ -195,30 +200,35 @@ def _render(cfg: DatasetConfig, cam: C.CameraConfig, progress: bool) -> FrameSet
         np.empty((N, K), bool),
         np.empty((N, K, 3), np.float32),
     )
-    with World(scene, cam) as world:
+    B = min(N, CHUNK)
+    with Worlds([scene] * B, cam) as worlds:
+        pos, orient = np.empty((B, K, 3)), np.empty((B, 2))
         for n in bar(range(N), progress, desc="collect frames"):
             pitch, yaw = rng.uniform(*cfg.pitch_range_deg), rng.uniform(*cfg.yaw_range_deg)
-            pos = np.empty((K, 3))
+            b = n % B
             for k, r_k in enumerate(radii):
                 while True:
                     if k >= 1 and rng.random() < cfg.p_overlap:
                         j = 0 if k == 1 else int(rng.integers(k))  # K = 2 draws exactly what it always drew
-                        u0, v0 = C.project(pos[j], pitch, yaw, cam)
+                        u0, v0 = C.project(pos[b, j], pitch, yaw, cam)
                         r, a = cfg.overlap_px * math.sqrt(rng.random()), rng.uniform(0, 2 * math.pi)
                         u, v = u0 + r * math.cos(a), v0 + r * math.sin(a)
                     else:
                         u, v = _draw_pixel(rng, cfg, cam)
                     p = _backproject(u, v, pitch, yaw, cfg.depth_x, cam)
                     if p is not None and wy0 + r_k <= p[1] <= wy1 - r_k and wz0 + r_k <= p[2] <= wz1 - r_k:
-                        pos[k] = p
+                        pos[b, k] = p
                         break
-            world.set_positions(pos)
-            world.set_orientation(pitch, yaw)
-            out.images[n] = np.round(world.render() * 255).astype(np.uint8)
-            out.proj[n] = world.projections()
-            out.orient[n] = (pitch, yaw)
-            out.visible[n] = world.visible()
-            out.positions[n] = pos
+            orient[b] = (pitch, yaw)
+            if b == B - 1 or n == N - 1:  # a chunk drawn: render it (rows past the last frame repeat it)
+                m = n - b
+                pos[b + 1 :], orient[b + 1 :] = pos[b], orient[b]
+                worlds.place(pos, orient)
+                out.images[m : n + 1] = np.round(worlds.render()[: b + 1].numpy() * 255).astype(np.uint8)
+                out.proj[m : n + 1] = worlds.projections()[: b + 1].numpy()
+                out.orient[m : n + 1] = orient[: b + 1]
+                out.visible[m : n + 1] = worlds.visible()[: b + 1].numpy()
+                out.positions[m : n + 1] = pos[: b + 1]
     return out
 
 

@@ -1,12 +1,12 @@
 """The thesis world as a Gymnasium environment (aifpaper/Camera-v0), and the active inference agent as a policy.
 
 `CameraEnv` is the world of one trial: a preset (or any TrialSpec) gives the scene, the episode length, the
-needs signal, the camera, the timing and its condition's sensing (stale proprioception). It steps the World
-exactly as `run_trials` does (aifpaper/trial.py): an observation is what the sensors last refreshed (image,
-proprioception) and this step's needs; an action is a command offset relative to the sensed orientation,
-sent to the camera controller; then the world advances one agent step. So any agent that maps observations
-to actions can stand where the thesis agent stands, and `AIFPolicy`, the thesis agent as such a policy,
-gives the same log as `run_trials` for the same preset and seed, to the last bit.
+needs signal, the camera, the timing and its condition's sensing (stale proprioception). It steps a Worlds of
+one (aifpaper.worlds) exactly as `run_trials` steps its batch (aifpaper/trial.py): an observation is what the
+sensors last refreshed (image, proprioception) and this step's needs; an action is a command offset relative
+to the sensed orientation, sent to the camera controller; then the world advances one agent step. So any agent
+that maps observations to actions can stand where the thesis agent stands, and `AIFPolicy`, the thesis agent
+as such a policy, gives the same log as `run_trials` for the same preset and seed, to the last bit.
 
 Spaces (K balls, H x W image, channel-last throughout):
 
@@ -76,6 +76,9 @@ import numpy as np
 import pandas as pd
 import torch
 from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
 
 from . import condition as conditions
 from . import intentions
@@ -85,7 +88,7 @@ from .metrics import REACH_PX
 from .plumbing.checks import integer
 from .trial import SEED_END, TrialSpec, one_torch_thread, presets
 from .vae.model import numerics_of
-from .world import World
+from .worlds import Worlds
 
 ENV_ID = "aifpaper/Camera-v0"
 """The registered id: gymnasium.make("aifpaper/Camera-v0", preset=...) once aifpaper.env is imported (and in
@@ -177,7 +180,7 @@ class CameraEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.episode: TrialSpec | None = None
         """The trial of the current episode: the preset with the episode's seed, its sensing resolved."""
-        self._world: World | None = None
+        self._world: Worlds | None = None  # a batch of one
         self._step = 0
         self._held = 0
 
@@ -195,7 +198,7 @@ class CameraEnv(gym.Env):
         if self._world is not None:
             self._world.close()
         e = self.episode
-        self._world = World(e.scene, e.cam, e.timing, seed=e.seed)
+        self._world = Worlds([e.scene], e.cam, e.timing, seeds=[e.seed])
         self._step, self._held = 1, 0
         return self._observe()
 
@@ -207,8 +210,8 @@ class CameraEnv(gym.Env):
             raise RuntimeError(f"CameraEnv: the episode ended after {self.episode.length} steps; call reset()")
         offset = self.offset(action)
         _, prop = self._world.sense()
-        cmd = prop + offset  # float32, as the agent's own s_p + dt (a + n)
-        self._world.command(float(cmd[0]), float(cmd[1]))
+        cmd = prop[0].numpy() + offset  # float32, as the agent's own s_p + dt (a + n)
+        self._world.command(torch.from_numpy(cmd.astype(np.float64))[None])
         self._world.step()
         self._step += 1
         obs, info = self._observe()
@@ -219,7 +222,7 @@ class CameraEnv(gym.Env):
     def render(self):
         """The world now, uint8 in the observation's layout and size: (H, W, 3), or (S, S, 3) with image_size."""
         if self.render_mode == "rgb_array" and self._world is not None:
-            return self._image(self._world.render())
+            return self._image(self._world.render()[0].numpy())
         return None
 
     def close(self):
@@ -245,20 +248,26 @@ class CameraEnv(gym.Env):
         return _to_uint8(frame).transpose(1, 2, 0)[self._rows[:, None], self._cols[None, :]]
 
     def _observe(self) -> tuple[dict, dict]:
-        w, e = self._world, self.episode
-        image, prop = w.sense()
-        truth = w.sensed_projections()
-        needs = np.asarray(e.needs(self._step, truth), dtype=np.float32)
+        obs, info = self._observe_row(self._world, 0, self.episode, self._step, self._held)
+        self._held = info["held"]
+        return obs, info
+
+    def _observe_row(self, w: Worlds, b: int, e: TrialSpec, step: int, held: int) -> tuple[dict, dict]:
+        """The observation and info of world b of w, the episode e at its step `step`, `held` observations
+        within REACH_PX before this one."""
+        image, prop = (x[b].numpy() for x in w.sense())
+        truth = w.sensed_projections()[b].numpy()
+        needs = np.asarray(e.needs(step, truth), dtype=np.float32)
         att = int(np.argmax(needs))
         c = np.array([e.cam.width / 2, e.cam.height / 2])
         distance = float(np.linalg.norm(truth[att] - c))
-        self._held = self._held + 1 if distance <= REACH_PX else 0
+        held = held + 1 if distance <= REACH_PX else 0
         obs = {"image": self._image(image), "proprioception": prop.copy(), "needs": needs.copy()}
         info = {
             "frame": image.transpose(1, 2, 0).copy(), "projections": truth.copy(),
-            "visible": w.visible_sensed().copy(), "prop_stale": bool(w.prop_stale), "step": self._step,
-            "t": self._step * e.timing.sim_dt_per_step, "seed": e.seed, "attended": att, "distance_px": distance,
-            "held": self._held,
+            "visible": w.visible_sensed()[b].numpy().copy(), "prop_stale": bool(w.prop_stale[b]), "step": step,
+            "t": step * e.timing.sim_dt_per_step, "seed": e.seed, "attended": att, "distance_px": distance,
+            "held": held,
         }  # fmt: skip
         return obs, info
 
@@ -267,14 +276,138 @@ def _to_uint8(image: np.ndarray) -> np.ndarray:
     return np.round(image * 255).astype(np.uint8)
 
 
+class CameraVectorEnv(gym.vector.VectorEnv):
+    """n CameraEnvs of one trial as one native vector environment: a Worlds of n stepped in one batch.
+
+    It behaves exactly as gymnasium.vector.SyncVectorEnv over n CameraEnv(preset, **overrides) (tests/test_env.py
+    compares them bit for bit): the same spaces, observations, rewards, flags and infos (with their "_key"
+    masks), next-step autoreset (the step after a sub-environment's episode ends resets it, reward 0), and
+    the same seeds: reset(seed=s) seeds the sub-environments s, s + 1, ..., s + n - 1, a list seeds each, and
+    None continues each sub-environment's own sequence (CameraEnv's reset). The worlds of the other
+    sub-environments go on stepping while one restarts (Worlds.restart)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 12, "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, preset: str | TrialSpec = "focus_static_visible_red", n: int = 4,
+                 render_mode: str | None = None, hold_steps: int | None = None, image_size: int | None = None,
+                 **overrides):  # fmt: skip
+        self.env = CameraEnv(preset, render_mode, hold_steps, image_size, **overrides)  # spaces and helpers only
+        self.num_envs = _positive("n", n)
+        self.trial, self.render_mode = self.env.trial, render_mode
+        self.single_observation_space, self.single_action_space = self.env.observation_space, self.env.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.episodes: list[TrialSpec | None] = [None] * self.num_envs
+        """Each sub-environment's current trial (CameraEnv.episode)."""
+        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs  # CameraEnv's np_random, each
+        self._world: Worlds | None = None
+        self._steps = np.zeros(self.num_envs, dtype=np.int64)
+        self._held = np.zeros(self.num_envs, dtype=np.int64)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+
+    def _episode(self, i: int, seed: int | None) -> TrialSpec:
+        """Sub-environment i's next trial: CameraEnv.reset's seed rule (the first episode is the preset's)."""
+        if seed is None and self.episodes[i] is None and self._rngs[i] is None:
+            seed = self.trial.seed
+        if seed is not None:
+            self._rngs[i], _ = seeding.np_random(seed)
+        else:
+            seed = int(self._rngs[i].integers(SEED_END))
+        self.episodes[i] = conditions.resolve(dataclasses.replace(self.trial, seed=seed))
+        return self.episodes[i]
+
+    @one_torch_thread
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        if options:
+            raise ValueError(f"CameraVectorEnv.reset: options = {options!r} are not supported; valid: None or {{}}")
+        n = self.num_envs
+        seeds = [None] * n if seed is None else [seed + i for i in range(n)] if isinstance(seed, int) else list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"CameraVectorEnv.reset: {len(seeds)} seeds for {n} sub-environments")
+        eps = [self._episode(i, s) for i, s in enumerate(seeds)]
+        if self._world is not None:
+            self._world.close()
+        self._world = Worlds([e.scene for e in eps], eps[0].cam, [e.timing for e in eps], seeds=[e.seed for e in eps])
+        self._steps[:], self._held[:], self._autoreset[:] = 1, 0, False
+        obs, infos = [], {}
+        for i in range(n):
+            o, info = self._observe(i)
+            obs.append(o)
+            infos = self._add_info(infos, info, i)
+        return self._stack(obs), infos
+
+    @one_torch_thread
+    def step(self, actions):
+        if self._world is None:
+            raise RuntimeError("CameraVectorEnv.step called before reset()")
+        n, w = self.num_envs, self._world
+        actions = np.asarray(actions)
+        if actions.shape[:1] != (n,):
+            raise ValueError(f"CameraVectorEnv.step: actions of shape {actions.shape}: expected ({n}, 2)")
+        again = np.flatnonzero(self._autoreset)
+        live = ~self._autoreset
+        _, prop = w.sense()
+        cmd = prop.numpy().copy()
+        for i in np.flatnonzero(live):
+            cmd[i] = cmd[i] + self.env.offset(actions[i])  # float32, as CameraEnv.step
+        w.command(torch.from_numpy(cmd.astype(np.float64)), torch.from_numpy(live))
+        w.step(torch.from_numpy(live))
+        if len(again):
+            eps = [self._episode(int(i), None) for i in again]
+            w.restart(again, [e.scene for e in eps], [e.timing for e in eps], [e.seed for e in eps])
+            self._steps[again], self._held[again] = 0, 0  # 1 below
+        self._steps += 1
+        obs, infos = [], {}
+        rewards, terminated, truncated = np.zeros(n), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+        for i in range(n):
+            o, info = self._observe(i)
+            obs.append(o)
+            infos = self._add_info(infos, info, i)
+            if live[i]:
+                rewards[i] = -info["distance_px"]
+                terminated[i] = self.env.hold_steps is not None and self._held[i] >= self.env.hold_steps
+                truncated[i] = self._steps[i] > self.episodes[i].length
+        self._autoreset = terminated | truncated
+        return self._stack(obs), rewards, terminated, truncated, infos
+
+    def _observe(self, i: int) -> tuple[dict, dict]:
+        o, info = self.env._observe_row(self._world, i, self.episodes[i], int(self._steps[i]), int(self._held[i]))
+        self._held[i] = info["held"]
+        return o, info
+
+    def _stack(self, obs: list[dict]) -> dict:
+        return {k: np.stack([o[k] for o in obs]) for k in self.single_observation_space}
+
+    @one_torch_thread
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """Each sub-environment's world now, as CameraEnv.render (a tuple, as SyncVectorEnv's)."""
+        if self.render_mode == "rgb_array" and self._world is not None:
+            return tuple(self.env._image(x.numpy()) for x in self._world.render())
+        return None
+
+    def get_attr(self, name: str) -> tuple:
+        """The attribute of every sub-environment: "episode" per sub-environment, any other CameraEnv
+        attribute (trial, bound, K, hold_steps, ...) shared by all."""
+        if name == "episode":
+            return tuple(self.episodes)
+        return (getattr(self.env, name),) * self.num_envs
+
+    def close_extras(self, **kwargs) -> None:
+        if self._world is not None:
+            self._world.close()
+            self._world = None
+
+
 def make_vector(preset: str | TrialSpec = "focus_static_visible_red", n: int = 4, asynchronous: bool = False,
                 **overrides):  # fmt: skip
-    """n CameraEnvs of one trial stepped together: gymnasium.vector.SyncVectorEnv, or with asynchronous=True an
-    AsyncVectorEnv of n worker processes started with "spawn" (none inherits the parent's torch or pybullet);
-    reset(seed=s) seeds them s, s + 1, ..., s + n - 1. AIFPolicy drives all n with one batched agent.
-    overrides: TrialSpec fields, and CameraEnv's hold_steps and image_size."""
-    fns = [functools.partial(CameraEnv, preset, **overrides) for _ in range(n)]
-    return gym.vector.AsyncVectorEnv(fns, context="spawn") if asynchronous else gym.vector.SyncVectorEnv(fns)
+    """n CameraEnvs of one trial stepped together: a CameraVectorEnv (one Worlds of n in this process), or with
+    asynchronous=True a gymnasium AsyncVectorEnv of n worker processes started with "spawn" (none inherits the
+    parent's torch or pybullet); reset(seed=s) seeds them s, s + 1, ..., s + n - 1. AIFPolicy drives all n
+    with one batched agent. overrides: TrialSpec fields, and CameraEnv's hold_steps and image_size."""
+    if asynchronous:
+        fns = [functools.partial(CameraEnv, preset, **overrides) for _ in range(n)]
+        return gym.vector.AsyncVectorEnv(fns, context="spawn")
+    return CameraVectorEnv(preset, n, **overrides)
 
 
 def _register() -> None:
@@ -452,6 +585,7 @@ def _offset(cmd: np.ndarray, sensed: np.ndarray) -> np.ndarray:
 __all__ = [
     "AIFPolicy",
     "CameraEnv",
+    "CameraVectorEnv",
     "ENV_ID",
     "MAX_EPISODE_STEPS",
     "action_bound",

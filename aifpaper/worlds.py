@@ -1,14 +1,15 @@
-"""B worlds stepped as tensors: the state of B `World` objects, advanced by one batched set of tensor operations.
+"""The worlds the package steps: B worlds as tensors, advanced by one batched set of tensor operations.
 
-`Worlds` holds what B worlds (aifpaper.world) hold, ball positions and velocities, the camera controller, the
-clocks and the sensors, as torch tensors with one row per world, and steps all of them at once: a batch of
-trials costs one step, not B. The protocol is World's: ``image, prop = worlds.sense()``, the agent computes
-the commands, ``worlds.command(cmd, live)``, ``worlds.step(live)``; worlds outside `live` keep their state.
+`Worlds` holds what B thesis worlds (docs/model.md, World) hold, ball positions and velocities, the camera
+controller, the clocks and the sensors, as torch tensors with one row per world, and steps all of them at
+once: a batch of trials costs one step, not B. The protocol: ``image, prop = worlds.sense()``, the agent
+computes the commands, ``worlds.command(cmd, live)``, ``worlds.step(live)``; worlds outside `live` keep
+their state.
 
 Every quantity (positions, orientations, t, sensed image, proprioception, projections, visibility,
-prop_stale) is bit-identical to B `World` objects stepped the same way (tests/test_worlds.py). The arithmetic
-is World's, in float64 and in the same order; where torch's own function differs from Python's or numpy's in
-the last bit, it is reformulated:
+prop_stale) is bit-identical to B scalar worlds (tests/_world.py) stepped the same way
+(tests/test_worlds.py). The arithmetic is the scalar world's, in float64 and in the same order; where
+torch's own function differs from Python's or numpy's in the last bit, it is reformulated:
 
 * math.hypot (controller): torch.hypot runs Sleef's hypot on whole SIMD blocks and libm's on the rest, which
   differs from Python's (CPython computes its own norm); `_hypot` is CPython's algorithm in torch ops.
@@ -19,16 +20,19 @@ the last bit, it is reformulated:
   (the same BLAS kernel per world). On another device `_project_torch` keeps it there without a host copy,
   within 1e-13 px of World but not bit for bit.
 
-The image comes from a renderer: "pybullet" keeps one World per world only to draw it (World._render), so
-images equal World's bit for bit; "torch" is aifpaper.render.render; or any callable with render's
-signature ``fn(pos (n, K, 3), pitch (n,), yaw (n,), radius (K,), color (K, 3), background, cam, out)``
-returning (n, 3, H, W) float32. Worlds whose balls (radius, colour) or background differ are drawn in one
-call per group of equal scenes.
+The image comes from a renderer (aifpaper.renderer): "torch" (the default, aifpaper.render.render),
+"pybullet" (TinyRenderer, one world at a time: the reference) or any callable with the Renderer signature
+``fn(pos (n, K, 3), pitch (n,), yaw (n,), radius (K,), color (K, 3), background, cam, out)`` returning
+(n, 3, H, W) float32. Worlds whose balls (radius, colour) or background differ are drawn in one call per
+group of equal scenes.
+
+B = 1 is the single world: the Gymnasium environment (aifpaper.env), dataset collection (aifpaper.dataset),
+`trajectory` and `controller_response` all step a Worlds. tests/_world.py keeps the scalar World, the
+plain-Python statement of the same physics, as the oracle this module is tested against.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 import sys
 from collections.abc import Callable, Sequence
@@ -37,8 +41,10 @@ import numpy as np
 import torch
 
 from . import camera as C
+from . import motion as motions
+from . import renderer as renderers
 from . import seeds
-from .world import SceneConfig, Timing, World
+from .world import SceneConfig, Timing
 
 Mask = torch.Tensor | np.ndarray | Sequence[bool] | None
 """Which worlds a command or a step is for: (B,) bool; None: every world."""
@@ -193,20 +199,14 @@ def _project(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, cam: C.C
     return torch.from_numpy(uv), torch.from_numpy(front)
 
 
-def _torch_renderer() -> Callable:
-    from .render import render
-
-    return functools.partial(render, validate=False)  # the scenes were validated when built
-
-
 class Worlds:
-    """B worlds (aifpaper.world.World) as tensors, stepped together; bit-identical to B World objects.
+    """B worlds as tensors, stepped together; bit-identical to B scalar worlds (tests/_world.py).
 
     scenes: one SceneConfig per world, all with the same number K of balls (balls, motions, walls and
     background may differ); cam: the camera of every world (a CameraConfig, or one per world, all equal);
     timings: a Timing, or one per world; seeds: one per world (World's seed: random ball directions, stale
-    proprioception), default 0; renderer: "pybullet", "torch" or a callable (module docstring), default None:
-    the scenes' own SceneConfig.renderer (which must agree), the one default of World too; device: where
+    proprioception), default 0; renderer: "pybullet", "torch" or a Renderer (aifpaper.renderer), default None:
+    the scenes' own SceneConfig.renderer (which must agree); device: where
     the state tensors live. host_shortcuts: None (on the CPU) uses the CPU's shortcuts, the numpy projection
     (bit-identical to World) and skipping controller ticks and refreshes that nobody is due for; False runs on
     the CPU exactly the operations another device runs (no host sync per step), for testing that path.
@@ -259,7 +259,7 @@ class Worlds:
             if len(own) != 1:
                 raise ValueError(f"Worlds: the scenes name different renderers {own}; give renderer= for all")
             renderer = own[0]
-        if not (callable(renderer) or renderer in ("pybullet", "torch")):
+        if not (callable(renderer) or renderer in renderers.RENDERERS):
             raise ValueError(f"Worlds: renderer = {renderer!r}; valid: 'pybullet', 'torch' or a callable")
         self.scenes, self.cam, self.timings, self.seeds = scenes, cams[0], timings, [int(s) for s in seeds]
         self.B, self.K, self.device = B, K, torch.device(device)
@@ -287,13 +287,10 @@ class Worlds:
         self.clock, self.t = torch.zeros(B, **f64), torch.zeros(B, **f64)
         self.steps = torch.zeros(B, dtype=torch.int64, device=self.device)
         self.prop_stale = torch.zeros(B, dtype=torch.bool, device=self.device)
-        self._worlds: list[World] = []
-        self._fn, self._closed = None, False
-        if renderer == "pybullet":
-            self._worlds = [World(s, self.cam) for s in scenes]
-        else:
-            self._fn = _torch_renderer() if renderer == "torch" else renderer
-            self._init_groups()
+        self._owned = not callable(renderer)  # a renderer made here is closed here
+        self._fn, self._closed = renderers.get(renderer), False
+        self._per_world = bool(getattr(self._fn, "per_world", False))
+        self._init_groups()
         H, W = self.cam.height, self.cam.width
         self._image = torch.zeros(B, 3, H, W, dtype=torch.float32, device=self.device)
         self._scratch = torch.zeros_like(self._image)
@@ -304,7 +301,8 @@ class Worlds:
         self._refresh(self._all)
 
     def _init_motion(self):
-        """Initial positions and velocities as World.reset(seed) draws them; per-ball turning points."""
+        """Initial positions, velocities and turning points: each ball's motion (aifpaper.motion) in ball
+        order, drawing from the world's generator (the scalar world's reset draws alike)."""
         B, K = self.B, self.K
         pos, vel = np.zeros((B, K, 3)), np.zeros((B, K, 2))
         lo = np.full((B, K, 2), -np.inf)  # (y, z) lower and upper turning points; +-inf: no bounce
@@ -312,20 +310,13 @@ class Worlds:
         moves = np.zeros((B, K), dtype=bool)
         for w, (scene, seed) in enumerate(zip(self.scenes, self.seeds)):
             rng = np.random.default_rng(seed)
-            (wy0, wy1), (wz0, wz1) = scene.walls_y, scene.walls_z
             pos[w] = np.array([b.position for b in scene.balls], dtype=np.float64)
             for i, b in enumerate(scene.balls):
-                if b.motion == "random":
-                    ang = rng.uniform(0, 2 * math.pi)
-                    vel[w, i] = math.hypot(*b.velocity) * np.array([math.cos(ang), math.sin(ang)])
-                    lo[w, i] = wy0 + b.radius, wz0 + b.radius
-                    hi[w, i] = wy1 - b.radius, wz1 - b.radius
-                elif b.motion == "triangle":
-                    vel[w, i] = (b.velocity[0], 0.0)
-                    lo[w, i, 0], hi[w, i, 0] = -b.bounce_y, b.bounce_y
-                elif b.motion != "static":
-                    raise ValueError(f"Worlds: ball {b.name!r} has motion {b.motion!r}, which Worlds cannot step")
-                moves[w, i] = b.motion != "static"
+                if b.motion not in motions.MOTIONS:
+                    raise ValueError(f"Worlds: ball {b.name!r} has motion {b.motion!r}, which Worlds cannot step; "
+                                     f"valid: {', '.join(motions.MOTIONS)}")  # fmt: skip
+                start = motions.MOTIONS[b.motion](b, scene, rng)
+                vel[w, i], lo[w, i], hi[w, i], moves[w, i] = start.velocity, start.lo, start.hi, start.moves
         tensors = (torch.from_numpy(a).to(self.device) for a in (pos, vel, lo, hi, moves))
         self.pos, self.vel, self._lo, self._hi, self._moves = tensors
 
@@ -372,6 +363,31 @@ class Worlds:
     # -- state ------------------------------------------------------------------------------------------------
     def __len__(self) -> int:
         return self.B
+
+    def restart(self, rows: Sequence[int], scenes: Sequence[SceneConfig], timings: Sequence[Timing],
+                seeds: Sequence[int]) -> None:  # fmt: skip
+        """Replace the worlds at `rows` by new ones (scenes, timings and seeds, one per row, K balls each), as
+        a Worlds built from them: the state of every other world, and the renderer, stay as they are. (The
+        vector environment's per-episode reset.)"""
+        rows = [int(r) for r in rows]
+        if len(set(rows)) != len(rows) or not all(0 <= r < self.B for r in rows):
+            raise ValueError(f"Worlds.restart: rows = {rows} must be distinct indices in [0, {self.B})")
+        new = Worlds(scenes, self.cam, list(timings), list(seeds), self._fn, self.device,
+                     None if self._cpu else False)  # fmt: skip
+        if new.K != self.K or new.B != len(rows):
+            raise ValueError(f"Worlds.restart: {new.B} worlds of K = {new.K} for {len(rows)} rows of K = {self.K}")
+        idx = torch.tensor(rows, device=self.device)
+        for name, value in vars(new).items():
+            mine = getattr(self, name)
+            if isinstance(value, torch.Tensor) and value.dim() and len(value) == new.B and len(mine) == self.B:
+                mine = mine.clone()
+                mine[idx] = value
+                setattr(self, name, mine)
+        for r, scene, timing, seed, stream in zip(rows, new.scenes, new.timings, new.seeds, new._stalls):
+            self.scenes[r], self.timings[r], self.seeds[r], self._stalls[r] = scene, timing, seed, stream
+        self._stalling = [w for w, t in enumerate(self.timings) if (t.stale_prop_p or 0.0) > 0]
+        self._ticks = max(self._ticks, new._ticks)
+        self._init_groups()
 
     def _mask(self, live: Mask) -> torch.Tensor:
         """live (B,) bool (tensor, array or sequence) on the device; None: every world."""
@@ -469,21 +485,51 @@ class Worlds:
 
     def _render(self, r: torch.Tensor) -> torch.Tensor:
         """Images (B, 3, H, W) float32: new ones for the worlds in r, the last ones for the others."""
-        if self._fn is None:  # pybullet
-            rows = torch.nonzero(r.cpu()).flatten().tolist()
-            image = self._image.cpu().numpy().copy()
-            pos, o = self.pos.cpu().numpy(), self.orientation().cpu().numpy()
-            for w in rows:
-                self._worlds[w].set_positions(pos[w])
-                image[w] = self._worlds[w]._render(float(o[w, 0]), float(o[w, 1]))
-            return torch.from_numpy(image).to(self.device)
-        for idx, radius, color, background in self._groups:
-            if idx is None:
-                self._fn(self.pos, self.pitch, self.yaw, radius, color, background, self.cam, self._scratch)
-            else:
-                out = self._fn(self.pos[idx], self.pitch[idx], self.yaw[idx], radius, color, background, self.cam, None)
-                self._scratch[idx] = out
+        self._draw(self._scratch, r if self._per_world and self._cpu else None)
         return torch.where(r[:, None, None, None], self._scratch, self._image)
+
+    def _draw(self, out: torch.Tensor, only: torch.Tensor | None = None) -> None:
+        """The images of the state now into out (B, 3, H, W), a renderer call per group of equal scenes; `only`
+        (B,) bool: draw just those worlds (a renderer that draws world by world, on the CPU)."""
+        for idx, radius, color, background in self._groups:
+            if only is not None:
+                keep = only if idx is None else only[idx]
+                idx = torch.nonzero(keep).flatten() if idx is None else idx[keep]
+                if not len(idx):
+                    continue
+            if idx is None:
+                self._fn(self.pos, self.pitch, self.yaw, radius, color, background, self.cam, out)
+            else:
+                out[idx] = self._fn(self.pos[idx], self.pitch[idx], self.yaw[idx], radius, color, background, self.cam,
+                                    None)  # fmt: skip
+
+    def render(self) -> torch.Tensor:
+        """The camera images of the state now, (B, 3, H, W) float32 in [0, 1] (not the sensed ones: those
+        change only at a sensor refresh, `sense`)."""
+        image = torch.empty_like(self._image)
+        self._draw(image)
+        return image
+
+    def place(self, pos: torch.Tensor | np.ndarray | None = None, orientation: torch.Tensor | np.ndarray | None = None):
+        """Teleport: balls to pos (B, K, 3) world units and the camera to orientation (B, 2) (pitch, yaw)
+        degrees, clamped to the limits, with the controller at rest there. Sensors are not refreshed (render,
+        projections and visible read the new state). Used by dataset collection; the walls are not checked."""
+        f64 = dict(dtype=torch.float64, device=self.device)
+        if pos is not None:
+            p = torch.as_tensor(pos).to(**f64)
+            if tuple(p.shape) != (self.B, self.K, 3) or not bool(torch.isfinite(p).all()):
+                raise ValueError(f"Worlds.place: pos must be finite of shape ({self.B}, {self.K}, 3), got "
+                                 f"{tuple(p.shape)}")  # fmt: skip
+            self.pos = p.clone()
+        if orientation is not None:
+            o = torch.as_tensor(orientation).to(**f64)
+            if tuple(o.shape) != (self.B, 2) or not bool(torch.isfinite(o).all()):
+                raise ValueError(f"Worlds.place: orientation must be finite (pitch, yaw) degrees of shape "
+                                 f"({self.B}, 2), got {tuple(o.shape)}")  # fmt: skip
+            o = torch.minimum(torch.maximum(o, -self._lim[:, None]), self._lim[:, None])
+            self.pitch, self.yaw = o[:, 0].clone(), o[:, 1].clone()
+            self.target, self.direction = o.clone(), torch.zeros_like(o)
+            self.moving = torch.zeros_like(self.moving)
 
     def sense(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(image (B, 3, H, W) float32, proprioception (B, 2) float32 degrees) as last refreshed; `refreshed`
@@ -509,9 +555,9 @@ class Worlds:
         return front & C.inside(uv, self.cam)
 
     def close(self):
-        """Disconnect the pybullet renderers' worlds (if any)."""
-        for w in self._worlds:
-            w.close()
+        """Close the renderer this Worlds made (a pybullet renderer's connections); a given one is the caller's."""
+        if self._owned and hasattr(self._fn, "close"):
+            self._fn.close()
         self._closed = True
 
     def __enter__(self):
@@ -519,3 +565,37 @@ class Worlds:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _blank(pos, pitch, yaw, radius, color, background, cam, out):
+    """A Renderer that draws nothing (for the functions below, which read no image)."""
+    return torch.zeros(len(pos), 3, cam.height, cam.width) if out is None else out
+
+
+def controller_response(pitch: float, yaw: float, ticks: int = 40, timing: Timing = _TIMING) -> dict:
+    """Step response of the camera controller from (0, 0) to a (pitch, yaw) command in degrees.
+
+    Returns arrays t (s, one entry per controller tick), pitch and yaw (degrees), and the command (clamped)."""
+    from .world import Ball
+
+    w = Worlds([SceneConfig((Ball("red", (4.0, 0.0, 1.0)),))], timings=timing, renderer=_blank)
+    w.command(torch.tensor([[float(pitch), float(yaw)]], dtype=torch.float64))
+    out = {"t": [0.0], "pitch": [0.0], "yaw": [0.0]}
+    for i in range(1, ticks + 1):
+        w._tick(w._all)
+        out["t"].append(i * timing.controller_dt)
+        out["pitch"].append(float(w.pitch[0]))
+        out["yaw"].append(float(w.yaw[0]))
+    target = w.target[0].tolist()
+    return {k: np.asarray(v) for k, v in out.items()} | {"command": (target[0], target[1])}
+
+
+def trajectory(scene: SceneConfig, steps: int, timing: Timing = _TIMING, seed: int = 0) -> dict:
+    """Ball positions over `steps` agent steps: t (steps,) in s and positions (steps, K, 3) world units."""
+    with Worlds([scene], timings=timing, seeds=[seed], renderer=_blank) as w:
+        t, pos = [], []
+        for _ in range(steps):
+            w.step()
+            t.append(float(w.t[0]))
+            pos.append(w.pos[0].numpy().copy())
+    return {"t": np.asarray(t), "positions": np.asarray(pos), "names": scene.names}

@@ -691,15 +691,13 @@ def render_case(change: str) -> Case:
 COINCIDENT = """
 import aifpaper  # first: it pins numpy's numerics before numpy loads
 import numpy as np, torch
-from aifpaper import colors, render as R
-from aifpaper.world import Ball, SceneConfig, World
+from aifpaper import camera, colors, render as R, renderer
 rgb = np.array([c for _, c in colors.OBJECTS[:2]], dtype=np.float32)
 pos = np.array([[4.0, 0.0, 1.0], [4.0, 0.0, 1.0]])
-balls = tuple(Ball(colors.NAMES[k], tuple(pos[k]), radius=0.5) for k in range(2))
-with World(SceneConfig(balls, background=0.8)) as w:
-    w.set_positions(pos)
-    w.set_orientation(0.0, 0.0)
-    ref = w._render(*w.orientation())
+pb = renderer.PybulletRenderer()
+ref = pb(torch.as_tensor(pos[None]), torch.zeros(1, dtype=torch.float64), torch.zeros(1, dtype=torch.float64),
+         torch.tensor([0.5, 0.5], dtype=torch.float64), torch.from_numpy(rgb), 0.8, camera.DEFAULT, None)[0].numpy()
+pb.close()
 def draw(p, c):
     return R.render(torch.as_tensor(p[None]), torch.zeros(1), torch.zeros(1),
                     torch.full((len(p),), 0.5, dtype=torch.float64), torch.as_tensor(c), 0.8).numpy()[0]

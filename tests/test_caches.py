@@ -156,12 +156,12 @@ def test_edited_dataset_cache_is_rendered_again(tmp_path, monkeypatch):
     with pytest.warns(UserWarning, match=r"SHA-256 of 'proj'"):
         again = dataset.collect(cfg, progress=False)
     assert np.array_equal(again.proj, good.proj)
-    monkeypatch.setattr(dataset, "World", None)  # the rewritten file is trusted again: no rendering
+    monkeypatch.setattr(dataset, "Worlds", None)  # the rewritten file is trusted again: no rendering
     assert np.array_equal(dataset.collect(cfg, progress=False).proj, good.proj)
 
 
 def test_collect_checks_space_and_writability_before_rendering(tmp_path, monkeypatch):
-    monkeypatch.setattr(dataset, "World", None)  # rendering would fail with a TypeError, not a ValueError
+    monkeypatch.setattr(dataset, "Worlds", None)  # rendering would fail with a TypeError, not a ValueError
     monkeypatch.setenv("AIFPAPER_BUILD", str(tmp_path))
     Usage = type(shutil.disk_usage(tmp_path))
     monkeypatch.setattr(dataset.shutil, "disk_usage", lambda p: Usage(10**9, 10**9 - 1000, 1000))
@@ -189,7 +189,7 @@ def test_interrupted_or_failing_collect_leaves_no_file(tmp_path, monkeypatch):
     assert list((tmp_path / "datasets").iterdir()) == []
     monkeypatch.undo()
     monkeypatch.setenv("AIFPAPER_BUILD", str(tmp_path))
-    monkeypatch.setattr(dataset.World, "render", lambda self: 1 / 0)
+    monkeypatch.setattr(dataset.Worlds, "render", lambda self: 1 / 0)
     with pytest.raises(ZeroDivisionError):
         dataset.collect(cfg, progress=False)
     assert list((tmp_path / "datasets").iterdir()) == []

@@ -8,11 +8,12 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from _world import World
 
 import aifpaper as ap
 from aifpaper import calibration, condition, reference, stability
 from aifpaper import vae as V
-from aifpaper.world import SceneConfig, Timing, World
+from aifpaper.world import SceneConfig, Timing
 
 
 def test_registry_lists_every_condition_with_a_description():

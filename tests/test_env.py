@@ -301,3 +301,49 @@ obs, info = env.reset(seed=0)
 print(obs["image"].shape, obs["needs"].tolist(), env.spec.max_episode_steps)
 """
     assert _python(bare, timeout=120).split() == ["(32,", "32,", "3)", "[1.0,", "0.0,", "0.0]", "600"]
+
+
+def _same(a, b, where="") -> None:
+    """a and b equal to the last bit: dicts key by key, arrays by dtype and value (object arrays element-wise)."""
+    if isinstance(a, tuple):
+        assert isinstance(b, tuple) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _same(x, y, f"{where}[{i}]")
+    elif isinstance(a, dict):
+        assert isinstance(b, dict) and sorted(a) == sorted(b), where
+        for k in a:
+            _same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, np.ndarray) and a.dtype == object:
+        assert isinstance(b, np.ndarray) and b.dtype == object and a.shape == b.shape, where
+        for x, y in zip(a.ravel(), b.ravel()):
+            _same(x, y, where)
+    else:
+        a, b = np.asarray(a), np.asarray(b)
+        assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b), where
+
+
+def test_the_native_vector_env_equals_sync_vector_env_of_camera_envs():
+    # short episodes that end at different steps (hold_steps) and under stale proprioception (thesis sensing),
+    # so that next-step autoresets restart single worlds while the others go on
+    kw = dict(length=9, hold_steps=2, condition="thesis")
+    preset = "focus_static_visible_red"
+    from aifpaper.env import CameraVectorEnv
+
+    native = CameraVectorEnv(preset, 3, **kw)
+    sync = gym.vector.SyncVectorEnv([lambda: CameraEnv(preset, **kw) for _ in range(3)])
+    assert native.single_observation_space == sync.single_observation_space
+    assert native.action_space == sync.action_space
+    rng = np.random.default_rng(0)
+    for seed in (11, None):
+        _same(native.reset(seed=seed), sync.reset(seed=seed), f"reset {seed}")
+        restarts = 0
+        for t in range(40):
+            a = rng.uniform(-1, 1, (3, 2))
+            out_n, out_s = native.step(a), sync.step(a)
+            for name, x, y in zip(("obs", "reward", "terminated", "truncated", "info"), out_n, out_s):
+                _same(x, y, f"step {t} {name}")
+            restarts += int((out_n[4]["step"] == 1).sum())
+        assert restarts >= 3  # the autoreset path ran
+    assert [e.seed for e in native.get_attr("episode")] == [e.seed for e in sync.get_attr("episode")]
+    native.close()
+    sync.close()

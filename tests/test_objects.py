@@ -9,12 +9,13 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from _world import World
 
 import aifpaper as ap
 from aifpaper import colors, condition, dataset, metrics, objects, plots
 from aifpaper import vae as V
 from aifpaper.env import AIFPolicy, CameraEnv
-from aifpaper.world import _COLORS, Ball, SceneConfig, World
+from aifpaper.world import _COLORS, Ball, SceneConfig
 
 
 def test_one_colour_table_for_world_and_plots():

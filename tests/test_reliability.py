@@ -47,7 +47,7 @@ def test_collection_cache_is_hit(tmp_path, monkeypatch):
     monkeypatch.setenv("AIFPAPER_BUILD", str(tmp_path))
     cfg = dataset.DatasetConfig(n_frames=20, seed=9)
     first = dataset.collect(cfg, progress=False)
-    monkeypatch.setattr(dataset, "World", None)  # a second call must not render
+    monkeypatch.setattr(dataset, "Worlds", None)  # a second call must not render
     second = dataset.collect(cfg, progress=False)
     assert np.array_equal(first.images, second.images)
 

@@ -7,11 +7,12 @@ with the torch renderer (SceneConfig.renderer).
 import numpy as np
 import pytest
 import torch
+from _world import World
 
 from aifpaper import camera as C
 from aifpaper import colors
 from aifpaper import render as R
-from aifpaper.world import Ball, SceneConfig, World
+from aifpaper.world import Ball, SceneConfig
 
 N_SCENES = 1000
 BG = 0.8

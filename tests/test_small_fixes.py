@@ -313,7 +313,8 @@ def test_env_observation_rounds():
 
 def test_collected_frames_round(monkeypatch):
     image = np.broadcast_to(np.resize(VALUES, 32 * 32).reshape(32, 32), (3, 32, 32)).astype(np.float32)
-    monkeypatch.setattr(dataset.World, "render", lambda self: image.copy())
+    drawn = torch.from_numpy(image)
+    monkeypatch.setattr(dataset.Worlds, "render", lambda self: drawn.expand(self.B, -1, -1, -1).clone())
     frames = dataset._render(dataset.DatasetConfig(n_frames=2), camera.DEFAULT, progress=False)
     assert frames.images.dtype == np.uint8
     assert frames.images[1, 2].ravel()[: len(VALUES)].tolist() == ROUNDED

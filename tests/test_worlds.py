@@ -6,12 +6,13 @@ import math
 import numpy as np
 import pytest
 import torch
+from _world import World
 
 from aifpaper import camera as C
 from aifpaper import seeds as S
 from aifpaper import trial
 from aifpaper import worlds as WS
-from aifpaper.world import Ball, SceneConfig, Timing, World
+from aifpaper.world import Ball, SceneConfig, Timing
 from aifpaper.worlds import Worlds
 
 STEPS = 300
@@ -267,10 +268,8 @@ def test_the_scenes_renderer_is_the_default_of_worlds_as_of_world():
         Worlds([scene, dataclasses.replace(scene, renderer="pybullet")])
 
 
-def test_a_motion_worlds_cannot_step_is_an_error(monkeypatch):
-    from aifpaper import world
-
-    monkeypatch.setattr(world, "MOTIONS", (*world.MOTIONS, "spiral"))  # a motion added to World's list only
-    ball = world.Ball("red", (4.0, 0.0, 1.0), motion="spiral")
+def test_a_motion_worlds_cannot_step_is_an_error():
+    ball = Ball("red", (4.0, 0.0, 1.0))
+    object.__setattr__(ball, "motion", "spiral")  # past Ball's own check, which reads the same registry
     with pytest.raises(ValueError, match="motion 'spiral', which Worlds cannot step"):
         Worlds([SceneConfig((ball,), renderer="torch")])

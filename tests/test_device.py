@@ -16,7 +16,8 @@ import pytest
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from aifpaper import sweep, trial, worlds
+from aifpaper import numerics, sweep, trial
+from aifpaper import renderer as renderers
 from aifpaper.agent import AgentParams, DivergenceError
 from aifpaper.logs import columns
 from aifpaper.trial import presets, run_trials, with_seeds
@@ -42,7 +43,7 @@ def test_device_cpu_is_the_default_run():
 def test_the_accelerator_operations_give_the_cpu_logs(monkeypatch):
     """Without the host shortcuts every log column is bit-identical but the true projections, which torch's
     trig and sums compute within rounding of numpy's (the agent never sees them)."""
-    monkeypatch.setenv("AIFPAPER_FUSED", "0")  # both runs: the decoder as on a GPU
+    monkeypatch.setattr(numerics, "DECODER", "autograd")  # both runs: the decoder as on a GPU
     ref = run_trials(_specs(), progress=False)
     dev = run_trials(_specs(), progress=False, device="cpu", host_shortcuts=False)
     for a, b in zip(ref, dev):
@@ -56,7 +57,7 @@ def test_fused_and_autograd_runs_agree_closely(monkeypatch):
     """The fused kernel (CPU) and autograd (any device) differ in the last bits of each VJP; over a short
     trial the agent's beliefs stay within a thousandth of a pixel of each other."""
     ref = run_trials(_specs()[:1], progress=False)[0]
-    monkeypatch.setenv("AIFPAPER_FUSED", "0")
+    monkeypatch.setattr(numerics, "DECODER", "autograd")
     other = run_trials(_specs()[:1], progress=False)[0]
     est = [c for c in ref.columns if c.startswith("est_")]
     assert np.abs(ref[est].to_numpy() - other[est].to_numpy()).max() < 1e-3
@@ -163,7 +164,7 @@ def _blank(pos, pitch, yaw, radius, color, background, cam, out):
 
 
 def test_the_sync_free_loop_visits_the_host_only_at_its_flushes(monkeypatch):
-    monkeypatch.setattr(worlds, "_torch_renderer", lambda: _blank)
+    monkeypatch.setattr(renderers, "TorchRenderer", lambda: _blank)  # what Worlds makes of "torch"
     spec = dataclasses.replace(presets["shift_moving"], length=2 * trial.FLUSH + 12)  # stale proprioception too
     specs = with_seeds(spec, [0, 1, 2])
     vae, focus = trial.conditions.load(spec.condition)

@@ -595,3 +595,78 @@ def test_which_term_holds_the_belief():
     assert C._holds({"thesis": {"modes_visible_closest": [log.drop(columns="du_int_0")]}}, "thesis") == ""
     pulled = log.assign(du_int_0=0.04, du_vis_0=-0.01)
     assert "So the intention holds it on the truth." in C._holds({"t": {"modes_visible_closest": [pulled]}}, "t")
+
+
+# --- the templates (notebooks/templates) -------------------------------------------------------------------------
+
+TEMPLATES = {"03_focus": "focus", "04_shifts": "shifts", "05_modes": "modes", "06_ratios": "ratios",
+             "07_precisions": "precisions", "08_factors": "factors", "08_rules": "rules",
+             "08_statistics": "statistics"}  # fmt: skip
+"""The templates of notebooks 03-08's conclusions and the function of conclusions that fills each."""
+
+
+def _template_values(monkeypatch) -> dict[str, dict]:
+    """The values each function of TEMPLATES passes to its template, on small hand-built tables."""
+    seen = {}
+    render = C.prose.render
+
+    def spy(name, values, where=None):
+        seen[name] = dict(values)
+        return render(name, values, where)
+
+    monkeypatch.setattr(C.prose, "render", spy)
+    tables, checks = _focus_tables()
+    C.focus(tables, checks, {"thesis": {"focus_static_invisible_red": [_log((16.0, 13.9), (42.0, 16.0))]}})
+    original = pd.DataFrame({"trial": "shift_static_visible", "phase": [0, 1, 2], "attended": [0, 1, 0],
+                             "r_end_px": [0.7, 6.2, 0.6], "reached_after": [72, None, 94], "turned": True})  # fmt: skip
+    C.shifts(_shift_checks(reached_third=False), original)
+    t51s = {"thesis": _t51(), "ideal": _t51(forget=8.47, opm_closest=0.3)}
+    claims = analysis.by_condition({c: analysis.claims_modes(t) for c, t in t51s.items()})
+    C.modes(analysis.by_condition(t51s), claims, {})
+    df = _ratio_sweep((0.54, 0.70, 0.77, 0.95, 1.67))
+    C.ratios(df, analysis.by_condition({c: analysis.claims_ratios(d) for c, d in df.groupby("condition")}))
+    df = _precision_sweep(alpha1_px=26.2)
+    C.precisions(df, *_precision_tables(df), {"ideal": 1212.65, "fitted": 67.35})
+    lams, calibration = {"ideal": 1212.65, "calibrated": 67.35}, {"model_rate": 0.049, "target_rate": 0.051}
+    C.factors(*_factor_tables(lag_vae=0.96), lams, calibration)
+    C.rules(pd.DataFrame({"condition": ["thesis", "thesis"], "rule": ["attended", "mean"], "reached": ["2/2", "0/2"],
+                          "reach_time_median": [20.0, np.nan], "final_radius_px": [0.0, 14.0],
+                          "final_believed_radius_px": [0.0, 14.0], "other_drift_px": [0.0, 1.0],
+                          "other_path_px": [0.0, 2.0]}))  # fmt: skip
+    stats = pd.DataFrame({"statistic": ["relaxation_rate", "first_error_median_px", "period2_onset_pi"],
+                          "fit": [0.05, 3.6, 0.02], "check": [0.04, 3.1, 0.02], "ideal": [0.69, 0.4, np.nan],
+                          "ideal ratio": [13.7, 0.11, np.nan], "thesis": [0.06, 3.0, 0.02],
+                          "thesis ratio": [1.2, 0.83, 1.0]})  # fmt: skip
+    grid = [{"contrast": 0.5, "width_px": 2.0, "relax_target": 1.0, "relax_other": 3.0, "period2": 3.0,
+             "saccade_lag": 3.0, "unattended": 3.0, "loss": 2.6},
+            {"contrast": 1.0, "width_px": 4.0, "relax_target": 2.0, "relax_other": 2.0, "period2": 2.0,
+             "saccade_lag": 2.0, "unattended": 2.0, "loss": 2.0}]  # fmt: skip
+    C.statistics(stats, F.fit_tradeoff(grid))
+    return seen
+
+
+def test_each_template_takes_exactly_the_values_its_function_computes(monkeypatch):
+    """Every name a template reads is one its function passes, and every value passed is read."""
+    import jinja2
+    from jinja2 import meta
+
+    from aifpaper.analysis import prose
+
+    seen = _template_values(monkeypatch)
+    assert set(seen) == set(TEMPLATES)
+    env = jinja2.Environment()
+    env.filters.update(num=prose.num, pct=prose.pct, px=str)
+    for name, values in seen.items():
+        source = (prose.folder() / f"{name}.md.j2").read_text()
+        assert meta.find_undeclared_variables(env.parse(source)) == set(values), name
+        assert f"conclusions.{TEMPLATES[name]}" in source.split("#}")[0], name  # its header names its function
+
+
+def test_a_template_without_its_values_is_an_error():
+    import jinja2
+
+    from aifpaper.analysis import prose
+
+    for name in TEMPLATES:
+        with pytest.raises(jinja2.exceptions.UndefinedError):
+            prose.render(name, {})

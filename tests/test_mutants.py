@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from aifpaper import numerics
 from aifpaper import vae as V
@@ -835,3 +836,287 @@ def test_reals_takes_a_single_number():
     assert checks.reals("Spec", "xs", (1, 2.0), n=2) == (1.0, 2.0)
     with pytest.raises(ValueError, match="Spec.xs = \\[\\] is outside the valid range"):
         checks.reals("Spec", "xs", [])
+
+
+# -- vae/files.py: focus files, save_focus's card, write_manifest's messages, history/recon, build_focus_sets -------
+def _files_bundle(tmp_path, vae, focus, history=None, name="m"):
+    """A bundle of the session's tiny VAE under tmp_path: its folder."""
+    folder = tmp_path / name
+    V.save_vae(vae, folder, {"note": "mutants"}, history=history, focus=focus)
+    return folder
+
+
+def test_a_bundle_may_be_written_where_no_folder_exists_yet(tmp_path, tiny_vae, tiny_focus):
+    # check_target: "a new folder" is a valid target, and `--out build/exp.pt` may name a build/ not made yet
+    folder = tmp_path / "not" / "made" / "yet" / "m"
+    card = V.save_vae(tiny_vae, folder.with_suffix(".pt"), {"note": "nested"}, focus=tiny_focus)
+    assert V.verify(folder) == card and card["note"] == "nested"
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "card.json",
+        "focus_0.csv",
+        "focus_1.csv",
+        "manifest.json",
+        "model.pt",
+    ]
+
+
+def test_a_bundle_is_filled_in_a_hidden_folder_beside_it_and_gets_the_umasks_mode(tmp_path, tiny_vae, monkeypatch):
+    # the members go into .<name>.tmp-<random> beside the bundle (one file system for the rename; git ignores
+    # data/.*.tmp-*), and the bundle folder ends up as mkdir would make it, not with mkdtemp's 0o700
+    seen = []
+    real = V.files.save_checkpoint
+
+    def spy(vae, path):
+        seen.append(Path(path).parent)
+        real(vae, path)
+
+    monkeypatch.setattr(V.files, "save_checkpoint", spy)
+    folder = tmp_path / "m"
+    old = os.umask(0o027)
+    try:
+        for _ in range(2):  # a new bundle, then one replacing it
+            V.save_vae(tiny_vae, folder, {})
+            assert stat.S_IMODE(folder.stat().st_mode) == 0o750
+    finally:
+        os.umask(old)
+    for tmp in seen:
+        assert tmp.parent == tmp_path and tmp.name.startswith(".m.tmp-") and not tmp.exists()
+    assert len(seen) == 2 and sorted(p.name for p in tmp_path.iterdir()) == ["m"]
+    V.verify(folder)
+
+
+@pytest.mark.parametrize("error", [OSError("disk gone"), KeyboardInterrupt()])
+@pytest.mark.parametrize("replace", [False, True])
+def test_a_failed_rename_onto_the_bundle_leaves_it_as_it_was(
+    tmp_path, tiny_vae, tiny_focus, monkeypatch, error, replace
+):
+    # _commit: on any exception the temporary folder is removed and the bundle is unchanged (the previous one is
+    # moved back if it had been moved aside, and a new one never appears)
+    folder = tmp_path / "m"
+    if replace:
+        V.save_vae(tiny_vae, folder, {"note": "previous"}, focus=tiny_focus)
+        before = V.verify(folder)
+    real = os.rename
+
+    def rename(src, dst):
+        if Path(src).name.startswith(".m.tmp-"):
+            raise error
+        real(src, dst)
+
+    monkeypatch.setattr(V.files.os, "rename", rename)
+    with pytest.raises(type(error)):
+        V.save_vae(tiny_vae, folder, {"note": "next"})
+    monkeypatch.undo()
+    if replace:
+        assert V.verify(folder) == before and len(V.load_focus(folder)) == 2
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["m"]
+    else:
+        assert sorted(tmp_path.iterdir()) == []
+
+
+def test_a_leftover_previous_bundle_neither_blocks_a_new_write_nor_is_deleted_by_it(tmp_path, tiny_vae, monkeypatch):
+    # a kill after the rename but before the previous bundle is deleted leaves it at .m.old-<...> (which
+    # read_card's message points at); later writes of m go on and leave it for its owner
+    folder = tmp_path / "m"
+    V.save_vae(tiny_vae, folder, {"note": "first"})
+    real = V.files.shutil.rmtree
+
+    def rmtree(path, *a, **k):
+        if Path(path).name.startswith(".m.old-"):
+            raise KeyboardInterrupt
+        real(path, *a, **k)
+
+    monkeypatch.setattr(V.files.shutil, "rmtree", rmtree)
+    with pytest.raises(KeyboardInterrupt):
+        V.save_vae(tiny_vae, folder, {"note": "second"})
+    monkeypatch.undo()
+    (left,) = [p for p in tmp_path.iterdir() if p.name != "m"]
+    assert left.name.startswith(".m.old-") and V.verify(left)["note"] == "first"
+    assert V.verify(folder)["note"] == "second"
+    for note in ("third", "fourth"):
+        V.save_vae(tiny_vae, folder, {"note": note})
+        assert V.verify(folder)["note"] == note
+        assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["m", left.name])
+    assert V.verify(left)["note"] == "first"
+
+
+def test_the_card_names_the_latents_and_conventions_and_a_wrong_focus_count_is_refused(tmp_path, tiny_vae, tiny_focus):
+    # the package's layout: (u, v) of object 0, then of object 1, ..., then the free latents
+    cfg = tiny_vae.config
+    assert (cfg.n_objects, cfg.n_free) == (2, 2)
+    card = V.save_vae(tiny_vae, tmp_path / "m", {}, focus=tiny_focus)
+    assert card["latent_layout"] == ["obj0_u", "obj0_v", "obj1_u", "obj1_v", "free0", "free1"]
+    assert V.verify(tmp_path / "m")["latent_layout"] == card["latent_layout"]
+    # each card states the conventions (docs/decisions.md), in the words of the shipped cards
+    shipped = V.read_card()
+    for key in ("latent_units", "encoder_variance", "decoder_output"):
+        assert card[key] == shipped[key], key
+    assert "z = px / 16 - 1" in card["latent_units"] and "std = exp(logvar / 2)" in card["encoder_variance"]
+    with pytest.raises(ValueError, match=r"^save_vae: 3 focus sets for a model of 2 objects$"):
+        V.save_vae(tiny_vae, tmp_path / "n", {}, focus=[*tiny_focus, tiny_focus[0]])
+    assert not (tmp_path / "n").exists()
+
+
+def test_the_card_records_a_training_runs_numerics_and_no_caller_overrides_them(tmp_path, tiny_vae):
+    # a training run decodes by autograd, and its frames are pybullet's (dataset.collect); generated fields win
+    card = V.save_vae(tiny_vae, tmp_path / "m", {})
+    assert card["numerics"]["decoder"] == "autograd (training)" and card["numerics"]["renderer"] == "pybullet"
+    given = {**card["numerics"], "decoder": "fused", "renderer": "tiny"}
+    assert V.save_vae(tiny_vae, tmp_path / "n", {"numerics": given})["numerics"] == card["numerics"]
+    assert V.verify(tmp_path / "n")["numerics"] == card["numerics"]
+
+
+def test_focus_sets_given_as_arrays_are_written_and_read_back(tmp_path, tiny_vae, tiny_focus):
+    # _write_focus takes a tensor or anything array-like (it converts what has no .numpy())
+    arrays = [s.numpy().astype(np.float64) for s in tiny_focus]
+    folder = _files_bundle(tmp_path, tiny_vae, arrays)
+    for got, want in zip(V.load_focus(folder), tiny_focus):
+        assert got.dtype == torch.float32 and got.shape == want.shape
+        torch.testing.assert_close(got, want, rtol=1e-6, atol=1e-7)
+
+
+def _refused_focus(k: int, n: int, L: int) -> str:
+    """The message refusing focus set k of n rows for a model of latent size L, as a pattern."""
+    return rf"^focus set {k} has shape \({n}, {L}\): need \(N >= 1, {L}\) floats$"
+
+
+def test_a_focus_set_of_one_row_is_kept_and_an_empty_one_refused(tmp_path, tiny_vae, tiny_focus):
+    L = tiny_vae.latent_dim
+    one = [tiny_focus[0][:1], tiny_focus[1]]
+    folder = _files_bundle(tmp_path, tiny_vae, one)
+    assert V.verify(folder)["focus"]["counts"] == [1, 40]
+    loaded = V.load_focus(folder)
+    assert loaded[0].shape == (1, L)
+    torch.testing.assert_close(loaded[0], one[0], rtol=1e-6, atol=1e-7)
+    empty = [tiny_focus[0], torch.zeros(0, L)]
+    with pytest.raises(ValueError, match=_refused_focus(1, 0, L)):
+        V.save_vae(tiny_vae, tmp_path / "e", {}, focus=empty)
+    assert not (tmp_path / "e").exists()
+
+
+@pytest.mark.parametrize(
+    "bad, why", [(float("nan"), "not finite"), (float("inf"), "not finite"), (1e39, "beyond float32's range")]
+)  # 1e39 would read back as inf
+def test_a_focus_set_with_a_value_no_float32_holds_is_refused(tmp_path, tiny_vae, tiny_focus, bad, why):
+    s = tiny_focus[0].numpy().astype(np.float64)
+    s[3, 2] = bad
+    with pytest.raises(ValueError, match=rf"^focus set 0 holds values .*{why}"):
+        V.save_vae(tiny_vae, tmp_path / "n", {}, focus=[s, tiny_focus[1]])
+    assert not (tmp_path / "n").exists()
+
+
+def test_focus_sets_rewritten_unchanged_keep_the_shipped_bytes_and_hashes(tmp_path):
+    # the shipped focus files were written by this writer: saving the sets they hold again gives the same files
+    import shutil
+
+    shutil.copytree(V.DEFAULT_BUNDLE, tmp_path / "b")
+    before = V.verify(tmp_path / "b")
+    card = V.save_focus(V.load_focus(tmp_path / "b"), before["focus"]["radius_px"], tmp_path / "b")
+    for name in before["focus"]["files"]:
+        assert (tmp_path / "b" / name).read_bytes() == (V.DEFAULT_BUNDLE / name).read_bytes(), name
+    assert card["members"] == before["members"]
+    assert card["focus"] == before["focus"]
+
+
+def test_save_focus_writes_the_files_radii_counts_and_selection_into_the_card(tmp_path, tiny_vae, tiny_focus):
+    folder = _files_bundle(tmp_path, tiny_vae, tiny_focus)
+    sets = [tiny_focus[0][:5], tiny_focus[1][:9]]
+    card = V.save_focus(sets, [2, 3.5], folder)
+    want = {
+        "files": ["focus_0.csv", "focus_1.csv"],
+        "radius_px": [2.0, 3.5],
+        "counts": [5, 9],
+        "selection": V.files.FOCUS_SELECTION,
+    }
+    assert card["focus"] == want and V.verify(folder)["focus"] == want
+    assert [len(s) for s in V.load_focus(folder)] == [5, 9]
+    card = V.save_focus(sets, [2, 3.5], folder, selection="the 5 and 9 frames nearest the centre")
+    assert V.verify(folder)["focus"] == {**want, "selection": "the 5 and 9 frames nearest the centre"} == card["focus"]
+
+
+def test_write_manifest_messages(tmp_path, tiny_vae, tiny_focus):
+    (tmp_path / "old.pt").write_bytes(b"x")
+    with pytest.raises(FileNotFoundError, match=r"old\.pt is a single-file checkpoint of the earlier layout"):
+        V.files.write_manifest(tmp_path / "old.pt")
+
+    folder = _files_bundle(tmp_path, tiny_vae, tiny_focus)
+    m = folder / "manifest.json"
+    m.write_text("{")
+    with pytest.raises(ValueError) as err:
+        V.files.write_manifest(folder)
+    assert str(err.value).startswith(f"write_manifest: {m} exists and fails (manifest {m} is unreadable")
+    assert str(err.value).endswith("; delete it first only if you vouch for the bundle's files as they are now")
+
+    m.unlink()
+    f = folder / "focus_0.csv"
+    f.write_text(f.read_text() + "0,0,0,0,0,0\n")  # a file the card does not vouch for
+    with pytest.raises(ValueError, match=r"focus_0\.csv has SHA-256 .*, but its card card\.json expects") as err:
+        V.files.write_manifest(folder)
+    assert "(the file is truncated, corrupt, edited or from another training run); regenerate it" in str(err.value)
+    assert not m.exists()
+
+    card = json.loads((folder / "card.json").read_text())
+    del card["members"]
+    (folder / "card.json").write_text(json.dumps(card))
+    with pytest.raises(ValueError, match=r"^model card .*/m/card\.json lists no member hashes \(written by an earlier"):
+        V.files.write_manifest(folder)
+    assert not m.exists()
+
+
+def test_a_bundle_without_history_or_reconstructions_says_so(tmp_path, tiny_vae):
+    folder = _files_bundle(tmp_path, tiny_vae, None)
+    d = re.escape(str(folder))
+    with pytest.raises(FileNotFoundError, match=rf"^VAE bundle {d} holds no history\.json; regenerate it"):
+        V.read_history(folder)
+    with pytest.raises(FileNotFoundError, match=rf"^VAE bundle {d} holds no recon\.npz; regenerate it"):
+        V.read_recon(folder)
+    folder = _files_bundle(tmp_path, tiny_vae, None, history={"epochs": [{"epoch": 1}]}, name="h")
+    assert V.read_history(folder) == {"epochs": [{"epoch": 1}]}
+    with pytest.raises(FileNotFoundError, match=rf"^VAE bundle {re.escape(str(folder))} holds no recon\.npz;"):
+        V.read_recon(folder)
+
+
+def test_read_recon_gives_back_the_bundles_own_reconstructions(tmp_path, tiny_vae):
+    rng = np.random.default_rng(5)
+    frames = {e: rng.integers(0, 256, (2, 3, 32, 32), dtype=np.uint8) for e in (1, 4)}
+    truth = rng.integers(0, 256, (2, 3, 32, 32), dtype=np.uint8)
+    history = {"epochs": [{"epoch": 1}, {"epoch": 4}], "recon": frames, "recon_truth": truth}
+    folder = _files_bundle(tmp_path, tiny_vae, None, history=history)
+    got = V.read_recon(folder)
+    assert sorted(got) == ["epoch_1", "epoch_4", "truth"]
+    for e, a in frames.items():
+        assert got[f"epoch_{e}"].dtype == np.uint8 and np.array_equal(got[f"epoch_{e}"], a)
+    assert np.array_equal(got["truth"], truth)
+    assert V.read_history(folder) == {"epochs": [{"epoch": 1}, {"epoch": 4}]}  # the arrays live in recon.npz
+
+
+def _frame_set(n: int, K: int, step: float):
+    """n blank frames whose object k is step * i px right of the image centre in frame i (i = 0 .. n-1)."""
+    from aifpaper.dataset import FrameSet
+
+    proj = np.zeros((n, K, 2), np.float32)
+    proj[:, :, 0] = 16 + step * np.arange(n, dtype=np.float32)[:, None]
+    proj[:, :, 1] = 16
+    return FrameSet(
+        np.zeros((n, 3, 32, 32), np.uint8), proj, np.zeros((n, 2), np.float32), np.ones((n, K), bool),
+        np.zeros((n, K, 3), np.float32),
+    )  # fmt: skip
+
+
+def test_build_focus_sets_targets_500_frames_by_default(tiny_vae):
+    frames = _frame_set(600, 2, 0.03125)  # distances 0, 1/32, ..., exact in float32
+    sets, radii = V.build_focus_sets(tiny_vae, frames, max_fraction=1.0)
+    assert [len(s) for s in sets] == [500, 500]
+    assert radii == [499 / 32, 499 / 32]  # the 500th smallest distance
+    sets, radii = V.build_focus_sets(tiny_vae, frames)  # the cap: ceil(0.1 * 600) = 60 frames
+    assert [len(s) for s in sets] == [60, 60] and radii == [59 / 32, 59 / 32]
+    sets, radii = V.build_focus_sets(tiny_vae, _frame_set(20, 2, 1.0), max_fraction=0.05)  # ceil(0.05 * 20) = 1
+    assert [len(s) for s in sets] == [1, 1] and radii == [0.0, 0.0]  # the frame at the centre alone
+
+
+@pytest.mark.parametrize("fraction", [0, 0.0, -0.1, 1.5, 2])
+def test_build_focus_sets_refuses_a_fraction_outside_0_to_1(tiny_vae, fraction):
+    with pytest.raises(ValueError, match=rf"^build_focus_sets: max_fraction = {fraction!r} is outside \(0, 1\]$"):
+        V.build_focus_sets(tiny_vae, _frame_set(20, 2, 1.0), max_fraction=fraction)
+    sets, _ = V.build_focus_sets(tiny_vae, _frame_set(20, 2, 1.0), target_count=5, max_fraction=1)
+    assert [len(s) for s in sets] == [5, 5]

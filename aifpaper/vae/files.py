@@ -182,9 +182,15 @@ def _commit(d: Path, fill: Callable[[Path], dict]) -> dict:
 
 def _write_focus(folder: Path, sets: Sequence[torch.Tensor], L: int) -> None:
     for k, s in enumerate(sets):
-        a = np.asarray(s.numpy() if hasattr(s, "numpy") else s, dtype=np.float32)
-        if a.ndim != 2 or a.shape[1] != L or len(a) == 0 or not np.isfinite(a).all():
-            raise ValueError(f"focus set {k} has shape {a.shape} (or non-finite values): need (N >= 1, {L}) floats")
+        raw = np.asarray(s.numpy() if hasattr(s, "numpy") else s, dtype=np.float64)
+        if raw.ndim != 2 or raw.shape[1] != L or len(raw) == 0:
+            raise ValueError(f"focus set {k} has shape {raw.shape}: need (N >= 1, {L}) floats")
+        if not np.isfinite(raw).all():
+            raise ValueError(f"focus set {k} holds values that are not finite (NaN or infinite)")
+        if np.abs(raw).max() > np.finfo(np.float32).max:
+            raise ValueError(f"focus set {k} holds values beyond float32's range (|x| > 3.4e38): they would read back "
+                             "as infinite")  # fmt: skip
+        a = raw.astype(np.float32)
         np.savetxt(folder / f"focus_{k}.csv", a, fmt="%.7g", delimiter=",")
 
 
@@ -203,8 +209,9 @@ def save_vae(
     The generated card fields: arch, config, latent_dim, latent_layout, params, prior variances, encoder
     variance convention, file name, size and SHA-256 of model.pt, "members" (the SHA-256 of every member) and,
     with focus sets, "focus": their files and counts, then the fields of `focus_card` (e.g. radius_px, px;
-    selection, default FOCUS_SELECTION). Fields of `card` (e.g. dataset, epochs, wall_time_s, validation,
-    experiments) are kept and override nothing generated.
+    selection, default FOCUS_SELECTION), and "numerics", the record of a training run (autograd, pybullet's
+    frames). Fields of `card` (e.g. dataset, epochs, wall_time_s, validation, experiments) are kept and
+    override nothing generated (a "numerics" of the caller's included).
     """
     cfg = vae.config
     K = cfg.n_objects
@@ -228,7 +235,7 @@ def save_vae(
             "file": MODEL,
             "file_bytes": (tmp / MODEL).stat().st_size,
             "sha256": _sha256(tmp / MODEL),
-            "numerics": card.get("numerics") or numerics.record("autograd (training)", "pybullet"),
+            "numerics": numerics.record("autograd (training)", "pybullet"),
         }
         if history is not None:
             _write_json(

@@ -18,8 +18,9 @@ import numpy as np
 import pandas as pd
 
 from . import camera, colors, metrics
-from .analysis.conclusions import fragile, joined, num
-from .analysis.fragility import FRAGILE, counted, shown
+from .analysis import prose
+from .analysis.conclusions import fragile
+from .analysis.fragility import FRAGILE, counted, is_fragile
 from .dataset import DatasetConfig
 from .plumbing import paths
 from .world import SceneConfig
@@ -394,158 +395,134 @@ def mode_claims(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)[cols]
 
 
-# -- notebook 09's text, from its tables -------------------------------------------------------------------
-def _px(x: float, digits: int = 2) -> str:
-    return num(x, digits)
+# -- notebook 09's text, from its tables: computed here, worded by notebooks/templates/09_*.md.j2 -----------
+def _words(name: str, values: Mapping) -> str:
+    """The template `name` (analysis.prose.render) filled with `values`, less the newline that ends its file."""
+    return prose.render(name, values).removesuffix("\n")
 
 
 def model_text(errors: pd.DataFrame, coverage: pd.DataFrame, card: Mapping) -> str:
-    """The K = 3 model in words: its training, held-out errors per ball (errors, K = 3 rows) and coverage."""
+    """The K = 3 model in words: its training, held-out errors per ball (errors, K = 3 rows) and coverage.
+    Worded by notebooks/templates/09_model.md.j2."""
     e = errors[errors["K"] == 3]
-    per = [f"{r.ball} {_px(r.mean_px)} / {_px(r.p95_px)} px" for r in e.itertuples()]
-    cov = joined([f"{r.ball} {100 * r.out_of_view:.1f} % / {100 * r.overlapping:.1f} %" for r in coverage.itertuples()])
-    n = int(card["dataset"]["train"]["n_frames"])
-    return (
-        f"The K = 3 model (data/three/) is the ideal recipe with three objects (latent size "
-        f"{card['latent_dim']}: six coordinate latents and two free ones), trained for {card['epochs_run']} epochs on "
-        f"{n:,} frames in {card['wall_time_s'] / 60:.1f} minutes ({card['machine']}). On the held-out frames with "
-        f"the ball in view ({int(e['frames'].min()):,} to {int(e['frames'].max()):,} per ball) its coordinate "
-        f"latents are within (mean / p95) "
-        f"{joined(per)} of the true projections: "
-        f"{'every ball within' if (e['mean_px'] <= 1).all() and (e['p95_px'] <= 2).all() else 'not every ball within'}"
-        f" the bar of the shipped models (mean <= 1 px, p95 <= 2 px). In the first {int(coverage['frames'].iloc[0]):,} "
-        f"training frames each ball is out of view / overlapping another ball in {cov} of them: every ball is "
-        f"seen leaving the view and being occluded."
-    )
+    values = {
+        "balls": [{"ball": r.ball, "mean": r.mean_px, "p95": r.p95_px} for r in e.itertuples()],
+        "coverage": [{"ball": r.ball, "out_of_view": 100 * r.out_of_view, "overlapping": 100 * r.overlapping}
+                     for r in coverage.itertuples()],
+        "frames": int(card["dataset"]["train"]["n_frames"]), "latent_dim": card["latent_dim"],
+        "epochs_run": card["epochs_run"], "minutes": card["wall_time_s"] / 60, "machine": card["machine"],
+        "held_min": int(e["frames"].min()), "held_max": int(e["frames"].max()),
+        "within": (e["mean_px"] <= 1).all() and (e["p95_px"] <= 2).all(),
+        "coverage_frames": int(coverage["frames"].iloc[0]),
+    }  # fmt: skip
+    return _words("09_model", values)
 
 
 def focus_text(checks: pd.DataFrame, table: pd.DataFrame | None = None, reach_steps: int = REACH_STEPS) -> str:
     """The focus check per condition and ball in words (focus_checks' table) and, given trial_table's table,
-    each condition's final perception errors."""
-    out = []
+    each condition's final perception errors. Worded by notebooks/templates/09_focus.md.j2."""
+    conds = []
     for cond, g in checks.groupby("condition", sort=False):
-        parts = [f"{r.ball} in {r.reached} of {r.seeds} seeds (median step {_px(r.median_reach_step, 0)})"
+        balls = [{"ball": r.ball, "reached": r.reached, "seeds": r.seeds, "median": r.median_reach_step}
                  for r in g.itertuples()]  # fmt: skip
-        need = math.ceil(SEED_FRACTION * int(g["seeds"].max()))
-        verdict = ("meets the bar for every ball" if g["ok"].all() else
-                   f"falls short for {joined(list(g.loc[~g['ok'], 'ball']))}")  # fmt: skip
-        out.append(f"- `{cond}`: reached within {metrics.REACH_PX} px of the centre within {reach_steps} steps by "
-                   f"{joined(parts)}; it {verdict} (at least {need} of {int(g['seeds'].max())} seeds).")  # fmt: skip
+        seeds = int(g["seeds"].max())
+        ok = g["ok"].all()
+        c = {"c": cond, "balls": balls, "ok": ok, "short": None if ok else list(g.loc[~g["ok"], "ball"]),
+             "need": math.ceil(SEED_FRACTION * seeds), "seeds": seeds, "final": None}  # fmt: skip
         if table is not None:
             t = table[table["condition"] == cond]
-            out[-1] = out[-1][:-1] + (
-                f"; final perception error of the target {_px(t['perception_error_px'].mean())} px and of the "
-                f"unattended balls {_px(t['others_error_px'].mean())} px (worst trial "
-                f"{_px(t['others_error_px'].max())} px), means over balls and seeds."
-            )
-    return "\n".join(out)
+            c["final"] = {"target": t["perception_error_px"].mean(), "others": t["others_error_px"].mean(),
+                          "worst": t["others_error_px"].max()}  # fmt: skip
+        conds.append(c)
+    values = {"conditions": conds, "reach_px": metrics.REACH_PX, "reach_steps": reach_steps}
+    return _words("09_focus", values)
 
 
 def calibrated_text(card: Mapping, base_card: Mapping) -> str:
-    """The calibrated K = 3 model in words (its card, and data/three/'s card as base_card)."""
+    """The calibrated K = 3 model in words (its card, and data/three/'s card as base_card). Worded by
+    notebooks/templates/09_calibrated.md.j2."""
     cal, r = card["calibration"], card["recipe"]
-    rate, target = cal["model_rate"], cal["target_rate"]
-    hist = card["history"]["epochs"]
-    grid = ", ".join(f"{g['sigma_px']:g} px: {g['rate']:.4f}" for g in cal["grid"])
-    return (
-        f"The `thesis3` condition perceives with the calibrated K = 3 model (data/three-calibrated/, "
-        f"objects.build_calibrated3): data/three/'s encoder and focus sets, its decoder retrained for {r['epochs']} "
-        f"epochs on {r['n_frames']:,} of its training frames under {r['sigma_px']} px of coordinate-latent noise "
-        f"({card['wall_time_s']:.0f} s with the grid, final training MSE {hist[-1]['train_mse']:.4f}; data/three/ "
-        f"trained {base_card['wall_time_s'] / 60:.1f} minutes). The noise was chosen as for the two-ball model, so "
-        f"that the per-step visual relaxation rate at the baseline preset's parameters matches the original's "
-        f"baseline runs ({target:.4f}): it is {rate:.4f} (grid, sigma: rate: {grid}). The two-ball model needed "
-        f"{cal['sigma_px_k2']} px for the same rate: at equal noise three balls relax slower. Its largest "
-        f"coordinate gain lambda_max = {cal['lambda_max_jtj']:.1f} gives a per-step visual gain of at most "
-        f"{cal['max_preset_gain']:.3f} over the K = 3 presets, "
-        f"{'below' if cal['max_preset_gain'] < 1 else '**not** below'} the stability bound 1 (aifpaper.stability). "
-        "Its focus sets are the K = 3 model's own: the original's hold two balls."
-    )
+    values = {
+        "epochs": r["epochs"], "n_frames": r["n_frames"], "sigma_px": r["sigma_px"], "seconds": card["wall_time_s"],
+        "mse": card["history"]["epochs"][-1]["train_mse"], "base_minutes": base_card["wall_time_s"] / 60,
+        "target": cal["target_rate"], "rate": cal["model_rate"],
+        "grid": [{"sigma_px": g["sigma_px"], "rate": g["rate"]} for g in cal["grid"]],
+        "sigma_px_k2": cal["sigma_px_k2"], "lambda_max": cal["lambda_max_jtj"], "max_gain": cal["max_preset_gain"],
+        "below": cal["max_preset_gain"] < 1,
+    }  # fmt: skip
+    return _words("09_calibrated", values)
 
 
 def cycle_text(cycle: pd.DataFrame) -> str:
-    """The attention cycle in words, per condition (cycle_table's table)."""
-    out = []
+    """The attention cycle in words, per condition (cycle_table's table). Worded by
+    notebooks/templates/09_cycle.md.j2."""
+    conds = []
     for cond, c in cycle.groupby("condition", sort=False):
         phases = []
         for (i, ball), g in c.groupby(["phase", "attended"], sort=False):
-            reached = g["reached_after"].notna().sum()
             others = [col for col in c.columns if col.startswith("err_") and col != f"err_{ball}_px"]
             err = g[others].to_numpy()
-            phases.append(
-                f"phase {i + 1} ({ball}, from step {int(g['start_step'].iloc[0])}): turned toward it in "
-                f"{int(g['turned'].sum())} of {len(g)} seeds and reached it in {reached} (median "
-                f"{_px(g['reached_after'].median(), 0)} steps into the phase); the unattended balls' perception "
-                f"error, averaged over the phase, was at most {_px(err.max())} px (mean over seeds and balls "
-                f"{_px(err.mean())} px)"
-            )
+            phases.append({"phase": i + 1, "ball": ball, "start": int(g["start_step"].iloc[0]),
+                           "turned": int(g["turned"].sum()), "seeds": len(g),
+                           "reached": g["reached_after"].notna().sum(), "median": g["reached_after"].median(),
+                           "worst": err.max(), "mean": err.mean()})  # fmt: skip
         ok = bool(c["turned"].all()) and bool(c["reached_after"].notna().all())
-        head = (f"Under `{cond}` the cycle turns toward every ball in its phase and reaches it, in every seed:" if ok
-                else f"Under `{cond}` the cycle does **not** turn toward and reach every ball in every phase and "
-                "seed:")  # fmt: skip
-        out.append(head + "\n\n" + "\n".join(f"- {p}." for p in phases))
-    return "\n\n".join(out)
+        conds.append({"c": cond, "ok": ok, "phases": phases})
+    return _words("09_cycle", {"conditions": conds})
 
 
 def modes_text(claims: pd.DataFrame, table: pd.DataFrame, mean_pixels: np.ndarray) -> str:
     """Mean vs closest with two and three balls in words (mode_claims' and run_modes' tables; mean_pixels:
-    vae.mean_intentions(...)["pixels"] of the K = 3 model, (K, K, 2) px)."""
-    lines = []
+    vae.mean_intentions(...)["pixels"] of the K = 3 model, (K, K, 2) px). Worded by
+    notebooks/templates/09_modes.md.j2."""
+    groups = []
     for (K, layout), g in claims.groupby(["K", "layout"], sort=False):
-        parts = [f"{r.claim.split(': ')[1]}: {_px(r.mean_mean)} (mean) vs {_px(r.closest_mean)} (closest), "
-                 f"{shown(r.verdict, getattr(r, 'fragile', False), getattr(r, 'verdict_perturbed', ''))}"
-                 for r in g.itertuples()]  # fmt: skip
-        lines.append(f"- K = {K}, {layout}: " + "; ".join(parts) + ".")
+        rows = [{"what": r.claim.split(": ")[1], "mean": r.mean_mean, "closest": r.closest_mean, "verdict": r.verdict,
+                 "fragile": is_fragile(getattr(r, "fragile", False)), "perturbed": getattr(r, "verdict_perturbed", "")}
+                for r in g.itertuples()]  # fmt: skip
+        groups.append({"K": K, "layout": layout, "claims": rows})
     sure = claims.assign(verdict=[counted(r["verdict"], r.get("fragile", False)) for r in claims.to_dict("records")])
     two, three = (sure[sure["K"] == K].set_index(["layout", "claim"])["verdict"] for K in (2, 3))
-    same = int(((two == three.reindex(two.index)) & (two != FRAGILE)).sum())
     checked = "fragile" in claims
-    lines.append(f"\nWith three balls {same} of the {len(two)} verdicts are the same as with two"
-                 f"{' (fragile ones not counted)' if checked else ''}.")  # fmt: skip
-    if checked:
-        lines.append("\n" + fragile(claims))
-    hidden = [float(np.linalg.norm(mean_pixels[0, k] - mean_pixels[0, 0])) for k in (1, 2)]
-    return (
-        "\n".join(lines) + "\n\n"
-        f"The mean-mode intention for red puts blue {_px(hidden[0])} px and green {_px(hidden[1])} px from red "
-        "itself: as in the thesis's Fig. 5.15 with two balls, the mean of the centred frames hides every "
-        "unattended ball behind the target, so mean mode explains away balls that leave the view."
-    )
+    values = {
+        "groups": groups, "mark": FRAGILE, "same": int(((two == three.reindex(two.index)) & (two != FRAGILE)).sum()),
+        "verdicts": len(two), "checked": checked, "fragile": fragile(claims) if checked else "",
+        "hidden": [float(np.linalg.norm(mean_pixels[0, k] - mean_pixels[0, 0])) for k in (1, 2)],
+    }  # fmt: skip
+    return _words("09_modes", values)
+
+
+_BARS = ("coordinate", "reach", "final")
+"""growing_text's bars, by the template's key (09_growing.md.j2 names them; the keys sort as the names do)."""
 
 
 def growing_text(table: pd.DataFrame, reach_steps: int = REACH_STEPS) -> str:
-    """What changes as K grows (growing_table's table), and the first bar that breaks."""
+    """What changes as K grows (growing_table's table), and the first bar that breaks. Worded by
+    notebooks/templates/09_growing.md.j2."""
     t = table.set_index("K")
     Ks = list(t.index)
-    row = lambda col, d=2: " -> ".join(_px(t.loc[K, col], d) for K in Ks)  # noqa: E731
+    cols = ["coord_error_mean_px", "coord_error_worst_p95_px", "reached_share", "median_reach_step",
+            "median_reach_error_px", "others_error_px", "others_opm", "agent_steps_per_s"]  # fmt: skip
     bars = {
-        "coordinate error (p95 of the worst ball <= 2 px)": t["coord_error_worst_p95_px"] <= 2.0,
-        f"reach (at least {100 * SEED_FRACTION:.0f} % of the trials within {reach_steps} steps)":
-            t["reached_share"] >= SEED_FRACTION,
-        "final reach error <= 1.5 px (median)": t["median_reach_error_px"] <= metrics.REACH_PX,
-    }  # fmt: skip
-    broken = [(next(K for K in Ks if not ok[K]), name) for name, ok in bars.items() if not ok.all()]
-    first = (f"The first bar to break is the {min(broken)[1]}, at K = {min(broken)[0]}." if broken else
-             f"No bar breaks up to K = {Ks[-1]}.")  # fmt: skip
+        "coordinate": t["coord_error_worst_p95_px"] <= 2.0,
+        "reach": t["reached_share"] >= SEED_FRACTION,
+        "final": t["median_reach_error_px"] <= metrics.REACH_PX,
+    }
+    broken = [(next(K for K in Ks if not ok[K]), bar) for bar, ok in bars.items() if not ok.all()]
     # the timings are left out: one run on a shared machine, in batches of K x seeds trials
     worse = {
-        "held-out coordinate error": t["coord_error_mean_px"],
-        "worst ball's p95": t["coord_error_worst_p95_px"],
-        "median reach step": t["median_reach_step"],
-        "median final reach error": t["median_reach_error_px"],
-        "unattended balls' perception error": t["others_error_px"],
-        "unattended balls' OPM": -t["others_opm"],
+        "coord_error_mean_px": t["coord_error_mean_px"],
+        "coord_error_worst_p95_px": t["coord_error_worst_p95_px"],
+        "median_reach_step": t["median_reach_step"],
+        "median_reach_error_px": t["median_reach_error_px"],
+        "others_error_px": t["others_error_px"],
+        "others_opm": -t["others_opm"],
     }
-    change = {name: (v.iloc[-1] - v.iloc[0]) / abs(v.iloc[0]) for name, v in worse.items()}
-    name, rel = max(change.items(), key=lambda kv: kv[1])
-    first += (f" What grows worse the most from K = {Ks[0]} to K = {Ks[-1]} is the {name}, by {100 * rel:.0f} %."
-              if rel > 0 else f" Nothing grows worse from K = {Ks[0]} to K = {Ks[-1]}.")  # fmt: skip
-    Kw = joined([str(K) for K in Ks])
-    return (
-        f"For K = {Kw} (in that order): held-out coordinate error (mean over balls) {row('coord_error_mean_px')} "
-        f"px, worst ball's p95 {row('coord_error_worst_p95_px')} px; trials reaching within {reach_steps} steps "
-        f"{row('reached_share')} (share), median reach step {row('median_reach_step', 0)}, median final reach "
-        f"error {row('median_reach_error_px')} px; the unattended balls' final perception error "
-        f"{row('others_error_px')} px and OPM {row('others_opm', 1)} 1/px; {row('agent_steps_per_s', 0)} "
-        f"agent-steps/s (one run on a shared machine, batches of K x seeds trials: not a measure of K alone). {first}"
-    )
+    change = {col: (v.iloc[-1] - v.iloc[0]) / abs(v.iloc[0]) for col, v in worse.items()}
+    col, rel = max(change.items(), key=lambda kv: kv[1])
+    values = {
+        "Ks": Ks, "rows": {c: [t.loc[K, c] for K in Ks] for c in cols}, "reach_steps": reach_steps,
+        "seed_pct": 100 * SEED_FRACTION, "broken": {"K": min(broken)[0], "bar": min(broken)[1]} if broken else None,
+        "grows": rel > 0, "worse": col, "worse_pct": 100 * rel,
+    }  # fmt: skip
+    return _words("09_growing", values)

@@ -187,3 +187,84 @@ def test_four_balls_end_to_end(four_balls):
         obs, _, _, truncated, info = env.step(policy(obs, info))
     assert truncated
     pd.testing.assert_frame_equal(policy.log(), log, check_exact=True)
+
+
+# --- notebook 09's templates (notebooks/templates/09_*.md.j2) ---------------------------------------------------
+
+TEXTS = ("model_text", "calibrated_text", "focus_text", "cycle_text", "modes_text", "growing_text")
+"""Notebook 09's text functions; each fills the template 09_<name less _text>."""
+
+
+def _text_values(monkeypatch) -> dict[str, tuple[str, dict]]:
+    """{function: (template, the values it passes)} of every TEXTS function, on small hand-built tables."""
+    from aifpaper.analysis import prose
+
+    seen = {}
+    render = prose.render
+
+    def spy(name, values, where=None):
+        seen[name] = dict(values)
+        return render(name, values, where)
+
+    monkeypatch.setattr(objects.prose, "render", spy)
+    names = objects.ball_names(3)
+    card, cal = V.read_card(objects.BUNDLES[3]), V.read_card(objects.CALIBRATED3)
+    errors = pd.DataFrame({"K": 3, "ball": names, "frames": [1750, 1720, 1690], "mean_px": [0.3, 0.4, 1.2],
+                           "p95_px": [1.1, 1.2, 2.5], "max_px": 3.0})  # fmt: skip
+    coverage = pd.DataFrame({"ball": names, "frames": 5000, "out_of_view": 0.13, "overlapping": [0.17, 0.17, 0.16]})
+    trials = pd.DataFrame({"condition": ["ideal3"] * 5 + ["thesis3"] * 5, "ball": "red", "seed": list(range(5)) * 2,
+                           "reach_step": [60.0] * 5 + [60.0, 70.0, 300.0, np.nan, np.nan],
+                           "perception_error_px": 0.1, "others_error_px": [0.2] * 5 + [1.0] * 5})  # fmt: skip
+    cycle = pd.DataFrame({"condition": ["ideal3", "thesis3"], "phase": 0, "attended": "red", "start_step": 1,
+                          "turned": [True, False], "reached_after": [60.0, np.nan], "err_red_px": 0.1,
+                          "err_blue_px": [0.2, 3.0], "err_green_px": 0.3})  # fmt: skip
+    claims = pd.DataFrame([{"K": K, "layout": layout, "claim": text, "metric": metric, "mean_mean": 0.2,
+                            "closest_mean": 0.5, "verdict": "reproduced", "verdict_perturbed": "not reproduced",
+                            "fragile": K == 3 and metric == "others_opm"}
+                           for K in (2, 3) for layout in ("visible", "invisible")
+                           for text, metric, _, _ in objects.MODE_CLAIMS])  # fmt: skip
+    growing = pd.DataFrame({"K": [2, 3, 4], "coord_error_mean_px": [0.34, 0.38, 0.43],
+                            "coord_error_worst_p95_px": [1.2, 1.3, 2.4], "trials": [10, 15, 20],
+                            "reached_share": [1.0, 1.0, 0.75], "median_reach_step": [65.0, 61.0, 64.0],
+                            "median_reach_error_px": [0.28, 0.29, 0.2], "others_error_px": [0.15, 0.15, 0.14],
+                            "others_opm": [9.2, 8.4, 9.6], "agent_steps_per_s": [900.0, 700.0, 500.0]})  # fmt: skip
+    calls = {
+        "model_text": (errors, coverage, card), "calibrated_text": (cal, card),
+        "focus_text": (objects.focus_checks(trials), trials), "cycle_text": (cycle,),
+        "modes_text": (claims, pd.DataFrame(), np.arange(18.0).reshape(3, 3, 2)), "growing_text": (growing,),
+    }  # fmt: skip
+    out = {}
+    for fn, args in calls.items():
+        seen.clear()
+        assert getattr(objects, fn)(*args)
+        ((name, values),) = seen.items()
+        out[fn] = name, values
+    return out
+
+
+def test_each_notebook_09_template_reads_exactly_the_values_its_function_passes(monkeypatch):
+    import jinja2
+    from jinja2 import meta
+
+    from aifpaper.analysis import prose
+
+    seen = _text_values(monkeypatch)
+    assert set(seen) == set(TEXTS)
+    env = jinja2.Environment()
+    env.filters.update(num=prose.num, pct=prose.pct, px=str)
+    for fn, (name, values) in seen.items():
+        assert name == f"09_{fn.removesuffix('_text')}", fn
+        source = (prose.folder() / f"{name}.md.j2").read_text()
+        assert meta.find_undeclared_variables(env.parse(source)) == set(values), name
+        header = source.split("#}")[0]
+        assert header.startswith("{#- Notebook 09") and f"objects.{fn}" in header, name  # notebook and function
+
+
+def test_a_notebook_09_template_without_its_values_is_an_error():
+    import jinja2
+
+    from aifpaper.analysis import prose
+
+    for fn in TEXTS:
+        with pytest.raises(jinja2.exceptions.UndefinedError):
+            prose.render(f"09_{fn.removesuffix('_text')}", {})

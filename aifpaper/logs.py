@@ -57,7 +57,9 @@ believed and true positions).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+import functools
+import pickle
+from collections.abc import Mapping, Sequence
 from typing import Protocol
 
 import numpy as np
@@ -120,6 +122,17 @@ def from_agent(agent: Agent, cam: camera.CameraConfig) -> dict[str, torch.Tensor
             "du_int": agent.du_intention * half, "du_vis": agent.du_vision * half}  # fmt: skip
 
 
+CLOCK = ("step", "t")
+"""The column groups that follow from the step alone, the log's first two columns: `clock_columns` fills them
+for a whole run at once, `write_step` the others step by step."""
+
+
+@functools.cache
+def _widths(K: int) -> tuple[tuple[str, int], ...]:
+    """(group, number of columns) of the numeric column groups, in the log's order."""
+    return tuple((g, len(cols)) for g, cols in layout(K).items() if g != "mode")
+
+
 def step_rows(now: Mapping[str, np.ndarray | torch.Tensor], K: int) -> np.ndarray:
     """One step's log rows (B, len(numeric_columns(K))) float64 from each column group's values (B, n_group),
     in the units of the module docstring: numpy arrays, or tensors of one device, joined there and copied to
@@ -130,37 +143,130 @@ def step_rows(now: Mapping[str, np.ndarray | torch.Tensor], K: int) -> np.ndarra
 
 
 def step_tensor(now: Mapping[str, torch.Tensor], K: int) -> torch.Tensor:
-    """step_rows of tensors of one device, left there: (B, len(numeric_columns(K))) float64 (the sync-free
-    trial loop buffers these and copies them to the host every few steps)."""
+    """step_rows of tensors of one device, left there: (B, len(numeric_columns(K))) float64."""
     return torch.cat([p.to(torch.float64) for p in _parts(now, K)], dim=1)
 
 
 def _parts(now: Mapping, K: int) -> list:
     """The column groups of `now` in the log's order, each as (B, n_group)."""
     B = len(now["step"])
-    return [now[g].reshape(B, len(cols)) for g, cols in layout(K).items() if g != "mode"]
+    return [now[g].reshape(B, n) for g, n in _widths(K)]
+
+
+def clock_columns(T: int, dt: np.ndarray) -> np.ndarray:
+    """The CLOCK columns of T steps of B trials (T, B, 2) float64: the 1-based step, and t = step x dt in s
+    (dt (B,) s of simulated time per step; the product rounded once, as torch's step * dt rounds it)."""
+    step = np.arange(1, T + 1, dtype=np.float64)[:, None]
+    return np.stack(np.broadcast_arrays(step, step * np.asarray(dt, dtype=np.float64)[None, :]), axis=-1)
+
+
+def write_step(now: Mapping[str, torch.Tensor], K: int, out: torch.Tensor) -> None:
+    """Write one step's column groups but CLOCK into `out` (B, len(numeric_columns(K)) - 2), float64 on the
+    groups' device (a view into the run's log array): one torch.cat, each group converted exactly (float32,
+    int64 and bool values are all float64 numbers); no host sync."""
+    B = out.shape[0]
+    torch.cat([now[g].reshape(B, n) for g, n in _widths(K) if g not in CLOCK], dim=1, out=out)
 
 
 def frame(data: np.ndarray, mode: np.ndarray, spec: Spec, status: str = "ok", error: str | None = None,
           pov: dict | None = None, numerics: dict | None = None) -> pd.DataFrame:  # fmt: skip
     """A trial's log: its rows `data` (T, len(numeric_columns(K))) and mode names (T,), the columns' dtypes, and
     the attrs (module docstring) that carry the spec (every field, so a log says how it was made) and the
-    numerics that computed it (aifpaper.numerics.record)."""
-    K = len(spec.scene.balls)
-    df = pd.DataFrame(data, columns=numeric_columns(K))
-    for c in ["step", "attended", *(f"focus_row_{k}" for k in range(K))]:
-        df[c] = df[c].astype(int)
-    for k in range(K):
-        df[f"visible_{k}"] = df[f"visible_{k}"].astype(bool)
-    df["prop_stale"] = df["prop_stale"].astype(bool)
-    df["mode"] = mode
-    df.attrs.update(
-        spec=spec.to_dict(), params=dataclasses.asdict(spec.params), seed=spec.seed, version=__version__,
-        name=spec.name, status=status, error=error, pov={} if pov is None else pov, target=spec.target,
-        other=spec.other, reference=spec.reference, condition=spec.condition, stale_prop_p=spec.timing.stale_prop_p,
-        numerics=dict(numerics or {}),
-    )  # fmt: skip
-    return df
+    numerics that computed it (aifpaper.numerics.record). `frames` for one trial."""
+    return frames(np.asarray(data)[:, None], np.asarray(mode, dtype=object)[:, None], [len(data)], [spec],
+                  [status], [error], [pov], numerics)[0]  # fmt: skip
 
 
-__all__ = ["Spec", "columns", "frame", "from_agent", "layout", "numeric_columns", "step_rows"]
+def frames(data: np.ndarray, mode: np.ndarray, rows: Sequence[int], specs: Sequence[Spec],
+           status: Sequence[str] | None = None, errors: Sequence[str | None] | None = None,
+           povs: Sequence[dict | None] | None = None, numerics: dict | None = None) -> list[pd.DataFrame]:  # fmt: skip
+    """The logs of B trials run together: `data` (T, B, len(numeric_columns(K))) float64 holds their rows step
+    by step and `mode` (T, B) their mode names; trial b's log is its first rows[b] steps, with status[b]
+    ("ok" by default), errors[b] and povs[b] in its attrs (module docstring). Each log equals `frame` of its
+    own rows, bit for bit; its arrays are its own (no log shares memory with another or with `data`).
+
+    A log costs one copy of its rows per dtype (float64, int64, bool), put together as the DataFrame's blocks
+    without pandas' per-column work, and each distinct spec (but its seed) becomes its attrs dicts once."""
+    T, B, C = data.shape
+    K = len(specs[0].scene.balls)
+    cols = numeric_columns(K)
+    if len(cols) != C or mode.shape != (T, B) or len(rows) != B or len(specs) != B:
+        raise ValueError(f"frames: data {data.shape}, mode {mode.shape}, {len(rows)} rows and {len(specs)} specs "
+                         f"for K = {K} ({len(cols)} columns)")  # fmt: skip
+    status = ["ok"] * B if status is None else status
+    errors = [None] * B if errors is None else errors
+    povs = [None] * B if povs is None else povs
+    columns = pd.Index([*cols, "mode"])
+    attrs = _Attrs()
+    out = []
+    for b in range(B):
+        n = int(rows[b])
+        x = data[:n, b].T  # (C, n): a block's columns are its rows
+        blocks = [(x[where].astype(dtype, copy=False), where) for dtype, where in _dtypes(K)]  # one copy each
+        df = _from_blocks(blocks, mode[:n, b], columns, n)
+        spec = specs[b]
+        spec_d, params_d = attrs(spec)
+        df.attrs.update(
+            spec=spec_d, params=params_d, seed=spec.seed, version=__version__, name=spec.name, status=status[b],
+            error=errors[b], pov={} if povs[b] is None else povs[b], target=spec.target, other=spec.other,
+            reference=spec.reference, condition=spec.condition, stale_prop_p=spec.timing.stale_prop_p,
+            numerics=dict(numerics or {}),
+        )  # fmt: skip
+        out.append(df)
+    return out
+
+
+@functools.cache
+def _dtypes(K: int) -> tuple[tuple[type, np.ndarray], ...]:
+    """(dtype, column indices) of the numeric columns by the dtype of their log column: int64 (step, attended,
+    focus rows), bool (visibility, stale proprioception), float64 (the rest)."""
+    cols = numeric_columns(K)
+    ints = ["step", "attended", *(f"focus_row_{k}" for k in range(K))]
+    bools = [*(f"visible_{k}" for k in range(K)), "prop_stale"]
+    where = lambda names: np.array([cols.index(c) for c in names])  # noqa: E731
+    floats = [c for c in cols if c not in ints and c not in bools]
+    return (np.float64, where(floats)), (np.dtype(int).type, where(ints)), (np.bool_, where(bools))
+
+
+try:
+    from pandas.api.internals import create_dataframe_from_blocks as _create
+except ImportError:  # pandas < 3
+    _create = None
+
+
+def _from_blocks(blocks: list[tuple[np.ndarray, np.ndarray]], mode: np.ndarray, columns: pd.Index, n: int):
+    """A log's DataFrame from its numeric blocks ((n_cols, n) values, their column indices) and its mode names
+    (n,): the mode column's dtype inferred as a DataFrame column of those names infers it (str in pandas 3)."""
+    if _create is None:
+        data = {columns[i]: v[j] for v, where in blocks for j, i in enumerate(where)}
+        return pd.DataFrame({c: data[c] for c in columns[:-1]} | {"mode": mode.copy()}, copy=False)
+    names = pd.Series(mode, copy=True)
+    values = names.to_numpy()[None] if isinstance(names.dtype, np.dtype) else names.array
+    mode_block = (values, np.array([len(columns) - 1]))
+    return _create([*blocks, mode_block], pd.RangeIndex(n), columns.copy())
+
+
+class _Attrs:
+    """The attrs dicts of specs (TrialSpec.to_dict and dataclasses.asdict of the params), computed once per
+    distinct spec but its seed; each call returns fresh dicts (no log's attrs alias another's)."""
+
+    def __init__(self):
+        self._done: dict[bytes, tuple[bytes, bytes]] = {}
+
+    def __call__(self, spec: Spec) -> tuple[dict, dict]:
+        try:  # the key: the spec's state but the seed, exactly (1 and 1.0, 0.0 and -0.0 differ)
+            key = pickle.dumps(dataclasses.replace(spec, seed=0), protocol=pickle.HIGHEST_PROTOCOL)
+        except (TypeError, AttributeError, pickle.PicklingError):
+            return spec.to_dict(), dataclasses.asdict(spec.params)
+        if key not in self._done:
+            self._done[key] = tuple(pickle.dumps(d, protocol=pickle.HIGHEST_PROTOCOL)
+                                    for d in (spec.to_dict(), dataclasses.asdict(spec.params)))  # fmt: skip
+        spec_d, params_d = (pickle.loads(blob) for blob in self._done[key])
+        spec_d["seed"] = spec.seed
+        return spec_d, params_d
+
+
+__all__ = [
+    "CLOCK", "Spec", "clock_columns", "columns", "frame", "frames", "from_agent", "layout", "numeric_columns",
+    "step_rows", "write_step",
+]  # fmt: skip

@@ -21,8 +21,12 @@ Frames and cost. The per-camera constants (rays in the camera body frame, x forw
 per (camera, device, dtype). Each call builds R(pitch, yaw) with torch ops for the whole batch and rotates
 the K ball centres into each camera frame, R^T (c - eye), rather than the H W rays into the world: the same
 dot products. Only the rays that meet a ball's circumscribed sphere are tested against its 80 planes, in
-the world frame where the planes are fixed; no Python loop over B or K. One thread, thesis camera, K = 4:
-about 0.3 ms a frame at B = 1 (pybullet: 0.1 ms), 0.04-0.05 ms a frame at B = 64 or 256.
+the world frame where the planes are fixed; no Python loop over B or K. From BOX_RAYS (frame, ball, pixel)
+rays on, the line-sphere test, the plane tests and the compositing run on each ball's bounding box of
+pixels only (`_boxes`, conservative by a pixel), with the same arithmetic on the same values: the images
+are those of the test on every pixel, bit for bit (at K = 2 and B = 64 to 256 the box path takes about 0.6
+of its time). One thread, thesis camera, K = 4: about 0.3 ms a frame at B = 1 (pybullet: 0.1 ms), 0.04-0.05
+ms a frame at B = 64 or 256 (measured before the boxes).
 """
 
 from __future__ import annotations
@@ -51,6 +55,14 @@ cut blob."""
 
 SHORTCUT_RAYS = 65536
 """From this many (frame, ball, pixel) rays on, render skips the plane tests of rays that surely hit."""
+BOX_RAYS = 65536
+"""From this many (frame, ball, pixel) rays on, render tests each ball on the pixels of its bounding box only
+(`_boxes`); below, on every pixel (fewer, larger operations cost less there). The images are the same."""
+BOX_SLACK = 1e-5
+"""The boxes' allowance for float rounding: they bound a sphere of radius sqrt(r^2 (1 + s) + s |c - eye|^2),
+s = BOX_SLACK, widened by BOX_MARGIN_PX (float32 rounding in the ray test is below 1e-6 |c - eye|^2)."""
+BOX_MARGIN_PX = 1.0
+"""The boxes' margin around that sphere's outline, px."""
 NEAR = 0.01
 """World's near clipping plane: depth along the optical axis, world units."""
 FAR = 100.0
@@ -242,8 +254,12 @@ def render(
     r = radius.to(dev, dtype) * (1.0 if hull else RADIUS_SCALE)
     b = oc @ g["unitT"]  # (B, K, P): distance along each unit ray to the point nearest the centre
     oo = (oc * oc).sum(-1)
-    bb = b * b
     c = oo - r * r
+    if b.numel() >= BOX_RAYS:
+        boxed = _render_boxes(rel, oc, r, oo, c, b, R, g, cam, hull, color, float(background), out)
+        if boxed is not None:
+            return boxed
+    bb = b * b
     meets = bb >= c[..., None]  # the ray's line meets the (circumscribed) sphere
     if hull:
         depth = _hull_depth(rel, oc, r, oo, R, g, bb, meets)
@@ -289,6 +305,101 @@ def _hull_depth(rel, oc, r, oo, R, g, bb, meets) -> torch.Tensor:
     hit = (enter <= leave) & (enter > NEAR) & (enter < FAR)
     depth[bi, ki, pi] = torch.where(hit, enter, math.inf)
     return depth
+
+
+def _boxes(oc: torch.Tensor, r: torch.Tensor, cam: C.CameraConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each ball's pixel box: first column and row (B, K, 2) and width and height (B, K, 2) int64 (0: empty).
+
+    The box holds every pixel whose ray's line meets the ball's circumscribed sphere, as render computes it
+    in float32 (rounding included: BOX_SLACK, BOX_MARGIN_PX), so that no pixel outside it can take the ball.
+    In the camera frame (x forward) a line through the eye along (1, y, z) comes within rho of the centre
+    (x, y_c, z_c) only if its projection onto the x-y plane comes within rho of (x, y_c): y between the roots
+    of y^2 (x^2 - rho^2) - 2 x y_c y + y_c^2 - rho^2, u = c_u - f y (and z, v alike). A sphere that reaches the
+    plane x = 0 through the eye (x^2 <= rho^2, a ball beside or around the camera) gets the whole image.
+    """
+    o = oc.to(torch.float64)
+    x = o[..., 0]
+    rho2 = (r.to(torch.float64) ** 2 * (1.0 + BOX_SLACK))[None] + BOX_SLACK * (o * o).sum(-1)  # (B, K)
+    den = x * x - rho2
+    bounded = den > 1e-3 * rho2
+    den = torch.where(bounded, den, 1.0)
+    size = torch.tensor([cam.width, cam.height], dtype=torch.float64, device=oc.device)
+    centre = torch.tensor(cam.c, dtype=torch.float64, device=oc.device)
+    lat = o[..., 1:]  # (B, K, 2): y_c, z_c
+    root = (rho2[..., None] * (x[..., None] ** 2 + lat * lat - rho2[..., None]).clamp(min=0)).sqrt()
+    top, bottom = ((x[..., None] * lat + sign * root) / den[..., None] for sign in (1.0, -1.0))  # roots (y, z)
+    lo = centre - cam.f * top - BOX_MARGIN_PX  # px: the lowest u, v a pixel centre inside may have
+    hi = centre - cam.f * bottom + BOX_MARGIN_PX
+    first = torch.where(bounded[..., None], (lo - 0.5).ceil(), 0.0).clamp(min=0.0).minimum(size)
+    last = torch.where(bounded[..., None], (hi - 0.5).floor(), size - 1).clamp(min=-1.0).minimum(size - 1)
+    return first.long(), (last - first + 1).clamp(min=0).long()
+
+
+def _render_boxes(rel, oc, r, oo, c, b, R, g, cam: C.CameraConfig, hull: bool, color: torch.Tensor,
+                  background: float, out: torch.Tensor) -> torch.Tensor | None:  # fmt: skip
+    """render's images from each ball's box of pixels (_boxes), or None where the boxes would cover more than
+    a quarter of the (frame, ball, pixel) rays (render then tests every pixel).
+
+    The rays render tests on every pixel, on the box pixels only, each computed as render computes it (the
+    same operations on the same values: the elements of b, the same plane tests in the same order), so the
+    images are the same bit for bit. Every box is laid out on one grid (the largest box's size), row by row,
+    boxes in (b, k) order: render's nonzero over (B, K, P) lists its rays in that order too. A pixel takes its
+    nearest hit, the lower index on a tie (as depth.min over the balls)."""
+    B, K, P = b.shape
+    dev = b.device
+    first, size = _boxes(oc, r, cam)
+    su, sv = (int(x) for x in size.view(-1, 2).amax(0))
+    if su * sv * 4 > P:
+        return None
+    u = first[..., :1, None] + torch.arange(su, device=dev)  # (B, K, 1, su)
+    v = first[..., 1:, None] + torch.arange(sv, device=dev)[:, None]  # (B, K, sv, 1)
+    valid = (u < first[..., :1, None] + size[..., :1, None]) & (v < first[..., 1:, None] + size[..., 1:, None])
+    pix = torch.where(valid, v * cam.width + u, 0).view(-1)  # (N,) = (B K S,): ascending where valid
+    valid = valid.view(B * K, -1)
+    S = valid.shape[1]
+    ball = torch.arange(B * K, device=dev).repeat_interleave(S)  # (N,) each candidate's b K + k
+    bb = b.view(-1).index_select(0, ball * P + pix).view(B * K, S)  # render's b, element by element
+    bc, bb = bb, bb * bb
+    meets = (bb >= c.view(-1, 1)) & valid  # the ray's line meets the (circumscribed) sphere
+    q = ball // K * P + pix  # (N,) the candidate's pixel in the batch
+    if hull:
+        n, h = g["n"], g["h"]
+        if B * K * P >= SHORTCUT_RAYS:  # _hull_depth's sure hits, as it finds them
+            safe = (oc[..., 0] - r > NEAR) & (oc[..., 0] + r < FAR)
+            inner = bb >= (oo - (h.min() * r) ** 2).view(-1, 1)
+            count = torch.zeros(B * P, dtype=torch.uint8, device=dev).index_add_(0, q, meets.view(-1).to(torch.uint8))
+            sure = inner & (count.index_select(0, q).view(B * K, S) == 1) & safe.view(-1, 1)
+            depth = torch.full_like(bb, math.inf).masked_fill_(sure, 1.0)
+            test = meets & ~sure
+        else:
+            depth, test = torch.full_like(bb, math.inf), meets
+        (sel,) = test.view(-1).nonzero(as_tuple=True)  # in (b, k, pixel) order, as _hull_depth's
+        if sel.numel():
+            bk, pi = ball.index_select(0, sel), pix.index_select(0, sel)
+            dw = torch.einsum("nij,nj->ni", R.index_select(0, bk // K), g["d"].index_select(0, pi))  # as _hull_depth
+            nd = dw @ n
+            num = (r[:, None] * h + rel @ n).view(B * K, -1).index_select(0, bk)
+            t = num / nd
+            enter = torch.where(nd < 0, t, -math.inf).amax(-1)
+            free = (nd < 0) | (num >= 0)
+            leave = torch.where(nd > 0, t, torch.where(free, math.inf, -math.inf)).amin(-1)
+            hit = (enter <= leave) & (enter > NEAR) & (enter < FAR)
+            depth.view(-1).index_copy_(0, sel, torch.where(hit, enter, math.inf))
+    else:
+        t = (bc - (bb - c.view(-1, 1)).clamp(min=0).sqrt()) * g["inv"].index_select(0, pix).view(B * K, S)
+        depth = torch.where(meets & (t > NEAR) & (t < FAR), t, math.inf)
+    depth = depth.view(-1)
+    near = torch.full((B * P,), math.inf, dtype=depth.dtype, device=dev).scatter_reduce_(0, q, depth, "amin")
+    ks = ball % K
+    (win,) = ((depth < math.inf) & (depth == near.index_select(0, q))).nonzero(as_tuple=True)
+    qw, kw = q.index_select(0, win), ks.index_select(0, win)
+    lowest = torch.full((B * P,), K, dtype=torch.long, device=dev).scatter_reduce_(0, qw, kw, "amin")
+    (one,) = (kw == lowest.index_select(0, qw)).nonzero(as_tuple=True)  # one candidate per pixel hit
+    qw, kw = qw.index_select(0, one), kw.index_select(0, one)
+    at = (qw + qw // P * (2 * P))[:, None] + P * torch.arange(3, device=dev)  # (n, 3) into out (B, 3, P)
+    rgb = color.to(dev, torch.float32).index_select(0, kw)
+    out.view(-1).fill_(background).index_copy_(0, at.view(-1), rgb.view(-1))
+    return out
 
 
 def render_world(world) -> np.ndarray:

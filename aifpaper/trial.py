@@ -24,7 +24,7 @@ from . import camera as C
 from . import condition as conditions
 from . import intentions
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
-from .logs import frame, from_agent, numeric_columns, step_rows, step_tensor
+from .logs import CLOCK, clock_columns, frames, from_agent, numeric_columns, write_step
 from .needs import ConstantNeeds, SinusoidNeeds, SwitchingNeeds
 from .plumbing import allocator
 from .plumbing.cache import jsonable
@@ -193,10 +193,9 @@ presets: Mapping[str, TrialSpec] = _Presets(_presets())
 # -- the runner ----------------------------------------------------------------------------------------------
 @dataclass
 class _Recorder:
-    """Per-trial arrays filled step by step, turned into a DataFrame at the end."""
+    """A trial's status, error and point-of-view frames, gathered during the run for its log's attrs."""
 
     spec: TrialSpec
-    rows: int = 0
     status: str = "ok"
     error: str | None = None
     pov: dict = field(default_factory=dict)
@@ -444,16 +443,18 @@ def run_batch(
     needs = _needs(specs, device)
     T = max(s.length for s in specs)
     B = len(specs)
-    data = np.full((B, T, len(numeric_columns(K))), np.nan)
-    mode = np.empty((B, T), dtype=object)
-    mode_names = np.array(intentions.names(), dtype=object)
+    # the log: every trial's rows, step by step (all of them, live or not: a log keeps its first rows[b] steps)
+    data = np.zeros((T, B, len(numeric_columns(K))))
+    data[:, :, : len(CLOCK)] = clock_columns(T, np.array([s.timing.sim_dt_per_step for s in specs]))
+    mode = np.zeros((T, B), dtype=np.int64)  # indices into intentions.names()
+    rows = np.zeros(B, dtype=np.int64)  # each trial's steps logged so far
     recs = [_Recorder(s) for s in specs]
     alive = np.ones(B, dtype=bool)
     pov_steps = set(int(p) for p in pov_steps)
-    dt = torch.tensor([s.timing.sim_dt_per_step for s in specs], dtype=torch.float64, device=device)
     lengths = np.array([s.length for s in specs])
     tick("setup")
-    buffer = None if synced else _Buffer(B, len(numeric_columns(K)), lengths, device)
+    buffer = None if synced else _Buffer(B, data.shape[2] - len(CLOCK), lengths, device)
+    host = torch.from_numpy(data)[:, :, len(CLOCK) :]  # the synced loop writes each step's rows there
     try:
         for step in bar(range(1, T + 1), progress, desc=f"{B} trial(s)"):
             image, s_p = worlds.sense()
@@ -466,22 +467,18 @@ def run_batch(
                 tick("reset")
             cmd = agent.step(s_n, s_p, image)
             tick("agent")
-            now = {"step": torch.full((B, 1), float(step), dtype=torch.float64, device=device),
-                   "t": (step * dt)[:, None], "needs": s_n, "true": truth.reshape(B, -1), "visible": visible,
+            now = {"needs": s_n, "true": truth.reshape(B, -1), "visible": visible,
                    "prop_stale": worlds.prop_stale[:, None], "sensed": s_p, "cmd": cmd,
                    **from_agent(agent, cam)}  # fmt: skip
             if synced:
                 alive[_mark_divergence(agent, recs, on_divergence)] = False
                 live = alive & (step <= lengths)
-                row = step_rows(now, K)  # one copy to the host per step: the log
-                idx = np.flatnonzero(live)
-                data[idx, step - 1] = row[idx]
-                mode[idx, step - 1] = mode_names[agent.mode.cpu().numpy()[idx]]
-                for b in idx:
-                    recs[b].rows = step
+                write_step(now, K, host[step - 1])
+                mode[step - 1] = agent.mode.cpu().numpy()
+                rows[live] = step
                 mask = torch.from_numpy(live).to(device)
             else:
-                mask = buffer.add(step, step_tensor(now, K), agent)
+                mask = buffer.add(step, now, K, agent)
             if step in pov_steps:  # a host visit of its own, at the steps asked for
                 for b in np.flatnonzero(mask.cpu().numpy()):
                     recs[b].pov[step] = _pov(agent, b, image[b].cpu(), K)
@@ -489,12 +486,13 @@ def run_batch(
             worlds.command(cmd, mask)
             worlds.step(mask)
             if buffer is not None and (step % FLUSH == 0 or step == T):
-                buffer.flush(data, mode, mode_names, recs, agent, on_divergence)
+                buffer.flush(data, mode, rows, recs, agent, on_divergence)
             tick("world")
     finally:
         worlds.close()
-    logs = [frame(data[b, : r.rows], mode[b, : r.rows], r.spec, r.status, r.error, r.pov, num)
-            for b, r in enumerate(recs)]  # fmt: skip
+    names = np.array(intentions.names(), dtype=object)[mode]
+    logs = frames(data, names, rows, [r.spec for r in recs], [r.status for r in recs], [r.error for r in recs],
+                  [r.pov for r in recs], num)  # fmt: skip
     tick("log")
     return logs
 
@@ -506,34 +504,38 @@ own host visit (their stale-proprioception draws) falls on the same steps."""
 
 
 class _Buffer:
-    """The sync-free loop's log: FLUSH steps of rows, modes and live masks kept on the device."""
+    """The sync-free loop's log: FLUSH steps of rows (but the CLOCK columns, which the host fills), modes and
+    live masks kept on the device, in the host log's layout (step, trial, column)."""
 
     def __init__(self, B: int, C: int, lengths: np.ndarray, device: torch.device):
-        self.rows = torch.empty(B, FLUSH, C, dtype=torch.float64, device=device)
-        self.modes = torch.empty(B, FLUSH, dtype=torch.long, device=device)
-        self.live = torch.zeros(B, FLUSH, dtype=torch.bool, device=device)
+        self.rows = torch.empty(FLUSH, B, C, dtype=torch.float64, device=device)
+        self.modes = torch.empty(FLUSH, B, dtype=torch.long, device=device)
+        self.live = torch.zeros(FLUSH, B, dtype=torch.bool, device=device)
         self.alive = torch.ones(B, dtype=torch.bool, device=device)
         self.lengths = torch.as_tensor(lengths, device=device)
-        self.first = 1  # the step in column 0
+        self.first = 1  # the step in row 0
 
-    def add(self, step: int, row: torch.Tensor, agent: Agent) -> torch.Tensor:
-        """Buffer one step; returns the live mask (B,) on the device: not diverged, within its length."""
+    def add(self, step: int, now: Mapping[str, torch.Tensor], K: int, agent: Agent) -> torch.Tensor:
+        """Buffer one step's column groups `now`; returns the live mask (B,) on the device: not diverged,
+        within its length."""
         self.alive = self.alive & ~agent.diverged  # a diverged trial's log ends before the step it diverged in
         live = self.alive & (step <= self.lengths)
         j = step - self.first
-        self.rows[:, j], self.modes[:, j], self.live[:, j] = row, agent.mode, live
+        write_step(now, K, self.rows[j])
+        self.modes[j], self.live[j] = agent.mode, live
         return live
 
-    def flush(self, data, mode, mode_names, recs, agent: Agent, on_divergence: str) -> None:
-        """Copy the buffered steps into the host log (data, mode, recs), then read the deferred checks."""
+    def flush(self, data: np.ndarray, mode: np.ndarray, rows: np.ndarray, recs, agent: Agent,
+              on_divergence: str) -> None:  # fmt: skip
+        """Copy the buffered steps into the host log (data (T, B, C), mode (T, B), rows (B,): every trial's
+        row of each step, live or not), then read the deferred checks."""
         n = agent.step_no - self.first  # steps buffered since the last flush
-        rows, modes = self.rows[:, :n].cpu().numpy(), self.modes[:, :n].cpu().numpy()
-        live = self.live[:, :n].cpu().numpy()
-        b, j = np.nonzero(live)
-        data[b, self.first - 1 + j] = rows[b, j]
-        mode[b, self.first - 1 + j] = mode_names[modes[b, j]]
-        for k in np.flatnonzero(live.any(1)):
-            recs[k].rows = self.first + int(np.flatnonzero(live[k])[-1])
+        at = slice(self.first - 1, self.first - 1 + n)
+        data[at, :, len(CLOCK) :] = self.rows[:n].cpu().numpy()
+        mode[at] = self.modes[:n].cpu().numpy()
+        live = self.live[:n].cpu().numpy()
+        last = n - 1 - np.argmax(live[::-1], axis=0)  # each trial's last live step of these
+        rows[:] = np.where(live.any(0), self.first + last, rows)
         self.first += n
         agent.check_inputs()
         _mark_divergence(agent, recs, on_divergence)

@@ -270,3 +270,130 @@ def test_hull_planes_enclose_the_42_directions():
     pts /= np.linalg.norm(pts, axis=1, keepdims=True)
     inside = np.all(pts @ n.T <= h + 1e-12, axis=1)
     assert not inside.all() and np.all((0.934 * pts) @ n.T <= h)  # inside the sphere, outside the inner one
+
+
+# -- the bounding boxes: the per-ball box path against the all-pixel path and an independent slow reference --
+
+
+def _odd_scenes(n_sets: int, seed: int, frames: int) -> list[tuple]:
+    """Sets of `frames` scenes (pos (n, K, 3), pitch, yaw, radius (K,), colour (K, 3), hull, dtype): balls in
+    view, at the border, behind the camera, around the eye, overlapping or coincident, tiny and large radii,
+    K = 1-4, with any camera angle now and then."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n_sets):
+        K, kind = int(rng.integers(1, 5)), i % 6
+        x = rng.uniform(1.0, 8.0, (frames, K))
+        if kind == 1:  # about the edge of the 80 degree view, in or out
+            ang = np.radians(rng.uniform(30, 50, (frames, K, 2))) * rng.choice([-1, 1], (frames, K, 2))
+            pos = np.stack([x, x * np.tan(ang[..., 0]), 1 + x * np.tan(ang[..., 1])], -1)
+        elif kind == 2:  # behind the camera or beside it
+            pos = np.stack([rng.uniform(-6, 0.7, (frames, K)), *rng.uniform(-3, 3, (2, frames, K))], -1)
+        elif kind == 3:  # around the eye (0, 0, 1)
+            pos = rng.normal(0, 0.8, (frames, K, 3)) + [0.0, 0.0, 1.0]
+        elif kind == 4:  # overlapping, now and then coincident
+            pos = rng.uniform([3, -1, 0], [5, 1, 2], (frames, 1, 3)) + rng.normal(0, 0.3, (frames, K, 3))
+            if K > 1:
+                pos[: frames // 3, 1] = pos[: frames // 3, 0]
+        else:
+            pos = np.stack([x, rng.uniform(-4, 4, (frames, K)), rng.uniform(-3, 5, (frames, K))], -1)
+        wide = rng.random() < 0.2
+        pitch, yaw = rng.uniform(-180, 180, (2, frames)) if wide else rng.uniform(-35, 35, (2, frames))
+        radius = [np.full(K, 0.5), rng.uniform(0.2, 1.0, K), 10 ** rng.uniform(-4, -1, K), rng.uniform(1, 5, K)][i % 4]
+        color = rng.uniform(0, 1, (K, 3)).astype(np.float32)
+        out.append(
+            (pos, pitch, yaw, radius, color, bool(rng.random() < 0.85), [torch.float32, torch.float64][i % 5 == 0])
+        )
+    return out
+
+
+def _draw(scene, cam=C.DEFAULT, **kw) -> torch.Tensor:
+    pos, pitch, yaw, radius, color, hull, dtype = scene
+    args = (torch.as_tensor(pos), torch.as_tensor(pitch), torch.as_tensor(yaw), torch.as_tensor(radius))
+    return R.render(*args, torch.as_tensor(color), BG, cam, hull=hull, dtype=dtype, **kw)
+
+
+WIDE = C.CameraConfig(width=48, height=24, fov_rad=1.2)
+
+
+@pytest.mark.parametrize(("frames", "sets", "cam"), [(1, 48, C.DEFAULT), (8, 24, C.DEFAULT), (64, 12, C.DEFAULT),
+                                                     (24, 12, WIDE)])  # fmt: skip
+def test_box_path_equals_the_all_pixel_path(monkeypatch, frames, sets, cam):
+    """Each ball tested on its box of pixels only gives the images of the test on every pixel, bit for bit, in
+    small batches (no sure-hit shortcut) and large ones (with it), for every kind of scene."""
+    drawn = []
+    boxes = R._render_boxes
+    monkeypatch.setattr(R, "_render_boxes", lambda *a: drawn.append(boxes(*a)) or drawn[-1])
+    for scene in _odd_scenes(sets, seed=frames, frames=frames):
+        monkeypatch.setattr(R, "BOX_RAYS", 1 << 62)
+        every = _draw(scene, cam)
+        monkeypatch.setattr(R, "BOX_RAYS", 0)
+        assert torch.equal(_draw(scene, cam), every)
+    assert sum(d is not None for d in drawn) >= sets // 4  # the rest fell back: a box too large
+
+
+def test_boxes_hold_every_pixel_whose_ray_meets_the_sphere():
+    """_boxes against the line-sphere test in float64 with a radius 1e-6 of the distance larger: no pixel that
+    passes it lies outside its ball's box (render's float32 test passes no pixel that this one fails)."""
+    for scene in _odd_scenes(60, seed=11, frames=16):
+        pos, pitch, yaw, radius = (np.asarray(x, dtype=np.float64) for x in scene[:4])
+        cam = C.DEFAULT
+        rot = R.rotation(torch.as_tensor(pitch), torch.as_tensor(yaw)).numpy()
+        oc = np.einsum("bkj,bji->bki", pos - np.asarray(cam.position), rot)  # camera frame
+        first, size = (
+            t.numpy() for t in R._boxes(torch.as_tensor(oc, dtype=torch.float32), torch.as_tensor(radius), cam)
+        )
+        d = R.rays(cam, dtype=torch.float64).numpy()  # (P, 3)
+        unit = d / np.linalg.norm(d, axis=1, keepdims=True)
+        along = oc @ unit.T  # (B, K, P)
+        rho2 = radius**2 + 1e-6 * (oc * oc).sum(-1)
+        meets = along**2 >= ((oc * oc).sum(-1) - rho2)[..., None]
+        j, i = np.divmod(np.arange(cam.width * cam.height), cam.width)
+        inside = ((i >= first[..., :1]) & (i < first[..., :1] + size[..., :1])
+                  & (j >= first[..., 1:]) & (j < first[..., 1:] + size[..., 1:]))  # fmt: skip
+        assert not (meets & ~inside).any()
+
+
+def _slow_reference(scene, cam=C.DEFAULT) -> np.ndarray:
+    """The images (n, 3, H, W) by a plain float64 numpy ray cast, frame by frame and ball by ball: each pixel
+    centre's ray against the 80 planes of each ball's hull (or its RADIUS_SCALE sphere), the nearest entry
+    between the clipping planes, the lower index on a tie."""
+    pos, pitch, yaw, radius, color, hull, _ = scene
+    n, h = R.hull_planes()
+    d = R.rays(cam, dtype=torch.float64).numpy()
+    imgs = np.empty((len(pos), 3, cam.height, cam.width), dtype=np.float32)
+    for b in range(len(pos)):
+        world = d @ C.rotation(float(pitch[b]), float(yaw[b])).T  # (P, 3) world rays, depth along the axis
+        best, k_best = np.full(len(d), np.inf), np.full(len(d), len(radius))
+        for k, (c, r) in enumerate(zip(pos[b] - np.asarray(cam.position), radius)):
+            if hull:
+                nd, num = world @ n.T, r * h + n @ c  # plane f: t (n . w) <= r h + n . (c - eye)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    t = num / nd
+                enter = np.where(nd < 0, t, -np.inf).max(1)
+                leave = np.where(nd > 0, t, np.where((nd < 0) | (num >= 0), np.inf, -np.inf)).min(1)
+                depth = np.where(enter <= leave, enter, np.inf)
+            else:
+                s = R.RADIUS_SCALE * r
+                a, bq, cq = (world * world).sum(1), world @ c, c @ c - s * s
+                disc = bq * bq - a * cq
+                depth = np.where(disc >= 0, (bq - np.sqrt(np.maximum(disc, 0))) / a, np.inf)
+            depth = np.where((depth > R.NEAR) & (depth < R.FAR), depth, np.inf)
+            closer = depth < best
+            best, k_best = np.where(closer, depth, best), np.where(closer, k, k_best)
+        lut = np.concatenate([color, np.full((1, 3), BG, dtype=np.float32)])
+        imgs[b] = lut[k_best].T.reshape(3, cam.height, cam.width)
+    return imgs
+
+
+def test_renderer_matches_a_slow_reference():
+    """Both paths against an independent float64 ray cast over many seeded scenes: every pixel but a few at
+    the silhouettes, where float32 rounding decides (measured: about 1 in 10^5)."""
+    same = total = 0
+    for frames in (1, 32):  # the all-pixel path, the box path
+        for scene in _odd_scenes(24, seed=100 + frames, frames=frames):
+            scene = (*scene[:6], torch.float32)
+            ref, got = _slow_reference(scene), _draw(scene).numpy()
+            eq = np.all(ref == got, axis=1)
+            same, total = same + int(eq.sum()), total + eq.size
+    assert total > 500_000 and same / total >= 0.9999, f"{total - same} of {total} pixels differ"

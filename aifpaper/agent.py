@@ -315,8 +315,10 @@ class Agent:
         cam: CameraConfig | None = None,
         device: torch.device | str | None = None,
         checks: Literal["eager", "deferred"] | None = None,
+        decoder: Literal["auto", "fused", "autograd"] | None = None,
     ):
         self.vae, self.cam = vae, cam if cam is not None else CameraConfig()
+        self.decoder = numerics.decoder_choice(decoder)  # the decoder path (vae.decoder_vjp), None: the default
         self._vjp_chunk = None if isinstance(vae, VAE) else ROW_CHUNK  # None: probed (module docstring)
         self.seeds = [int(s) for s in seeds]
         n = self.n_agents = len(self.seeds)
@@ -477,7 +479,7 @@ class Agent:
 
         # 1. predictions (Alg. 1 line 3): identity for needs and prop, the decoder for vision
         p_n, p_p = mu[:, :K], mu[:, K : K + 2]
-        P_v, JTe_v = decoder_vjp(self.vae.decoder, z, s_v, self._vjp_chunk)  # D(z), J_D(z)^T (s_v - D(z))
+        P_v, JTe_v = decoder_vjp(self.vae.decoder, z, s_v, self._vjp_chunk, self.decoder)  # D(z), J_D^T (s_v - D)
         if self._perturbed:
             JTe_v = JTe_v * p.vjp_scale[:, None]
 

@@ -65,6 +65,25 @@ ORIGINAL_HZ = 20.0  # the original ran ROS2 + Gazebo at a fixed 20 Hz
 
 
 # -- timing helpers -----------------------------------------------------------------------------------------
+class Clock:
+    """Wall seconds (time.perf_counter) and this process's CPU seconds (time.process_time) of a `with` block:
+    ``with Clock() as c: ...``, then c.wall and c.cpu. The bench's one timer."""
+
+    wall: float = 0.0
+    cpu: float = 0.0
+
+    def __enter__(self) -> Clock:
+        self._t0, self._c0 = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.cpu, self.wall = time.process_time() - self._c0, time.perf_counter() - self._t0
+
+    def so_far(self) -> float:
+        """Wall seconds since the block began (inside it)."""
+        return time.perf_counter() - self._t0
+
+
 def _median_times(fn: Callable[[], object], repeats: int, warmup: int = 1) -> tuple[float, float]:
     """(median wall time, median CPU time of this process) of fn() over `repeats` calls, after `warmup`
     untimed calls, seconds."""
@@ -72,10 +91,10 @@ def _median_times(fn: Callable[[], object], repeats: int, warmup: int = 1) -> tu
         fn()
     walls, cpus = [], []
     for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        cpus.append(time.process_time() - c0)
-        walls.append(time.perf_counter() - t0)
+        with Clock() as c:
+            fn()
+        walls.append(c.wall)
+        cpus.append(c.cpu)
     return statistics.median(walls), statistics.median(cpus)
 
 
@@ -293,10 +312,11 @@ def trial_rate(B: int, length: int, repeats: int, vae: V.VAE | None = None, focu
     run_trials(specs[:1], vae, focus, progress=False)  # loads the model, builds the kernels
     walls, cpus, faults = [], [], []
     for _ in range(repeats):
-        f0, t0, c0 = _faults(), time.perf_counter(), time.process_time()
-        run_trials(specs, vae, focus, progress=False)
-        cpus.append(time.process_time() - c0)
-        walls.append(time.perf_counter() - t0)
+        f0 = _faults()
+        with Clock() as c:
+            run_trials(specs, vae, focus, progress=False)
+        walls.append(c.wall)
+        cpus.append(c.cpu)
         faults.append((_faults() - f0) / length)
     return {"agent_steps_per_s": B * length / statistics.median(walls),
             "agent_steps_per_cpu_s": B * length / statistics.median(cpus),
@@ -318,9 +338,9 @@ def sweep_rate(cells: int, steps: int) -> dict:
     from .sweep import run_sweep
 
     base, grid = _sweep_args(cells, steps)
-    t0, c0 = time.perf_counter(), time.process_time()
-    df = run_sweep(base, grid, seeds=[0], cache=False, progress=False)
-    cpu, sec = time.process_time() - c0, time.perf_counter() - t0
+    with Clock() as c:
+        df = run_sweep(base, grid, seeds=[0], cache=False, progress=False)
+    cpu, sec = c.cpu, c.wall
     return {"cells": cells, "steps": steps, "seconds": sec, "cpu_seconds": cpu,
             "agent_steps_per_s": cells * steps / sec, "agent_steps_per_cpu_s": cells * steps / cpu,
             "diverged": int((df["status"] != "ok").sum())}  # fmt: skip
@@ -355,16 +375,15 @@ def parallel_sweep(cells: int, steps: int, workers: int) -> dict:
 
     base, grid = _sweep_args(cells, steps)
     kw = dict(seeds=[0], cache=False, progress=False)
-    t0, c0 = time.perf_counter(), time.process_time()
-    one = run_sweep(base, grid, **kw)
-    one_cpu, one_s = time.process_time() - c0, time.perf_counter() - t0
-    t0 = time.perf_counter()
-    with process_pool(workers) as pool:
+    with Clock() as c:
+        one = run_sweep(base, grid, **kw)
+    one_cpu, one_s = c.cpu, c.wall
+    with Clock() as start, process_pool(workers) as pool:
         before = _worker_clocks(pool, workers)
-        start_s = time.perf_counter() - t0 - PAUSE_S
-        t0, c0 = time.perf_counter(), time.process_time()
-        two = run_sweep(base, grid, executor=pool, workers=workers, **kw)
-        parent_cpu, pool_s = time.process_time() - c0, time.perf_counter() - t0
+        start_s = start.so_far() - PAUSE_S
+        with Clock() as c:
+            two = run_sweep(base, grid, executor=pool, workers=workers, **kw)
+        parent_cpu, pool_s = c.cpu, c.wall
         after = _worker_clocks(pool, workers)
     same = len(before) == workers and set(before) == set(after)
     pool_cpu = parent_cpu + sum(after[p] - before[p] for p in before) if same else None
@@ -395,9 +414,9 @@ def objects_rate(K: int, B: int, length: int) -> dict:
                      other=None if K == 1 else 1, condition="ideal")  # fmt: skip
     specs = with_seeds(spec, range(B))
     run_trials(specs[:1], vae, _focus(vae), progress=False, on_divergence="mark")
-    t0, c0 = time.perf_counter(), time.process_time()
-    logs = run_trials(specs, vae, _focus(vae), progress=False, on_divergence="mark")
-    cpu, sec = time.process_time() - c0, time.perf_counter() - t0
+    with Clock() as c:
+        logs = run_trials(specs, vae, _focus(vae), progress=False, on_divergence="mark")
+    cpu, sec = c.cpu, c.wall
     rows = sum(len(log) for log in logs)
     return {"K": K, "rows": rows, "agent_steps_per_s": rows / sec, "agent_steps_per_cpu_s": rows / cpu,
             "flop_per_agent_step": _agent_flops(vae)}  # fmt: skip
@@ -450,28 +469,22 @@ def trial_profile(B: int, length: int, fused_kernel: bool = True) -> dict:
     hooks = [vae.decoder.register_forward_pre_hook(lambda m, a: fwd.__setitem__(0, time.perf_counter())),
              vae.decoder.register_forward_hook(lambda m, a, o: acc.__setitem__(
                  "decoder_forward", acc["decoder_forward"] + time.perf_counter() - fwd[0]))]  # fmt: skip
-    saved = os.environ.get(fused.ENV)
     old_vjp, old_render = agent_mod.decoder_vjp, worlds.Worlds._render
-    if not fused_kernel:
-        os.environ[fused.ENV] = "0"
+    path = None if fused_kernel else "autograd"
     try:
-        trial.run_batch(specs[:1], vae=vae, focus=focus, progress=False)  # warm-up (kernel build, first-call costs)
+        trial.run_batch(specs[:1], vae=vae, focus=focus, progress=False, decoder=path)  # warm-up (kernel build)
         agent_mod.decoder_vjp = timed("decoder_vjp", old_vjp)
         worlds.Worlds._render = timed("render", old_render)
         for k in acc:
             acc[k] = 0.0
         last[0], inner[0] = time.perf_counter(), 0.0
         t0 = time.perf_counter()
-        trial.run_batch(specs, vae=vae, focus=focus, progress=False, clock=clock)
+        trial.run_batch(specs, vae=vae, focus=focus, progress=False, clock=clock, decoder=path)
         total = time.perf_counter() - t0
     finally:
         agent_mod.decoder_vjp, worlds.Worlds._render = old_vjp, old_render
         for h in hooks:
             h.remove()
-        if saved is None:
-            os.environ.pop(fused.ENV, None)
-        else:
-            os.environ[fused.ENV] = saved
     acc["decoder_vjp"] -= acc["decoder_forward"]  # the forward ran inside the timed decoder_vjp call
     return {"B": B, "length": length, "fused": bool(fused_kernel and fused.available()), "seconds": total,
             "fractions": {k: acc[k] / total for k in PROFILE_PARTS}}  # fmt: skip

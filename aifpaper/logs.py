@@ -48,7 +48,9 @@ attrs:
     condition     str    what the agent perceives (aifpaper.condition)
     stale_prop_p  float  the probability that a sensor refresh keeps the previous proprioception (the
                          spec's timing, resolved by its condition: aifpaper.condition.resolve)
-    numerics      dict   the numerics that computed the log (aifpaper.numerics.record)
+    numerics      dict   the numerics that computed the log (aifpaper.numerics.record): decoder path, renderer,
+                         the libraries' code paths
+    device        str    the device type the trial ran on ("cpu", "cuda", ...)
 
 `aifpaper.reference.load` returns the original logs in the same columns (the original logged only needs,
 believed and true positions).
@@ -169,17 +171,18 @@ def write_step(now: Mapping[str, torch.Tensor], K: int, out: torch.Tensor) -> No
 
 
 def frame(data: np.ndarray, mode: np.ndarray, spec: Spec, status: str = "ok", error: str | None = None,
-          pov: dict | None = None, numerics: dict | None = None) -> pd.DataFrame:  # fmt: skip
+          pov: dict | None = None, numerics: dict | None = None, device: str = "cpu") -> pd.DataFrame:  # fmt: skip
     """A trial's log: its rows `data` (T, len(numeric_columns(K))) and mode names (T,), the columns' dtypes, and
     the attrs (module docstring) that carry the spec (every field, so a log says how it was made) and the
     numerics that computed it (aifpaper.numerics.record). `frames` for one trial."""
     return frames(np.asarray(data)[:, None], np.asarray(mode, dtype=object)[:, None], [len(data)], [spec],
-                  [status], [error], [pov], numerics)[0]  # fmt: skip
+                  [status], [error], [pov], numerics, device)[0]  # fmt: skip
 
 
 def frames(data: np.ndarray, mode: np.ndarray, rows: Sequence[int], specs: Sequence[Spec],
            status: Sequence[str] | None = None, errors: Sequence[str | None] | None = None,
-           povs: Sequence[dict | None] | None = None, numerics: dict | None = None) -> list[pd.DataFrame]:  # fmt: skip
+           povs: Sequence[dict | None] | None = None, numerics: dict | None = None,
+           device: str = "cpu") -> list[pd.DataFrame]:  # fmt: skip
     """The logs of B trials run together: `data` (T, B, len(numeric_columns(K))) float64 holds their rows step
     by step and `mode` (T, B) their mode names; trial b's log is its first rows[b] steps, with status[b]
     ("ok" by default), errors[b] and povs[b] in its attrs (module docstring). Each log equals `frame` of its
@@ -210,7 +213,7 @@ def frames(data: np.ndarray, mode: np.ndarray, rows: Sequence[int], specs: Seque
             spec=spec_d, params=params_d, seed=spec.seed, version=__version__, name=spec.name, status=status[b],
             error=errors[b], pov={} if povs[b] is None else povs[b], target=spec.target, other=spec.other,
             reference=spec.reference, condition=spec.condition, stale_prop_p=spec.timing.stale_prop_p,
-            numerics=dict(numerics or {}),
+            numerics=dict(numerics or {}), device=device,
         )  # fmt: skip
         out.append(df)
     return out

@@ -24,9 +24,9 @@ aifpaper is imported, before it imports numpy or torch (``os.environ.setdefault`
 wins, and is recorded). `check` verifies what took effect and warns, once and in one line, where a library
 loaded first and kept its own choice.
 
-``AIFPAPER_NUMERICS=native`` (read once, at import) leaves every library to its own choice and builds the kernel
-for the widest ISA the CPU lists: faster on some CPUs, and its results are this machine's. Every record then
-says ``native``, and importing aifpaper warns once.
+``AIFPAPER_NUMERICS=native`` (read once, at import, as is ``AIFPAPER_FUSED``: `DECODER`) leaves every library
+to its own choice and builds the kernel for the widest ISA the CPU lists: faster on some CPUs, and its results
+are this machine's. Every record then says ``native``, and importing aifpaper warns once.
 
 `record()` is the numerics of a run, written into every log's attrs, sweep cell keys, the bench JSON, model
 cards and the reproduce summaries.
@@ -77,6 +77,25 @@ def _mode() -> str:
 
 MODE = _mode()
 """This process's numerics: "pinned" or "native"."""
+FUSED_ENV = "AIFPAPER_FUSED"
+"""Environment variable: "0" makes autograd the default decoder path; read once, when aifpaper is imported."""
+DECODERS = ("auto", "fused", "autograd")
+"""Decoder paths a run may ask for: "auto" (the fused kernel where it applies: a heatmap decoder on the CPU in
+float32, the kernel built; autograd elsewhere), "fused" (the kernel or an error), "autograd" (always)."""
+DECODER = "autograd" if os.environ.get(FUSED_ENV, "1").strip() == "0" else "auto"
+"""The decoder path of a run that names none: "auto", or "autograd" where $AIFPAPER_FUSED=0 at import. The
+package reads its numerics' environment variables ($AIFPAPER_NUMERICS, $AIFPAPER_FUSED) here and nowhere
+else; a run's own choice is an argument (run_trials(decoder=, renderer=, device=))."""
+
+
+def decoder_choice(decoder: str | None) -> str:
+    """A run's decoder path: `decoder` checked against DECODERS; None: DECODER."""
+    if decoder is None:
+        return DECODER
+    if decoder not in DECODERS:
+        raise ValueError(f"decoder = {decoder!r}; valid: {', '.join(map(repr, DECODERS))} or None (the default)")
+    return decoder
+
 X86 = platform.machine().lower() in ("x86_64", "amd64")
 PINS = {
     "MKL_CBWR": "COMPATIBLE",

@@ -37,7 +37,7 @@ from .agent import AgentParams, ModeSchedule
 from .plumbing import cache as caches
 from .plumbing import journal, paths
 from .plumbing.progress import bar as progress_bar
-from .trial import TrialSpec, run_trials, usable_device
+from .trial import TrialSpec, drawn_by, run_trials, usable_device
 from .vae.model import numerics_of
 from .world import Timing
 
@@ -227,9 +227,11 @@ def run_trials_pooled(
     on_divergence: str = "raise",
     workers: int | None = None,
     executor: Executor | None = None,
+    decoder: str | None = None,
 ) -> list[pd.DataFrame]:
-    """run_trials(specs, vae, focus, pov_steps, progress=False, on_divergence) on a process pool: the same logs,
-    in order, bit for bit (a trial's log depends neither on its batch nor on the process that ran it).
+    """run_trials(specs, vae, focus, pov_steps, progress=False, on_divergence, decoder=decoder) on a process
+    pool: the same logs, in order, bit for bit (a trial's log depends neither on its batch nor on the process
+    that ran it).
 
     executor: a pool to run on, of `workers` workers (None: default_workers()); the specs are split into
     task_count tasks. Without one: a pool of `workers` (None: default_workers()) started for the call where
@@ -237,16 +239,19 @@ def run_trials_pooled(
     workers=1) run_trials in this process. A pool's workers load the conditions' models themselves."""
     specs = list(specs)
     w = _check_workers(workers)
+    decoder = numerics.decoder_choice(decoder)
     if executor is None:
         if w <= 1 or _split(len(specs), w, sum(s.length for s in specs)) < 2:
-            return run_trials(specs, vae, focus, pov_steps=pov_steps, progress=False, on_divergence=on_divergence)
+            return run_trials(specs, vae, focus, pov_steps=pov_steps, progress=False, on_divergence=on_divergence,
+                              decoder=decoder)  # fmt: skip
         with _OwnPool(w) as pool:
-            return run_trials_pooled(specs, vae, focus, pov_steps, on_divergence, w, pool)
+            return run_trials_pooled(specs, vae, focus, pov_steps, on_divergence, w, pool, decoder)
     if not specs:
         raise ValueError("run_trials: no specs given")
     size = math.ceil(len(specs) / task_count(len(specs), w, len(specs)))
     futures = [executor.submit(run_trials, [specs[i] for i in part], vae, focus, pov_steps=pov_steps, progress=False,
-                               on_divergence=on_divergence) for part in _chunks(range(len(specs)), size)]  # fmt: skip
+                               on_divergence=on_divergence, decoder=decoder)
+               for part in _chunks(range(len(specs)), size)]  # fmt: skip
     try:
         return [log for fut in futures for log in fut.result()]
     except BaseException:
@@ -255,9 +260,11 @@ def run_trials_pooled(
         raise
 
 
-def run_batch(specs: Sequence[TrialSpec], vae, focus, device: torch.device | str = "cpu") -> list[dict]:
-    """Run one batch of trials (in this process, on `device`) and return one summary row per spec."""
-    logs = run_trials(specs, vae, focus, progress=False, on_divergence="mark", device=device)
+def run_batch(specs: Sequence[TrialSpec], vae, focus, device: torch.device | str = "cpu",
+              decoder: str | None = None) -> list[dict]:  # fmt: skip
+    """Run one batch of trials (in this process, on `device`, with decoder path `decoder`) and return one
+    summary row per spec."""
+    logs = run_trials(specs, vae, focus, progress=False, on_divergence="mark", device=device, decoder=decoder)
     return [summarize_log(log) | {"numerics": log.attrs["numerics"]} for log in logs]
 
 
@@ -274,6 +281,8 @@ def run_sweep(
     progress: bool = True,
     device: torch.device | str = "cpu",
     workers: int | None = None,
+    decoder: str | None = None,
+    renderer: str | None = None,
 ) -> pd.DataFrame:
     """Run every cell of `grid` for every seed; one row per (cell, seed), in grid order then seed order.
 
@@ -287,8 +296,9 @@ def run_sweep(
     the batches in this process, and more starts a pool of that many for the call (process_pool) where the
     trials make two tasks or more of MIN_TASK_TRIALS trials and MIN_TASK_STEPS agent-steps. The rows and the
     cache entries are the same either way.
-    Every cell is validated before any trial runs. device: where each batch's worlds, renderer and agents
-    run (run_trials); results are cached per device type too, since a GPU's rounding differs from the CPU's.
+    Every cell is validated before any trial runs. device, decoder and renderer: the numerics of every trial
+    (run_trials: where it runs, the decoder path, what draws the images; None: the defaults); each is part
+    of the cache key (the device by its type: a GPU's rounding differs from the CPU's).
     """
     seeds = list(seeds)  # TrialSpec validates each (no silent coercion of 1.7, "3" or True)
     if not seeds:
@@ -296,8 +306,9 @@ def run_sweep(
     if not (isinstance(batch_size, int) and batch_size >= 1):
         raise ValueError(f"run_sweep: batch_size = {batch_size!r} must be an integer >= 1")
     w = _check_workers(workers) if executor is not None or workers is not None else 1
+    decoder = numerics.decoder_choice(decoder)  # here, not in a worker, which reads its own environment
     cells = expand(grid)
-    jobs = [(c, s, apply(base, c, s)) for c in cells for s in seeds]  # validates every value first
+    jobs = [(c, s, drawn_by(apply(base, c, s), renderer)) for c in cells for s in seeds]  # validates every value
     names = sorted({spec.condition for _, _, spec in jobs})
     if vae is None:
         models = {c: conditions.load(c) for c in names}
@@ -311,7 +322,7 @@ def run_sweep(
     mhash = {c: model_hash(v) + focus_hash(f) for c, (v, f) in models.items()}
     where = usable_device(device).type
     renderers = {s.scene.renderer for _, _, s in jobs}
-    records = {(c, r): numerics_of(models[c][0].decoder, r, device) for c in names for r in renderers}
+    records = {(c, r): numerics_of(models[c][0].decoder, r, device, decoder) for c in names for r in renderers}
     keys = [_key(spec, mhash[spec.condition] + ("" if where == "cpu" else where), None,
                  records[spec.condition, spec.scene.renderer]) for _, _, spec in jobs]  # fmt: skip
     results: dict[str, dict] = {}
@@ -344,8 +355,8 @@ def run_sweep(
                 journal.note("diverged", trial=jobs[i][2].name, cell=jobs[i][0], seed=jobs[i][1], error=row["error"])
 
     def run_on(pool: Executor) -> None:
-        futures = {pool.submit(run_batch, [jobs[i][2] for i in b], *models[jobs[b[0]][2].condition], device): b
-                   for b in batches}  # fmt: skip
+        futures = {pool.submit(run_batch, [jobs[i][2] for i in b], *models[jobs[b[0]][2].condition], device,
+                               decoder): b for b in batches}  # fmt: skip
         try:
             for fut in as_completed(futures):
                 done(futures[fut], fut.result())
@@ -364,7 +375,8 @@ def run_sweep(
             run_on(executor)
         else:
             for batch in batches:
-                done(batch, run_batch([jobs[i][2] for i in batch], *models[jobs[batch[0]][2].condition], device))
+                done(batch, run_batch([jobs[i][2] for i in batch], *models[jobs[batch[0]][2].condition], device,
+                                      decoder))  # fmt: skip
                 bar.update(len(batch))
     except KeyboardInterrupt:
         where = f"cached in {folder}; rerun the same sweep to compute only the rest" if cache else "not cached"

@@ -22,7 +22,7 @@ import torch
 
 from . import camera as C
 from . import condition as conditions
-from . import intentions
+from . import intentions, numerics
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
 from .logs import CLOCK, clock_columns, frames, from_agent, numeric_columns, write_step
 from .needs import ConstantNeeds, SinusoidNeeds, SwitchingNeeds
@@ -283,6 +283,8 @@ def run_trials(
     device: torch.device | str = "cpu",
     host_shortcuts: bool | None = None,
     model=None,
+    decoder: str | None = None,
+    renderer: str | None = None,
 ) -> list[pd.DataFrame]:
     """Run the trials in lockstep with one batched agent per condition; one log per spec, in order.
 
@@ -300,6 +302,11 @@ def run_trials(
     waits for the device within a step: log rows, modes and live masks are buffered there and copied to the
     host every FLUSH steps, and the finiteness and divergence checks are read then (a DivergenceError may thus
     come up to FLUSH - 1 steps after the step it names).
+    The numerics are arguments, recorded in every log's attrs ("numerics", "device"): device (above);
+    decoder, the decoder path, "auto" (the fused kernel where it applies), "fused" (or a ValueError saying why
+    not) or "autograd" (None: aifpaper.numerics.DECODER, which $AIFPAPER_FUSED set when aifpaper was imported);
+    renderer, what draws every trial's images, "torch" or "pybullet" (None: each scene's SceneConfig.renderer;
+    given, it replaces the scenes' own, so the logs' specs say it too).
     Before any model loads or world starts, a MemoryError names the estimated need (memory_estimate) and the
     limit (memory_limit) where it is over.
     """
@@ -311,6 +318,8 @@ def run_trials(
     for s in specs:
         if not isinstance(s, TrialSpec):
             raise TypeError(f"run_trials expects TrialSpec objects, got {type(s).__name__}")
+    specs = [drawn_by(s, renderer) for s in specs]
+    decoder = numerics.decoder_choice(decoder)
     vae, focus = _model_of(model, vae, focus)
     device = usable_device(device)
     check_memory(specs, vae, device)
@@ -321,7 +330,8 @@ def run_trials(
     for (name, _), idx in groups.items():
         gvae, gfocus = conditions.load(name) if vae is None else (vae, focus)
         out = run_batch([specs[i] for i in idx], vae=gvae, focus=gfocus, pov_steps=pov_steps, progress=progress,
-                        on_divergence=on_divergence, device=device, host_shortcuts=host_shortcuts)  # fmt: skip
+                        on_divergence=on_divergence, device=device, host_shortcuts=host_shortcuts,
+                        decoder=decoder)  # fmt: skip
         for i, log in zip(idx, out):
             logs[i] = log
     return logs
@@ -345,6 +355,13 @@ def _model_of(model, vae, focus) -> tuple:
 
         focus = load_focus(bundle)
     return vae, focus
+
+
+def drawn_by(spec: TrialSpec, renderer: str | None) -> TrialSpec:
+    """The spec with its scene drawn by `renderer` ("torch" or "pybullet"); None: the spec as it is."""
+    if renderer is None or renderer == spec.scene.renderer:
+        return spec
+    return dataclasses.replace(spec, scene=dataclasses.replace(spec.scene, renderer=renderer))  # checks the name
 
 
 def usable_device(device: torch.device | str) -> torch.device:
@@ -413,6 +430,7 @@ def run_batch(
     device: torch.device | str | None = None,
     clock: Callable[[str], None] | None = None,
     host_shortcuts: bool | None = None,
+    decoder: str | None = None,
 ) -> list[pd.DataFrame]:
     """run_trials for one batch: specs of one model, one renderer, one number of balls and one camera, run in
     lockstep with `vae` and its focus sets `focus` (both required: no condition brings them here); one log per
@@ -421,7 +439,8 @@ def run_batch(
     pov_steps, progress, on_divergence ("raise" or "mark", which run_trials checks) and device (None: the CPU)
     as run_trials. clock: a callable clock(label) called after each part of a step with the part's label
     ("setup", "sense", "reset", "agent", "log", "world"; the bench's profile), or None. host_shortcuts: as
-    run_trials (None: the CPU's shortcuts on the CPU, the sync-free loop elsewhere)."""
+    run_trials (None: the CPU's shortcuts on the CPU, the sync-free loop elsewhere). decoder: the decoder path,
+    as run_trials."""
     K = len(specs[0].scene.balls)
     cam = specs[0].cam
     for s in specs:
@@ -433,13 +452,14 @@ def run_batch(
     device = torch.device("cpu" if device is None else device)
     tick = _noop if clock is None else clock
     specs = [conditions.resolve(s) for s in specs]
-    num = numerics_of(vae.decoder, specs[0].scene.renderer, device)
+    decoder = numerics.decoder_choice(decoder)
+    num = numerics_of(vae.decoder, specs[0].scene.renderer, device, decoder)
     synced = device.type == "cpu" and host_shortcuts is not False  # else: no host sync within a step
     worlds = Worlds([s.scene for s in specs], cam, [s.timing for s in specs], [s.seed for s in specs],
                     renderer=specs[0].scene.renderer, device=device, host_shortcuts=host_shortcuts)  # fmt: skip
     agent = Agent(_on(vae, device), focus, [s.params for s in specs], [s.modes for s in specs],
                   [s.attention for s in specs], [s.seed for s in specs], cam=cam, device=device,
-                  checks="eager" if synced else "deferred")  # fmt: skip
+                  checks="eager" if synced else "deferred", decoder=decoder)  # fmt: skip
     needs = _needs(specs, device)
     T = max(s.length for s in specs)
     B = len(specs)
@@ -492,7 +512,7 @@ def run_batch(
         worlds.close()
     names = np.array(intentions.names(), dtype=object)[mode]
     logs = frames(data, names, rows, [r.spec for r in recs], [r.status for r in recs], [r.error for r in recs],
-                  [r.pov for r in recs], num)  # fmt: skip
+                  [r.pov for r in recs], num, device.type)  # fmt: skip
     tick("log")
     return logs
 

@@ -29,7 +29,7 @@ DIVERGES = {"pi_vis": 1e30, "alpha": 0.0}  # test_sweep's diverging cell
 def counting(monkeypatch) -> list[int]:
     """Replace sweep.run_batch by one that records how many trials each call runs."""
     calls, real = [], sweep.run_batch
-    monkeypatch.setattr(sweep, "run_batch", lambda s, v, f, d: calls.append(len(s)) or real(s, v, f, d))
+    monkeypatch.setattr(sweep, "run_batch", lambda s, v, f, d, p: calls.append(len(s)) or real(s, v, f, d, p))
     return calls
 
 

@@ -19,7 +19,7 @@ BASE = dataclasses.replace(presets["precision_baseline"], length=30, condition="
 def counting(monkeypatch) -> list[int]:
     """Replace sweep.run_batch by one that records how many trials each call runs."""
     calls, real = [], sweep.run_batch
-    monkeypatch.setattr(sweep, "run_batch", lambda s, v, f, d: calls.append(len(s)) or real(s, v, f, d))
+    monkeypatch.setattr(sweep, "run_batch", lambda s, v, f, d, p: calls.append(len(s)) or real(s, v, f, d, p))
     return calls
 
 

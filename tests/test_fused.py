@@ -14,6 +14,7 @@ import subprocess
 import pytest
 import torch
 
+from aifpaper import numerics
 from aifpaper import vae as V
 from aifpaper.vae import compact, fused, model
 
@@ -242,11 +243,11 @@ def test_library_cache(tmp_path, monkeypatch):
 
 
 def test_disabled(monkeypatch, decoders):
-    monkeypatch.setenv(fused.ENV, "0")
+    monkeypatch.setattr(numerics, "DECODER", "autograd")  # $AIFPAPER_FUSED=0 at import
     fused._reset()
     assert not fused.available() and fused.ENV in fused.why_unavailable()
     with pytest.raises(RuntimeError):
         fused.fused_vjp(decoders["ideal"], torch.zeros(1, 6), torch.zeros(1, 3, 32, 32))
-    monkeypatch.delenv(fused.ENV)
+    monkeypatch.undo()
     fused._reset()
     assert fused.available()

@@ -5,6 +5,8 @@ import os
 import subprocess
 import sys
 
+import numpy as np
+import pandas as pd
 import pytest
 import torch
 
@@ -80,7 +82,7 @@ def test_decoder_path_names_the_reason(monkeypatch):
     vae = ap.load_vae()
     assert decoder_path(vae.decoder) == ("fused" if fused.available() else decoder_path(vae.decoder))
     assert decoder_path(torch.nn.Linear(4, 3)) == "autograd (unsupported decoder Linear)"
-    monkeypatch.setenv(fused.ENV, "0")
+    monkeypatch.setattr(numerics, "DECODER", "autograd")  # $AIFPAPER_FUSED=0 at import
     assert decoder_path(vae.decoder) == "autograd (disabled by $AIFPAPER_FUSED=0)"
 
 
@@ -100,3 +102,45 @@ def test_every_numerics_field_is_in_the_sweep_key(field):
     changed = dict(rec, **{field: rec[field] + "-other"})
     assert sweep._key(spec, "m", record=changed) != sweep._key(spec, "m", record=rec)
     assert sweep._key(spec, "m", record=dict(rec)) == sweep._key(spec, "m", record=rec)
+
+
+def test_the_decoder_path_is_an_argument_and_the_environment_is_read_once(monkeypatch):
+    vae = ap.load_vae()
+    asked = decoder_path(vae.decoder, path="autograd")
+    assert asked == ("autograd (disabled by $AIFPAPER_FUSED=0)" if numerics.DECODER == "autograd" else
+                     "autograd (asked for)")  # fmt: skip
+    with pytest.raises(ValueError, match="'fused' asked for, but unsupported decoder Linear"):
+        decoder_path(torch.nn.Linear(4, 3), path="fused")
+    with pytest.raises(ValueError, match="valid: 'auto', 'fused', 'autograd'"):
+        decoder_path(vae.decoder, path="fast")
+    before, default = decoder_path(vae.decoder), numerics.DECODER
+    monkeypatch.setenv(numerics.FUSED_ENV, "0")  # after import: no effect on this process
+    assert decoder_path(vae.decoder) == before and numerics.DECODER == default
+    child = run("import aifpaper.numerics as n, aifpaper.vae.fused as f; print(n.DECODER, f.disabled())",
+                AIFPAPER_FUSED="0")  # fmt: skip
+    assert child.returncode == 0 and child.stdout.split() == ["autograd", "True"], child.stderr
+    child = run("import aifpaper.numerics as n; print(n.DECODER)", AIFPAPER_FUSED="1")
+    assert child.stdout.split() == ["auto"], child.stderr
+
+
+def test_run_trials_takes_its_numerics_as_arguments_and_records_them(tiny_vae, tiny_focus):
+    import dataclasses
+
+    spec = dataclasses.replace(ap.presets["focus_moving"], length=6)
+    (auto,) = ap.run_trials([spec], progress=False)
+    (grad,) = ap.run_trials([spec], progress=False, decoder="autograd")
+    assert grad.attrs["numerics"]["decoder"].startswith("autograd (") and grad.attrs["device"] == "cpu"
+    assert auto.attrs["numerics"]["decoder"] == decoder_path(ap.load_vae().decoder)
+    est = [c for c in auto.columns if c.startswith("est_")]
+    np.testing.assert_allclose(grad[est].to_numpy(), auto[est].to_numpy(), rtol=0, atol=1e-3)  # float32 rounding
+    (drawn,) = ap.run_trials([spec], progress=False, renderer="pybullet")
+    assert drawn.attrs["numerics"]["renderer"] == "pybullet" and drawn.attrs["spec"]["scene"]["renderer"] == "pybullet"
+    pb_scene = dataclasses.replace(spec, scene=dataclasses.replace(spec.scene, renderer="pybullet"))
+    pd.testing.assert_frame_equal(drawn, ap.run_trials([pb_scene], progress=False)[0], check_exact=True)
+    with pytest.raises(ValueError, match="decoder = 'fast'"):
+        ap.run_trials([spec], progress=False, decoder="fast")
+    with pytest.raises(ValueError, match="renderer"):
+        ap.run_trials([spec], progress=False, renderer="opengl")
+    if not fused.supports(tiny_vae.decoder):
+        with pytest.raises(ValueError, match="'fused' asked for"):
+            ap.run_trials([spec], tiny_vae, tiny_focus, progress=False, decoder="fused")

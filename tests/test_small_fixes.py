@@ -377,6 +377,6 @@ def test_the_default_key_names_this_process_decoder_path(monkeypatch):
     decoder = condition.load(BASE.condition)[0].decoder
     assert sweep._key(BASE, "m", "s") == _key(record=numerics_of(decoder, BASE.scene.renderer))
     fast = sweep._key(BASE, "m", "s")
-    monkeypatch.setenv(fused.ENV, "0")
+    monkeypatch.setattr(numerics, "DECODER", "autograd")  # $AIFPAPER_FUSED=0 at import
     assert numerics_of(decoder, BASE.scene.renderer)["decoder"].startswith("autograd")
     assert sweep._key(BASE, "m", "s") != fast

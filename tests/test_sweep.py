@@ -51,11 +51,11 @@ def test_killed_sweep_resumes_without_recomputing(tiny_vae, tiny_focus, tmp_path
     calls = []
     real = sweep.run_batch
 
-    def flaky(specs, vae, focus, device):
+    def flaky(specs, vae, focus, device, decoder):
         calls.append(len(specs))
         if len(calls) == 2:
             raise KeyboardInterrupt
-        return real(specs, vae, focus, device)
+        return real(specs, vae, focus, device, decoder)
 
     monkeypatch.setattr(sweep, "run_batch", flaky)
     with pytest.raises(KeyboardInterrupt):
@@ -63,7 +63,7 @@ def test_killed_sweep_resumes_without_recomputing(tiny_vae, tiny_focus, tmp_path
                         progress=False)  # fmt: skip
     assert len(list(tmp_path.glob("*.json"))) == 2  # the first batch was kept, nothing half-written
     calls.clear()
-    monkeypatch.setattr(sweep, "run_batch", lambda s, v, f, d: calls.append(len(s)) or real(s, v, f, d))
+    monkeypatch.setattr(sweep, "run_batch", lambda s, v, f, d, p: calls.append(len(s)) or real(s, v, f, d, p))
     df = sweep.run_sweep(BASE, grid, seeds, vae=tiny_vae, focus=tiny_focus, batch_size=2, cache_dir=tmp_path,
                          progress=False)  # fmt: skip
     assert sum(calls) == 4  # only the 4 missing trials ran

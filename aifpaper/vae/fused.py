@@ -35,7 +35,8 @@ fails the kernel is unavailable and why_unavailable() says why (with no compiler
 at). This guards against corruption and against files planted by other users, not against a process of this
 user that rewrites the folder between the check and the load.
 
-$AIFPAPER_FUSED=0 turns the kernel off: available() is False and callers fall back to autograd.
+$AIFPAPER_FUSED=0 at import (aifpaper.numerics.DECODER) turns the kernel off: available() is False and callers
+fall back to autograd. A run that asks for autograd itself (run_trials(decoder="autograd")) leaves it on.
 """
 
 from __future__ import annotations
@@ -60,8 +61,8 @@ from .compact import HeatmapDecoder
 
 SOURCE = Path(__file__).with_name("fused.c")
 """The kernel's source, shipped in the package."""
-ENV = "AIFPAPER_FUSED"
-"""Environment variable: "0" disables the kernel."""
+ENV = numerics.FUSED_ENV
+"""Environment variable: "0" (read once, at import) disables the kernel."""
 WIDTH, SIDE, CHANNELS = 32, 32, 3
 """The hidden width, image side (pixels) and output channels the kernel is written for."""
 MAX_OBJECTS, MAX_FREE = 8, 8
@@ -272,8 +273,8 @@ def _reset() -> None:
 
 
 def disabled() -> bool:
-    """Whether $AIFPAPER_FUSED is "0" (read on every call, so setting it after import takes effect)."""
-    return os.environ.get(ENV, "1").strip() == "0"
+    """Whether $AIFPAPER_FUSED was "0" when aifpaper was imported (aifpaper.numerics.DECODER is "autograd")."""
+    return numerics.DECODER == "autograd"
 
 
 def why_unavailable() -> str | None:

@@ -106,7 +106,7 @@ def alone_chunk(decoder: nn.Module, z: torch.Tensor, image: torch.Tensor, limit:
 
 
 def decoder_vjp(
-    decoder: nn.Module, z: torch.Tensor, image: torch.Tensor, chunk: int | None = None
+    decoder: nn.Module, z: torch.Tensor, image: torch.Tensor, chunk: int | None = None, path: str | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Prediction and the visual prediction-error gradient for a batch (thesis Eq. 3.7, `vae.get_grad`).
 
@@ -114,22 +114,41 @@ def decoder_vjp(
     Returns (P_v, g): P_v = decoder(z) (B, C, H, W) and g = J_D(z)^T (image - P_v) (B, L), a
     vector-Jacobian product (no Jacobian is formed), summed over all C*H*W outputs.
 
-    On the CPU a heatmap decoder runs in one fused pass (aifpaper.vae.fused: a compiled kernel, no autograd
+    path: "auto", "fused" or "autograd" (aifpaper.numerics.DECODERS; None: numerics.DECODER). Under "auto" a
+    heatmap decoder on the CPU runs in one fused pass (aifpaper.vae.fused: a compiled kernel, no autograd
     graph, each row on its own; about 10x faster than autograd at B = 256), unless the kernel cannot be built
-    or AIFPAPER_FUSED=0. Every other decoder, and any decoder on another device, goes through
-    `autograd_vjp(decoder, z, image, chunk)`.
+    or AIFPAPER_FUSED=0; every other decoder, and any decoder on another device, goes through
+    `autograd_vjp(decoder, z, image, chunk)`. "fused" where the kernel does not apply is a ValueError.
     """
+    path = numerics.decoder_choice(path)
     on_cpu = z.device.type == image.device.type == "cpu" and z.dtype == image.dtype == torch.float32
-    if on_cpu and fused.supports(decoder) and fused.available():
+    if path != "autograd" and on_cpu and fused.supports(decoder) and fused.available():
         return fused.fused_vjp(decoder, z, image)
+    if path == "fused":
+        raise ValueError(f"decoder_vjp: path 'fused' asked for, but {_not_fused(decoder, z.device)}")
     return autograd_vjp(decoder, z, image, chunk)
 
 
-def decoder_path(decoder: nn.Module, device: torch.device | str = "cpu") -> str:
-    """Which path decoder_vjp takes for this decoder on this device: "fused", or "autograd (<why>)": the
-    kernel disabled ($AIFPAPER_FUSED=0), unavailable (no compiler, a failed build: the reason), an unsupported
-    decoder, or another device. A heatmap decoder that wanted the kernel and did not get it warns once,
-    naming the reason."""
+def _not_fused(decoder: nn.Module, device: torch.device | str) -> str:
+    """Why the fused kernel does not run this decoder on this device (for an error message)."""
+    why = decoder_path(decoder, device, "auto")
+    return "it runs here" if why == "fused" else why.removeprefix("autograd (").removesuffix(")")
+
+
+def decoder_path(decoder: nn.Module, device: torch.device | str = "cpu", path: str | None = None) -> str:
+    """Which path decoder_vjp(..., path=path) takes for this decoder on this device: "fused", or
+    "autograd (<why>)": asked for (path "autograd"), the kernel disabled ($AIFPAPER_FUSED=0), unavailable (no
+    compiler, a failed build: the reason), an unsupported decoder, or another device. A heatmap decoder that
+    wanted the kernel and did not get it warns once, naming the reason; path "fused" where the kernel does
+    not apply is a ValueError."""
+    path = numerics.decoder_choice(path)
+    if path == "autograd":
+        return "autograd (disabled by $AIFPAPER_FUSED=0)" if fused.disabled() else "autograd (asked for)"
+    if path == "fused":
+        got = decoder_path(decoder, device, "auto")
+        if got != "fused":
+            raise ValueError(f"decoder path 'fused' asked for, but {got.removeprefix('autograd (')[:-1]}")
+        return got
     if torch.device(device).type != "cpu":
         return f"autograd ({torch.device(device).type} device)"
     if not fused.supports(decoder):
@@ -143,10 +162,13 @@ def decoder_path(decoder: nn.Module, device: torch.device | str = "cpu") -> str:
     return f"autograd ({why})"
 
 
-def numerics_of(decoder: nn.Module, renderer: str, device: torch.device | str = "cpu") -> dict[str, str]:
-    """aifpaper.numerics.record for a run of this decoder, on this device, drawn by this renderer."""
-    path = decoder_path(decoder, device)
-    return numerics.record(path, renderer, fused.kernel_record() if path == "fused" else None)
+def numerics_of(
+    decoder: nn.Module, renderer: str, device: torch.device | str = "cpu", path: str | None = None
+) -> dict[str, str]:
+    """aifpaper.numerics.record for a run of this decoder on this device, asking for decoder path `path`
+    (decoder_path), drawn by this renderer."""
+    got = decoder_path(decoder, device, path)
+    return numerics.record(got, renderer, fused.kernel_record() if got == "fused" else None)
 
 
 def autograd_vjp(

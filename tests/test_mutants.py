@@ -1120,3 +1120,12 @@ def test_build_focus_sets_refuses_a_fraction_outside_0_to_1(tiny_vae, fraction):
         V.build_focus_sets(tiny_vae, _frame_set(20, 2, 1.0), max_fraction=fraction)
     sets, _ = V.build_focus_sets(tiny_vae, _frame_set(20, 2, 1.0), target_count=5, max_fraction=1)
     assert [len(s) for s in sets] == [5, 5]
+
+
+def test_a_members_sha256_is_that_of_all_its_bytes_across_read_chunks(tmp_path):
+    # _sha256 reads a member 1 MiB at a time until read() gives b"": a file of 2.5 MiB spans three reads
+    data = np.random.default_rng(3).integers(0, 256, 5 << 19, dtype=np.uint8).tobytes()
+    (tmp_path / "m.bin").write_bytes(data)
+    assert V.files._sha256(tmp_path / "m.bin") == hashlib.sha256(data).hexdigest()
+    (tmp_path / "e.bin").write_bytes(b"")
+    assert V.files._sha256(tmp_path / "e.bin") == hashlib.sha256(b"").hexdigest()

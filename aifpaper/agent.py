@@ -18,7 +18,8 @@ nothing may reduce in a batch-dependent order:
 - decoder_vjp runs chunks whose size gives each row its bits alone (vae.model.alone_chunk probes a VAE's
   decoder; any other model's runs in chunks of vae.model.ROW_CHUNK rows, right for 1x1 convolutions but not
   for a Linear layer, which reduces one row otherwise than several: wrap such a decoder to run row by row);
-- reset encodes one image at a time (the encoder's convolutions pick their algorithm by batch size);
+- reset encodes one image at a time (the encoder's convolutions pick their algorithm by batch size), and
+  each distinct image once: trials of one scene start from one image, whatever their seeds;
 - atan2 and atan see tensors padded to a multiple of 64 elements (`_lanewise`): CPU kernels compute the
   tail of a tensor in scalar code, whose atan2 differs from the SIMD one in the last bit;
 - the focus-set distances and the sum over objects in mu' are explicit sums in a fixed order;
@@ -43,6 +44,20 @@ from .vae.model import ROW_CHUNK
 
 class DivergenceError(FloatingPointError):
     """A NaN or inf appeared in an agent's belief, action or visual prediction (decision 12)."""
+
+
+def _encode_each(vae, image: Tensor) -> Tensor:
+    """The encoder means (B, L) of images (B, 3, H, W), each encoded alone (its bits do not depend on the
+    batch), and each distinct image once: equal bytes give equal means, so a batch of trials that start from
+    one scene costs one encoder call. On a device other than the CPU every image is encoded (comparing them
+    would wait for the device)."""
+    n = len(image)
+    if image.device.type != "cpu":
+        return torch.cat([vae.encode(image[b : b + 1])[0] for b in range(n)])
+    first: dict[bytes, int] = {}
+    which = [first.setdefault(image[b].contiguous().numpy().tobytes(), b) for b in range(n)]
+    means = {b: vae.encode(image[b : b + 1])[0] for b in sorted(set(which))}
+    return torch.cat([means[b] for b in which])
 
 
 @dataclass(frozen=True)
@@ -441,7 +456,7 @@ class Agent:
         s_n, s_p, image = self._inputs(s_n, s_p, image)
         n = self.n_agents
         with torch.no_grad(), numerics.exact():  # one image at a time: z does not depend on the batch
-            z = torch.cat([self.vae.encode(image[b : b + 1])[0] for b in range(n)]).to(self.device, torch.float32)
+            z = _encode_each(self.vae, image).to(self.device, torch.float32)
         if z.shape != (n, self.L):
             raise ValueError(f"vae.encode gave a mean of shape {tuple(z.shape)}: expected ({n}, {self.L})")
         if offset_px is not None:

@@ -614,3 +614,18 @@ def test_input_validation():
             agent.step(*args)
     agent.step(s_n.double(), s_p.double(), img.double())  # other float dtypes are fine
     assert agent.mu.dtype == torch.float32 and agent.step_no == 2
+
+
+def test_reset_encodes_each_distinct_image_once_and_alone(tiny_vae, monkeypatch):
+    from aifpaper import agent as A
+
+    g = torch.Generator().manual_seed(2)
+    a, b, c = (torch.rand(1, 3, 32, 32, generator=g) for _ in range(3))
+    images = torch.cat([a, b, a, a, c])
+    alone = torch.cat([tiny_vae.encode(x)[0] for x in images.split(1)])
+    calls = []
+    real = tiny_vae.encode
+    monkeypatch.setattr(tiny_vae, "encode", lambda x: calls.append(len(x)) or real(x))
+    z = A._encode_each(tiny_vae, images)
+    assert calls == [1, 1, 1]  # a, b and c, one image per call
+    assert torch.equal(z, alone)  # the bits of each image encoded alone

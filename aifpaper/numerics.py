@@ -96,6 +96,7 @@ def decoder_choice(decoder: str | None) -> str:
         raise ValueError(f"decoder = {decoder!r}; valid: {', '.join(map(repr, DECODERS))} or None (the default)")
     return decoder
 
+
 X86 = platform.machine().lower() in ("x86_64", "amd64")
 PINS = {
     "MKL_CBWR": "COMPATIBLE",

@@ -28,7 +28,7 @@ def _reference(data: np.ndarray, mode: np.ndarray, spec, status="ok", error=None
         spec=spec.to_dict(), params=dataclasses.asdict(spec.params), seed=spec.seed, version=__version__,
         name=spec.name, status=status, error=error, pov={} if pov is None else pov, target=spec.target,
         other=spec.other, reference=spec.reference, condition=spec.condition, stale_prop_p=spec.timing.stale_prop_p,
-        numerics=dict(numerics or {}),
+        numerics=dict(numerics or {}), device="cpu",
     )  # fmt: skip
     return df
 

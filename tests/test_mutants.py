@@ -831,6 +831,65 @@ def test_restore_writes_back_the_committed_form(lab_repo):
         nbstrip.restore([repo / "untracked.ipynb"])
 
 
+SMUDGE = "import sys; sys.stdout.write(sys.stdin.read().replace('# One', '# One, smudged'))"
+
+
+def test_restore_runs_the_filters_own_smudge_side_where_it_has_one(lab_repo):
+    repo, git = lab_repo
+    git("config", "filter.strip.smudge", f'{sys.executable} -c "{SMUDGE}"')
+    ran = repo / "ran.ipynb"
+    ran.write_text(_notebook(True, "# Two"))
+    assert nbstrip.restore([ran]) == [str(ran)]
+    assert ran.read_text() == git("show", "HEAD:ran.ipynb").replace("# One", "# One, smudged")  # not `cat`
+
+
+def test_restore_without_a_filter_restores_too(tmp_path, monkeypatch):
+    for k, v in GIT.items():
+        monkeypatch.setenv(k, v)
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=tmp_path, capture_output=True, text=True, check=True).stdout
+
+    git("init", "-q")
+    nb = tmp_path / "plain.ipynb"
+    nb.write_text(_notebook(False))
+    git("add", ".")
+    git("commit", "-q", "-m", "a notebook, no filter")
+    assert git("check-attr", "filter", "plain.ipynb").rstrip().endswith(": unspecified")
+    nb.write_text(_notebook(True, "# Two"))
+    assert nbstrip.restore([nb]) == [str(nb)]
+    assert nb.read_text() == git("show", "HEAD:plain.ipynb") and git("status", "--porcelain") == ""
+
+
+def test_restore_moves_the_time_so_git_sees_a_file_with_its_recorded_size_and_time(lab_repo):
+    # with ctime and inode ignored, git takes a file of the recorded size and mtime for the recorded one;
+    # restore moves the mtime first, so even such a file is written back
+    repo, git = lab_repo
+    git("config", "core.trustctime", "false")
+    git("config", "core.checkStat", "minimal")
+    ran = repo / "ran.ipynb"
+    committed = git("show", "HEAD:ran.ipynb")
+    old = ran.stat().st_mtime_ns - 100 * 1_000_000_000  # well before the index was written: not racily clean
+    os.utime(ran, ns=(old, old))
+    git("update-index", "--refresh")  # the index records that time
+    ran.write_text(committed.replace("# One", "# Six"))  # the same size
+    os.utime(ran, ns=(old, old))
+    assert git("status", "--porcelain") == ""  # git does not see the change
+    assert nbstrip.restore([ran]) == [str(ran)]
+    assert ran.read_text() == committed
+
+
+def test_restore_goes_on_past_an_untracked_path_and_names_it(lab_repo):
+    repo, git = lab_repo
+    ran = repo / "ran.ipynb"
+    ran.write_text(_notebook(True, "# Two"))
+    lost = repo / "untracked.ipynb"
+    with pytest.raises(RuntimeError) as err:
+        nbstrip.restore([lost, ran])
+    assert str(err.value) == f"nbstrip: git could not restore {lost} (not a notebook git tracks)"
+    assert ran.read_text() == git("show", "HEAD:ran.ipynb")  # the tracked one after it was restored
+
+
 def test_reals_takes_a_single_number():
     assert checks.reals("Spec", "xs", [2.5]) == (2.5,)
     assert checks.reals("Spec", "xs", (1, 2.0), n=2) == (1.0, 2.0)

@@ -890,6 +890,21 @@ def test_restore_goes_on_past_an_untracked_path_and_names_it(lab_repo):
     assert ran.read_text() == git("show", "HEAD:ran.ipynb")  # the tracked one after it was restored
 
 
+def test_restore_names_what_git_could_not_write(lab_repo):
+    repo, git = lab_repo
+    ran, edited = repo / "ran.ipynb", repo / "edited.ipynb"
+    ran.write_text(_notebook(True, "# Two"))
+    (repo / ".git" / "index.lock").write_text("")  # another git at work: checkout cannot take the index
+    with pytest.raises(RuntimeError, match=rf"^nbstrip: git could not restore {re.escape(str(ran))}$"):
+        nbstrip.restore([ran])
+    (repo / ".git" / "index.lock").unlink()
+    a, b = repo / "a.ipynb", repo / "b.ipynb"
+    with pytest.raises(RuntimeError) as err:
+        nbstrip.restore([a, edited, b])
+    why = "(not a notebook git tracks)"
+    assert str(err.value) == f"nbstrip: git could not restore {a} {why}, {b} {why}"
+
+
 def test_reals_takes_a_single_number():
     assert checks.reals("Spec", "xs", [2.5]) == (2.5,)
     assert checks.reals("Spec", "xs", (1, 2.0), n=2) == (1.0, 2.0)

@@ -647,19 +647,13 @@ def _template_values(monkeypatch) -> dict[str, dict]:
 
 def test_each_template_takes_exactly_the_values_its_function_computes(monkeypatch):
     """Every name a template reads is one its function passes, and every value passed is read."""
-    import jinja2
-    from jinja2 import meta
-
     from aifpaper.analysis import prose
 
     seen = _template_values(monkeypatch)
     assert set(seen) == set(TEMPLATES)
-    env = jinja2.Environment()
-    env.filters.update(num=prose.num, pct=prose.pct, px=str)
     for name, values in seen.items():
-        source = (prose.folder() / f"{name}.md.j2").read_text()
-        assert meta.find_undeclared_variables(env.parse(source)) == set(values), name
-        assert f"conclusions.{TEMPLATES[name]}" in source.split("#}")[0], name  # its header names its function
+        assert prose.reads(name) == set(values), name
+        assert f"conclusions.{TEMPLATES[name]}" in prose.source(name).split("#}")[0], name  # its header: its function
 
 
 def test_a_template_without_its_values_is_an_error():

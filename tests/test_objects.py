@@ -243,20 +243,14 @@ def _text_values(monkeypatch) -> dict[str, tuple[str, dict]]:
 
 
 def test_each_notebook_09_template_reads_exactly_the_values_its_function_passes(monkeypatch):
-    import jinja2
-    from jinja2 import meta
-
     from aifpaper.analysis import prose
 
     seen = _text_values(monkeypatch)
     assert set(seen) == set(TEXTS)
-    env = jinja2.Environment()
-    env.filters.update(num=prose.num, pct=prose.pct, px=str)
     for fn, (name, values) in seen.items():
         assert name == f"09_{fn.removesuffix('_text')}", fn
-        source = (prose.folder() / f"{name}.md.j2").read_text()
-        assert meta.find_undeclared_variables(env.parse(source)) == set(values), name
-        header = source.split("#}")[0]
+        assert prose.reads(name) == set(values), name
+        header = prose.source(name).split("#}")[0]
         assert header.startswith("{#- Notebook 09") and f"objects.{fn}" in header, name  # notebook and function
 
 

@@ -45,8 +45,9 @@ def folder() -> Path:
     return paths.notebooks() / "templates"
 
 
-def render(name: str, values: Mapping, where: Path | None = None) -> str:
-    """The template `name` (without .md.j2) of folder() (or `where`) filled with `values`, as Markdown."""
+def _environment(where: Path | None):
+    """The templates' Jinja2 environment: folder() (or `where`), undefined values are errors, filters px, num
+    and pct."""
     import jinja2
 
     env = jinja2.Environment(
@@ -57,4 +58,21 @@ def render(name: str, values: Mapping, where: Path | None = None) -> str:
     )
     env.filters["px"] = lambda x, digits=2: f"{x:.{digits}f}"
     env.filters["num"], env.filters["pct"] = num, pct
-    return env.get_template(f"{name}.md.j2").render(**values)
+    return env
+
+
+def render(name: str, values: Mapping, where: Path | None = None) -> str:
+    """The template `name` (without .md.j2) of folder() (or `where`) filled with `values`, as Markdown."""
+    return _environment(where).get_template(f"{name}.md.j2").render(**values)
+
+
+def source(name: str, where: Path | None = None) -> str:
+    """The text of the template `name` (without .md.j2) of folder() (or `where`)."""
+    return ((where or folder()) / f"{name}.md.j2").read_text()
+
+
+def reads(name: str, where: Path | None = None) -> set[str]:
+    """The names of the values the template `name` reads (what its caller must pass)."""
+    from jinja2 import meta
+
+    return meta.find_undeclared_variables(_environment(where).parse(source(name, where)))

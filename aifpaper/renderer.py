@@ -49,7 +49,7 @@ class Renderer(Protocol):
 
 
 @contextlib.contextmanager
-def _quiet_stdout():
+def quiet_stdout():
     """Silence C-level stdout/stderr (pybullet prints a banner and warnings straight to the descriptors)."""
     libc = ctypes.CDLL(None)
     saved = [os.dup(1), os.dup(2)]
@@ -68,9 +68,9 @@ def _quiet_stdout():
 
 
 @functools.cache
-def _pybullet():
+def pybullet():
     """pybullet, imported once and quietly (only a pybullet renderer needs it)."""
-    with _quiet_stdout():
+    with quiet_stdout():
         import pybullet
 
     return pybullet
@@ -95,8 +95,8 @@ class _Stage:
 
     def __init__(self, radius: tuple[float, ...], color: tuple[tuple[float, ...], ...], background: float,
                  cam: C.CameraConfig):  # fmt: skip
-        pb = _pybullet()
-        with _quiet_stdout():
+        pb = pybullet()
+        with quiet_stdout():
             self.cid = pb.connect(pb.DIRECT)
         self.bodies = []
         for r, rgb in zip(radius, color):
@@ -114,7 +114,7 @@ class _Stage:
 
     def draw(self, pos: np.ndarray, pitch: float, yaw: float, cam: C.CameraConfig) -> np.ndarray:
         """One frame (3, H, W) float32 of balls at pos (K, 3), the camera at (pitch, yaw) degrees."""
-        pb = _pybullet()
+        pb = pybullet()
         for body, p in zip(self.bodies, pos):
             pb.resetBasePositionAndOrientation(body, p.tolist(), [0, 0, 0, 1], physicsClientId=self.cid)
         R = C.rotation(pitch, yaw)
@@ -128,7 +128,7 @@ class _Stage:
 
     def close(self) -> None:
         with contextlib.suppress(Exception):
-            _pybullet().disconnect(physicsClientId=self.cid)
+            pybullet().disconnect(physicsClientId=self.cid)
 
 
 class PybulletRenderer:

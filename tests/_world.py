@@ -9,40 +9,18 @@ agree with (tests/test_worlds.py, tests/test_render.py).
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from aifpaper import camera as C
+from aifpaper import renderer as renderers
 from aifpaper import seeds
 from aifpaper.plumbing.checks import is_real
 from aifpaper.world import SceneConfig, Timing
 
-
-@contextlib.contextmanager
-def _quiet_stdout():
-    """Silence C-level stdout/stderr (pybullet prints a banner and warnings straight to the descriptors)."""
-    libc = ctypes.CDLL(None)
-    saved = [os.dup(1), os.dup(2)]
-    null = os.open(os.devnull, os.O_WRONLY)
-    try:
-        libc.fflush(None)
-        os.dup2(null, 1)
-        os.dup2(null, 2)
-        yield
-    finally:
-        libc.fflush(None)
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        for fd in (*saved, null):
-            os.close(fd)
-
-
-with _quiet_stdout():
-    import pybullet as pb
+pb = renderers.pybullet()
 
 _TIMING = Timing()
 
@@ -105,7 +83,7 @@ class World:
         if not isinstance(scene, SceneConfig):
             raise TypeError(f"scene must be a SceneConfig, got {type(scene).__name__}")
         self.scene, self.cam, self.timing, self.seed = scene, cam, timing, seed
-        with _quiet_stdout():
+        with renderers.quiet_stdout():  # pybullet prints a banner straight to the descriptors
             self._cid = pb.connect(pb.DIRECT)
         self._bodies = []
         for b in scene.balls:

@@ -789,15 +789,21 @@ def _notebook(outputs: bool, title: str = "# One") -> str:
     return json.dumps(nb, indent=1) + "\n"
 
 
-@pytest.fixture
-def lab_repo(tmp_path, monkeypatch):
+def _git_repo(path, monkeypatch):
+    """A fresh git repository at `path`, with git's user configuration kept out; returns git(*args) -> stdout."""
     for k, v in GIT.items():
         monkeypatch.setenv(k, v)
 
     def git(*args):
-        return subprocess.run(["git", *args], cwd=tmp_path, capture_output=True, text=True, check=True).stdout
+        return subprocess.run(["git", *args], cwd=path, capture_output=True, text=True, check=True).stdout
 
     git("init", "-q")
+    return git
+
+
+@pytest.fixture
+def lab_repo(tmp_path, monkeypatch):
+    git = _git_repo(tmp_path, monkeypatch)
     git("config", "filter.strip.clean", f'{sys.executable} -c "{FILTER}"')
     git("config", "filter.strip.required", "true")
     (tmp_path / ".gitattributes").write_text("*.ipynb filter=strip\n")
@@ -844,13 +850,7 @@ def test_restore_runs_the_filters_own_smudge_side_where_it_has_one(lab_repo):
 
 
 def test_restore_without_a_filter_restores_too(tmp_path, monkeypatch):
-    for k, v in GIT.items():
-        monkeypatch.setenv(k, v)
-
-    def git(*args):
-        return subprocess.run(["git", *args], cwd=tmp_path, capture_output=True, text=True, check=True).stdout
-
-    git("init", "-q")
+    git = _git_repo(tmp_path, monkeypatch)
     nb = tmp_path / "plain.ipynb"
     nb.write_text(_notebook(False))
     git("add", ".")

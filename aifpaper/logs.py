@@ -135,24 +135,15 @@ def _widths(K: int) -> tuple[tuple[str, int], ...]:
     return tuple((g, len(cols)) for g, cols in layout(K).items() if g != "mode")
 
 
-def step_rows(now: Mapping[str, np.ndarray | torch.Tensor], K: int) -> np.ndarray:
+def step_rows(now: Mapping[str, np.ndarray], K: int) -> np.ndarray:
     """One step's log rows (B, len(numeric_columns(K))) float64 from each column group's values (B, n_group),
-    in the units of the module docstring: numpy arrays, or tensors of one device, joined there and copied to
-    the host at once."""
-    if isinstance(now["step"], torch.Tensor):
-        return step_tensor(now, K).cpu().numpy()
-    return np.concatenate(_parts(now, K), axis=1)
+    numpy arrays in the units of the module docstring (the environment's policy logs step by step)."""
+    return np.concatenate(_parts(now, K, len(now["step"])), axis=1).astype(np.float64, copy=False)
 
 
-def step_tensor(now: Mapping[str, torch.Tensor], K: int) -> torch.Tensor:
-    """step_rows of tensors of one device, left there: (B, len(numeric_columns(K))) float64."""
-    return torch.cat([p.to(torch.float64) for p in _parts(now, K)], dim=1)
-
-
-def _parts(now: Mapping, K: int) -> list:
-    """The column groups of `now` in the log's order, each as (B, n_group)."""
-    B = len(now["step"])
-    return [now[g].reshape(B, n) for g, n in _widths(K)]
+def _parts(now: Mapping, K: int, B: int, skip: tuple[str, ...] = ()) -> list:
+    """The column groups of `now` in the log's order but those in `skip`, each as (B, n_group)."""
+    return [now[g].reshape(B, n) for g, n in _widths(K) if g not in skip]
 
 
 def clock_columns(T: int, dt: np.ndarray) -> np.ndarray:
@@ -166,8 +157,7 @@ def write_step(now: Mapping[str, torch.Tensor], K: int, out: torch.Tensor) -> No
     """Write one step's column groups but CLOCK into `out` (B, len(numeric_columns(K)) - 2), float64 on the
     groups' device (a view into the run's log array): one torch.cat, each group converted exactly (float32,
     int64 and bool values are all float64 numbers); no host sync."""
-    B = out.shape[0]
-    torch.cat([now[g].reshape(B, n) for g, n in _widths(K) if g not in CLOCK], dim=1, out=out)
+    torch.cat(_parts(now, K, out.shape[0], CLOCK), dim=1, out=out)
 
 
 def frame(data: np.ndarray, mode: np.ndarray, spec: Spec, status: str = "ok", error: str | None = None,

@@ -112,8 +112,8 @@ def test_write_step_and_clock_columns_are_step_rows():
            "du_vis": torch.rand(B, 2 * K, generator=g, dtype=torch.float64)}  # fmt: skip
     dt = torch.tensor([0.0867, 0.05, 0.1, 1 / 3, 0.07], dtype=torch.float64)
     step = 37
-    full = logs.step_rows({"step": torch.full((B, 1), float(step), dtype=torch.float64), "t": (step * dt)[:, None],
-                           **now}, K)  # fmt: skip
+    full = logs.step_rows({"step": np.full((B, 1), float(step)), "t": (step * dt).numpy()[:, None],
+                           **{k: v.numpy() for k, v in now.items()}}, K)  # fmt: skip
     out = torch.full((3, B, len(COLS)), np.nan, dtype=torch.float64)
     logs.write_step(now, K, out[1, :, 2:])  # a strided view, as the runner's host array
     assert torch.isnan(out[[0, 2]]).all() and torch.isnan(out[1, :, :2]).all()

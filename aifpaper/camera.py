@@ -76,19 +76,73 @@ def _xp(x):
     return torch if isinstance(x, torch.Tensor) else np
 
 
-def rotation(pitch_deg: float, yaw_deg: float) -> np.ndarray:
-    """Camera body -> world rotation R = Rz(yaw) Ry(pitch) (3, 3); angles in degrees."""
-    p, y = math.radians(pitch_deg), math.radians(yaw_deg)
-    cp, sp, cy, sy = math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    return rz @ ry
+_RAD = math.pi / 180  # math.radians(x) is x * (pi / 180) in C; the constant folds to this double
+
+
+def trig(pitch_deg, yaw_deg) -> tuple:
+    """(cos p, sin p, cos y, sin y) of the camera angles pitch p and yaw y, in degrees.
+
+    Numbers give floats (math: libm), arrays give arrays (numpy: libm, its own SIMD loops pinned off), tensors
+    give tensors of their dtype on their device (torch: Sleef on the CPU). libm and Sleef differ in the last bit
+    of a few angles in 10^4; each is the same in every ATen build, on every CPU and at every batch position.
+    """
+    if isinstance(pitch_deg, torch.Tensor):
+        ang = torch.deg2rad(torch.stack([pitch_deg, yaw_deg], dim=-1))
+        (cp, cy), (sp, sy) = ang.cos().unbind(-1), ang.sin().unbind(-1)
+        return cp, sp, cy, sy
+    if np.ndim(pitch_deg) == 0 and np.ndim(yaw_deg) == 0:
+        p, y = math.radians(pitch_deg), math.radians(yaw_deg)
+        return math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    p, y = np.asarray(pitch_deg, dtype=np.float64) * _RAD, np.asarray(yaw_deg, dtype=np.float64) * _RAD
+    return np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+
+
+def rotation(pitch_deg, yaw_deg) -> Array:
+    """Camera body -> world rotation R = Rz(yaw) Ry(pitch), angles in degrees (trig): (3, 3) numpy for numbers,
+    (..., 3, 3) for arrays (numpy) or tensors (torch, their dtype and device). Its columns are the camera's
+    forward, left and up axes in the world frame. The package's one rotation."""
+    cp, sp, cy, sy = trig(pitch_deg, yaw_deg)
+    if isinstance(cp, torch.Tensor):
+        z = torch.zeros_like(cp)
+        return torch.stack([cy * cp, -sy, cy * sp, sy * cp, cy, sy * sp, -sp, z, cp], dim=-1).view(*cp.shape, 3, 3)
+    cp, sp, cy, sy = np.broadcast_arrays(cp, sp, cy, sy)
+    z = np.zeros_like(cp)
+    return np.stack([cy * cp, -sy, cy * sp, sy * cp, cy, sy * sp, -sp, z, cp], axis=-1).reshape(cp.shape + (3, 3))
+
+
+def optical(d: Array, cp, sp, cy, sy) -> tuple[Array, Array, Array]:
+    """Optical-frame coordinates (X right, Y down, Z forward) of world vectors d (..., 3) from the camera, for
+    the trig terms of its angles (trig; numbers, or arrays that broadcast against d's leading dimensions).
+
+    d @ rotation written out term by term: each product rounded, summed left to right, so that numpy and torch,
+    in every build, give the same bits (a matrix product may fuse its multiply-adds, by kernel and CPU).
+    """
+    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+    X = dx * sy - dy * cy  # -(d @ R)[1]
+    Y = -(dx * (cy * sp) + dy * (sy * sp) + dz * cp)  # -(d @ R)[2]
+    Z = dx * (cy * cp) + dy * (sy * cp) - dz * sp  # (d @ R)[0]
+    return X, Y, Z
 
 
 def to_optical(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: CameraConfig = DEFAULT) -> np.ndarray:
-    """World points (..., 3) -> optical-frame coordinates (X right, Y down, Z forward), world units."""
-    b = (np.asarray(points, dtype=np.float64) - np.asarray(cam.position)) @ rotation(pitch_deg, yaw_deg)
-    return np.stack([-b[..., 1], -b[..., 2], b[..., 0]], axis=-1)
+    """World points (..., 3) -> optical-frame coordinates (..., 3) (X right, Y down, Z forward), world units."""
+    d = np.asarray(points, dtype=np.float64) - np.asarray(cam.position)
+    return np.stack(optical(d, *trig(pitch_deg, yaw_deg)), axis=-1)
+
+
+def image_plane(X: Array, Y: Array, Z: Array, cam: CameraConfig = DEFAULT) -> tuple[Array, Array]:
+    """Optical-frame coordinates (...) -> (uv (..., 2) px, in_front (...) bool), without the clip; numpy or
+    torch in, the same kind out (project_unclipped's second half)."""
+    xp = _xp(X)
+    in_front = Z > 1e-9
+    Zs = xp.where(in_front, Z, 1.0)
+    cu, cv = cam.c
+    uv = xp.stack([cam.f * X / Zs + cu, cam.f * Y / Zs + cv], -1)
+    on_axis = X * X + Y * Y < 1e-24  # |(X, Y)| < 1e-12
+    dx, dy = xp.where(on_axis, 1.0, X), xp.where(on_axis, 1.0, Y)
+    n = xp.sqrt(dx * dx + dy * dy)
+    behind = xp.stack([cu + BEHIND_PX * (dx / n), cv + BEHIND_PX * (dy / n)], -1)
+    return xp.where(in_front[..., None], uv, behind), in_front
 
 
 def project_unclipped(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: CameraConfig = DEFAULT):
@@ -99,18 +153,8 @@ def project_unclipped(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam:
     so that after the clip it sits on the border on its own side (at least 26 px from the centre for the
     thesis camera), never mirrored into the image and never at the centre.
     """
-    xyz = to_optical(points, pitch_deg, yaw_deg, cam)
-    X, Y, Z = xyz[..., 0], xyz[..., 1], xyz[..., 2]
-    in_front = Z > 1e-9
-    Zs = np.where(in_front, Z, 1.0)
-    cu, cv = cam.c
-    uv = np.stack([cam.f * X / Zs + cu, cam.f * Y / Zs + cv], axis=-1)
-    n = np.hypot(X, Y)
-    on_axis = n < 1e-12
-    direction = np.stack([np.where(on_axis, 1.0, X), np.where(on_axis, 1.0, Y)], axis=-1)
-    direction = direction / np.linalg.norm(direction, axis=-1, keepdims=True)
-    behind = np.asarray(cam.c) + BEHIND_PX * direction
-    return np.where(in_front[..., None], uv, behind), in_front
+    d = np.asarray(points, dtype=np.float64) - np.asarray(cam.position)
+    return image_plane(*optical(d, *trig(pitch_deg, yaw_deg)), cam)
 
 
 def clip(uv: Array, cam: CameraConfig = DEFAULT) -> Array:

@@ -135,14 +135,6 @@ def _geometry(cam: C.CameraConfig, device: torch.device, dtype) -> dict[str, tor
     return _CACHE[key]
 
 
-def rotation(pitch: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
-    """Camera body -> world rotations R = Rz(yaw) Ry(pitch) (B, 3, 3) from (B,) angles in degrees."""
-    ang = torch.deg2rad(torch.stack([pitch, yaw], dim=-1))
-    (cp, cy), (sp, sy) = ang.cos().unbind(-1), ang.sin().unbind(-1)
-    z = torch.zeros_like(cp)
-    return torch.stack([cy * cp, -sy, cy * sp, sy * cp, cy, sy * sp, -sp, z, cp], dim=-1).view(-1, 3, 3)
-
-
 def _check(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, radius: torch.Tensor, color: torch.Tensor,
            values: bool = True):  # fmt: skip
     if pos.ndim != 3 or pos.shape[-1] != 3:
@@ -248,7 +240,7 @@ def render(
     if K == 0:
         return out.fill_(float(background))
     g = _geometry(cam, dev, dtype)
-    R = rotation(pitch.to(dev, dtype), yaw.to(dev, dtype))  # (B, 3, 3)
+    R = C.rotation(pitch.to(dev, dtype), yaw.to(dev, dtype))  # (B, 3, 3)
     rel = pos.to(dtype) - g["eye"]  # (B, K, 3): centres relative to the eye, world frame
     oc = rel @ R  # rows R^T (c - eye): the centres in the camera frames
     r = radius.to(dev, dtype) * (1.0 if hull else RADIUS_SCALE)

@@ -8,17 +8,15 @@ their state.
 
 Every quantity (positions, orientations, t, sensed image, proprioception, projections, visibility,
 prop_stale) is bit-identical to B scalar worlds (tests/_world.py) stepped the same way
-(tests/test_worlds.py). The arithmetic is the scalar world's, in float64 and in the same order; where
-torch's own function differs from Python's or numpy's in the last bit, it is reformulated:
+(tests/test_worlds.py), and a world's numbers do not depend on its batch, its row or the CPU: the arithmetic is
+IEEE operations in float64 in a fixed order (each correctly rounded, whatever the SIMD width), and the two
+library functions the physics needs are chosen for it:
 
-* math.hypot (controller): torch.hypot runs Sleef's hypot on whole SIMD blocks and libm's on the rest, which
-  differs from Python's (CPython computes its own norm); `_hypot` is CPython's algorithm in torch ops.
-* the projection: camera.to_optical multiplies with numpy's matmul, which runs OpenBLAS's FMA kernel (a
-  fused chain d0 R0j, d1 R1j, d2 R2j); torch's matmul and explicit sums round each product. And torch.cos
-  and torch.sin (Sleef, 1 ulp) differ from math.cos and math.sin (libm). On the CPU the projection is
-  therefore computed with numpy on the tensors' memory: numpy's cos and sin (libm) and its batched matmul
-  (the same BLAS kernel per world). On another device `_project_torch` keeps it there without a host copy,
-  within 1e-13 px of World but not bit for bit.
+* the controller's norm is sqrt(a^2 + b^2) (`_norm`), not torch.hypot, whose last bit depends on whether a
+  value falls in a whole SIMD block (Sleef) or the rest (libm);
+* the projection's trig on the CPU is numpy's on the angles (libm's, as camera.trig for numbers), because
+  torch's (Sleef) differs from it in the last bit; the rest is camera.optical, written term by term. On
+  another device torch's trig keeps it there, within 1e-12 px of the CPU's (tests/test_worlds.py).
 
 The image comes from a renderer (aifpaper.renderer): "torch" (the default, aifpaper.render.render),
 "pybullet" (TinyRenderer, one world at a time: the reference) or any callable with the Renderer signature
@@ -34,7 +32,6 @@ plain-Python statement of the same physics, as the oracle this module is tested 
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -51,152 +48,30 @@ Mask = torch.Tensor | np.ndarray | Sequence[bool] | None
 
 CHUNK = 64
 """Stale-proprioception draws taken ahead per world and refill: one host visit per CHUNK steps."""
-_T27 = 134217729.0  # 2^27 + 1, Veltkamp's splitting constant (CPython's vector_norm)
-_DBL_MIN = 2.2250738585072014e-308
 _TIMING = Timing()
-_RAD = math.pi / 180  # math.radians(x) is x * (pi / 180) in C; the constant folds to this double
 
 
-# -- math.hypot, bit for bit -----------------------------------------------------------------------------------
-def _pow2(k: torch.Tensor) -> torch.Tensor:
-    """2.0 ** k for integer k in [-1022, 1023], exact (built from the exponent bits)."""
-    return ((k.to(torch.int64) + 1023) << 52).view(torch.float64)
-
-
-def _split(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Veltkamp's split of x into a 26-bit high part and the exact rest."""
-    t = x * _T27
-    hi = t - (t - x)
-    return hi, x - hi
-
-
-def _two_prod(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(a * b rounded, its exact error): Dekker's product, what fma(a, b, -p) gives."""
-    p = a * b
-    (ah, al), (bh, bl) = _split(a), _split(b)
-    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
-
-
-def _hypot_311(a: torch.Tensor, b: torch.Tensor, mx: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
-    """CPython 3.10 and 3.11 vector_norm(2, (a, b), mx) for finite a, b >= 0, mx > 0 with max_e = e."""
-    tiny = e < -1023  # CPython's branch for deep subnormals: divide by max instead of scaling
-    scale = _pow2(-e.clamp(min=-1023))
-    csum, f1, f2, f3 = torch.ones_like(mx), torch.zeros_like(mx), torch.zeros_like(mx), torch.zeros_like(mx)
-    t_csum, t_f1 = csum, f1
-    for v in (a, b):
-        hi, lo = _split(v * scale)
-        x = hi * hi
-        old, csum = csum, csum + x
-        f1 = f1 + ((old - csum) + x)
-        x = 2.0 * hi * lo
-        old, csum = csum, csum + x
-        f2 = f2 + ((old - csum) + x)
-        f3 = f3 + lo * lo
-        x = v / mx
-        x = x * x
-        old, t_csum = t_csum, t_csum + x
-        t_f1 = t_f1 + ((old - t_csum) + x)
-    h = torch.sqrt(csum - 1.0 + (f1 + f2 + f3))
-    hi, lo = _split(h)
-    x = -hi * hi
-    old, csum = csum, csum + x
-    f1 = f1 + ((old - csum) + x)
-    x = -2.0 * hi * lo
-    old, csum = csum, csum + x
-    f2 = f2 + ((old - csum) + x)
-    x = -lo * lo
-    old, csum = csum, csum + x
-    f3 = f3 + ((old - csum) + x)
-    x = csum - 1.0 + (f1 + f2 + f3)
-    return torch.where(tiny, mx * torch.sqrt(t_csum - 1.0 + t_f1), (h + x / (2.0 * h)) / scale)
-
-
-def _hypot_312(a: torch.Tensor, b: torch.Tensor, mx: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
-    """CPython 3.12+ vector_norm(2, (a, b), mx) (fma squaring, Neumaier sums) for finite a, b >= 0, mx > 0."""
-    tiny = e < -1023  # CPython rescales deep subnormals by 1 / DBL_MIN and recurses
-    a, b, mx = (torch.where(tiny, v / _DBL_MIN, v) for v in (a, b, mx))
-    e = torch.where(tiny, torch.frexp(mx)[1].to(torch.int64), e)
-    scale = _pow2(-e)
-    csum, f1, f2 = torch.ones_like(mx), torch.zeros_like(mx), torch.zeros_like(mx)
-    for v in (a, b):
-        hi, lo = _two_prod(v * scale, v * scale)
-        s = csum + hi
-        f1, f2, csum = f1 + lo, f2 + ((csum - s) + hi), s
-    h = torch.sqrt(csum - 1.0 + (f1 + f2))
-    hi, lo = _two_prod(-h, h)
-    s = csum + hi
-    f1, f2, csum = f1 + lo, f2 + ((csum - s) + hi), s
-    x = csum - 1.0 + (f1 + f2)
-    h = (h + x / (2.0 * h)) / scale
-    return torch.where(tiny, _DBL_MIN * h, h)
-
-
-def _hypot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """math.hypot(a, b) elementwise for finite float64 tensors, bit for bit with the running Python.
-
-    CPython computes the norm itself (scaled, split squares, compensated sums, a corrected square root); its
-    algorithm changed in 3.12. Both are reproduced with plain IEEE operations, which torch rounds exactly."""
-    a, b = a.abs(), b.abs()
-    mx = torch.maximum(a, b)
-    e = torch.frexp(mx)[1].to(torch.int64)
-    norm = _hypot_312 if sys.version_info >= (3, 12) else _hypot_311
-    return torch.where(mx == 0, mx, norm(a, b, mx, e))
-
-
-# -- the projection of camera.project_unclipped, batched --------------------------------------------------------
-def _hypot_host(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """math.hypot itself, element by element, for CPU tensors: cheaper than `_hypot`'s dozens of tensor
-    operations for the few hundred values of a step."""
-    return torch.tensor([math.hypot(x, y) for x, y in zip(a.tolist(), b.tolist())], dtype=torch.float64)
-
-
-def _project_np(pos: np.ndarray, pitch: np.ndarray, yaw: np.ndarray, cam: C.CameraConfig):
-    """camera.project_unclipped for B worlds: pos (B, K, 3), pitch and yaw (B,) degrees -> (uv (B, K, 2) px,
-    in_front (B, K)), with World's operations (libm trig, numpy's matmul per world)."""
-    p, y = pitch * _RAD, yaw * _RAD
-    cp, sp, cy, sy = np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    z, o = np.zeros_like(p), np.ones_like(p)
-    rz = np.stack([cy, -sy, z, sy, cy, z, z, z, o], axis=-1).reshape(-1, 3, 3)
-    ry = np.stack([cp, z, sp, z, o, z, -sp, z, cp], axis=-1).reshape(-1, 3, 3)
-    b = (pos - np.asarray(cam.position)) @ (rz @ ry)
-    X, Y, Z = -b[..., 1], -b[..., 2], b[..., 0]
-    in_front = Z > 1e-9
-    Zs = np.where(in_front, Z, 1.0)
-    cu, cv = cam.c
-    uv = np.stack([cam.f * X / Zs + cu, cam.f * Y / Zs + cv], axis=-1)
-    on_axis = np.hypot(X, Y) < 1e-12
-    direction = np.stack([np.where(on_axis, 1.0, X), np.where(on_axis, 1.0, Y)], axis=-1)
-    direction = direction / np.linalg.norm(direction, axis=-1, keepdims=True)
-    behind = np.asarray(cam.c) + C.BEHIND_PX * direction
-    return np.where(in_front[..., None], uv, behind), in_front
-
-
-def _project_torch(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, cam: C.CameraConfig):
-    """_project_np in torch ops on pos's device (torch's trig and sums: equal to World within rounding)."""
-    p, y = pitch * _RAD, yaw * _RAD
-    cp, sp, cy, sy = (f(v)[:, None] for f, v in ((torch.cos, p), (torch.sin, p), (torch.cos, y), (torch.sin, y)))
-    dx, dy, dz = (pos - torch.tensor(cam.position, dtype=pos.dtype, device=pos.device)).unbind(-1)
-    X = dx * sy - dy * cy  # -(d @ R)[1] with R = Rz(yaw) Ry(pitch) (camera.rotation)
-    Y = -(dx * (cy * sp) + dy * (sy * sp) + dz * cp)
-    Z = dx * (cy * cp) + dy * (sy * cp) - dz * sp
-    in_front = Z > 1e-9
-    Zs = torch.where(in_front, Z, 1.0)
-    cu, cv = cam.c
-    uv = torch.stack([cam.f * X / Zs + cu, cam.f * Y / Zs + cv], dim=-1)
-    on_axis = torch.hypot(X, Y) < 1e-12
-    direction = torch.stack([torch.where(on_axis, 1.0, X), torch.where(on_axis, 1.0, Y)], dim=-1)
-    direction = direction / torch.linalg.vector_norm(direction, dim=-1, keepdim=True)
-    behind = torch.tensor(cam.c, dtype=pos.dtype, device=pos.device) + C.BEHIND_PX * direction
-    return torch.where(in_front[..., None], uv, behind), in_front
+# -- the controller's norm and the projection ------------------------------------------------------------------
+def _norm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """|(a, b)| = sqrt(a^2 + b^2) in IEEE products and a sum, and torch's square root: on the CPU the same bits
+    in every ATen build, on every CPU and at every batch position (torch.hypot is not: Sleef on whole SIMD
+    blocks, libm on the rest). torch's CPU root is not always the correctly rounded one (tests/_world.py uses the
+    same); CUDA's is, so a device may differ there by an ulp. The angles are
+    degrees, far from overflow."""
+    return torch.sqrt(a * a + b * b)
 
 
 def _project(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, cam: C.CameraConfig, host: bool = True):
-    """(uv (B, K, 2) px unclipped, in_front (B, K)): numpy on the tensors' memory on the CPU (host), torch
-    elsewhere."""
-    if pos.device.type != "cpu" or not host:
-        return _project_torch(pos, pitch, yaw, cam)
-    uv, front = _project_np(pos.numpy(), pitch.numpy(), yaw.numpy(), cam)
-    return torch.from_numpy(uv), torch.from_numpy(front)
+    """camera.project_unclipped for B worlds: pos (B, K, 3), pitch and yaw (B,) degrees -> (uv (B, K, 2) px,
+    in_front (B, K)). On the CPU (host) the trig is numpy's on the angles' memory, libm's as camera.trig gives
+    for numbers, so the result is World's bit for bit; elsewhere torch's trig keeps it on the device (within an
+    ulp of libm's). The rest is camera.optical and camera.image_plane in torch ops."""
+    if host and pos.device.type == "cpu":
+        terms = (torch.from_numpy(t) for t in C.trig(pitch.numpy(), yaw.numpy()))
+    else:
+        terms = C.trig(pitch, yaw)
+    d = pos - torch.tensor(cam.position, dtype=pos.dtype, device=pos.device)
+    return C.image_plane(*C.optical(d, *(t[:, None] for t in terms)), cam)
 
 
 class Worlds:
@@ -207,7 +82,7 @@ class Worlds:
     timings: a Timing, or one per world; seeds: one per world (World's seed: random ball directions, stale
     proprioception), default 0; renderer: "pybullet", "torch" or a Renderer (aifpaper.renderer), default None:
     the scenes' own SceneConfig.renderer (which must agree); device: where
-    the state tensors live. host_shortcuts: None (on the CPU) uses the CPU's shortcuts, the numpy projection
+    the state tensors live. host_shortcuts: None (on the CPU) uses the CPU's shortcuts, libm's trig in the projection
     (bit-identical to World) and skipping controller ticks and refreshes that nobody is due for; False runs on
     the CPU exactly the operations another device runs (no host sync per step), for testing that path.
 
@@ -264,7 +139,6 @@ class Worlds:
         self.scenes, self.cam, self.timings, self.seeds = scenes, cams[0], timings, [int(s) for s in seeds]
         self.B, self.K, self.device = B, K, torch.device(device)
         self._cpu = self.device.type == "cpu" and host_shortcuts is not False
-        self._hypot = _hypot_host if self._cpu else _hypot
         f64 = dict(dtype=torch.float64, device=self.device)
 
         def per(fn: Callable[[Timing], float]) -> torch.Tensor:
@@ -416,7 +290,7 @@ class Worlds:
         p = torch.minimum(torch.maximum(c[:, 0], -self._lim), self._lim)
         y = torch.minimum(torch.maximum(c[:, 1], -self._lim), self._lim)
         dp, dy = p - self.pitch, y - self.yaw
-        n = self._hypot(dp, dy)
+        n = _norm(dp, dy)
         some = n > 0
         direction = torch.stack([torch.where(some, dp / n, 0.0), torch.where(some, dy / n, 0.0)], dim=1)
         self.target = torch.where(m[:, None], torch.stack([p, y], dim=1), self.target)
@@ -460,7 +334,7 @@ class Worlds:
         """_Controller.tick for the worlds in due: a fixed-speed move toward the target, or the snap onto it."""
         act = due & self.moving
         tp, ty = self.target[:, 0], self.target[:, 1]
-        far = self._hypot(tp - self.pitch, ty - self.yaw) > self._snap
+        far = _norm(tp - self.pitch, ty - self.yaw) > self._snap
         go, snap = act & far, act & ~far
         self.pitch = torch.where(go, self.pitch + self._turn * self.direction[:, 0], torch.where(snap, tp, self.pitch))
         self.yaw = torch.where(go, self.yaw + self._turn * self.direction[:, 1], torch.where(snap, ty, self.yaw))

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from aifpaper import camera as C
 from aifpaper import renderer as renderers
@@ -32,6 +33,12 @@ def _finite(name: str, values) -> tuple[float, ...]:
     return tuple(float(v) for v in values)
 
 
+def _norm(dp: float, dy: float) -> float:
+    """|(dp, dy)| as the package computes it: IEEE squares and sum, then torch's CPU square root (which is not
+    always the correctly rounded math.sqrt, but the same on every CPU and in every ATen build)."""
+    return float(torch.sqrt(torch.tensor(dp * dp + dy * dy, dtype=torch.float64)))
+
+
 @dataclass
 class _Controller:
     """C/turn_cam.py: moves toward the last command at a fixed speed along a fixed direction, then snaps."""
@@ -48,7 +55,7 @@ class _Controller:
         pitch, yaw = min(max(pitch, -lim), lim), min(max(yaw, -lim), lim)
         self.target = (pitch, yaw)
         dp, dy = pitch - self.pitch, yaw - self.yaw
-        n = math.hypot(dp, dy)
+        n = _norm(dp, dy)
         self.direction = (dp / n, dy / n) if n > 0 else (0.0, 0.0)
         self.moving = True
 
@@ -56,7 +63,7 @@ class _Controller:
         if not self.moving:
             return
         dp, dy = self.target[0] - self.pitch, self.target[1] - self.yaw
-        if math.hypot(dp, dy) > self.timing.snap_deg:
+        if _norm(dp, dy) > self.timing.snap_deg:
             step = math.degrees(self.timing.controller_speed * self.timing.controller_dt)
             self.pitch += step * self.direction[0]
             self.yaw += step * self.direction[1]

@@ -338,7 +338,7 @@ def test_boxes_hold_every_pixel_whose_ray_meets_the_sphere():
     for scene in _odd_scenes(60, seed=11, frames=16):
         pos, pitch, yaw, radius = (np.asarray(x, dtype=np.float64) for x in scene[:4])
         cam = C.DEFAULT
-        rot = R.rotation(torch.as_tensor(pitch), torch.as_tensor(yaw)).numpy()
+        rot = C.rotation(torch.as_tensor(pitch), torch.as_tensor(yaw)).numpy()
         oc = np.einsum("bkj,bji->bki", pos - np.asarray(cam.position), rot)  # camera frame
         first, size = (
             t.numpy() for t in R._boxes(torch.as_tensor(oc, dtype=torch.float32), torch.as_tensor(radius), cam)

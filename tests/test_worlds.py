@@ -138,45 +138,74 @@ def test_bit_identical_to_worlds_torch_renderer():
     _run("torch")
 
 
-def test_hypot_is_math_hypot():
+def test_norm_is_the_same_at_every_batch_position():
+    """The controller's norm: the squares and their sum as Python computes them (IEEE operations), one torch
+    square root, the same bits in batches of every size and so at every SIMD position, and within an ulp of
+    the exact norm (math.hypot)."""
     rng = np.random.default_rng(1)
-    n = 100_000
-    a = rng.uniform(-180, 180, n) * 10.0 ** rng.integers(-12, 3, n)
-    b = rng.uniform(-180, 180, n) * 10.0 ** rng.integers(-12, 3, n)
+    n = 30_000
+    a = rng.uniform(-60, 60, n) * 10.0 ** rng.integers(-6, 1, n)  # turns of up to 60 deg, down to micro-degrees
+    b = rng.uniform(-60, 60, n) * 10.0 ** rng.integers(-6, 1, n)
     a[:100], b[50:150] = 0.0, 0.0
-    a[200:300], b[250:350] = 1e-310 * rng.random(100), 5e-324  # subnormals (CPython's own branch)
-    ref = np.array([math.hypot(x, y) for x, y in zip(a.tolist(), b.tolist())])
-    assert np.array_equal(WS._hypot(torch.from_numpy(a), torch.from_numpy(b)).numpy(), ref)
-    for size in (1, 3, 5, 7):  # torch.hypot itself differs on short tensors (its scalar loop is libm's)
-        got = [
-            WS._hypot(torch.from_numpy(a[i : i + size]), torch.from_numpy(b[i : i + size]))
-            for i in range(0, 3000, size)
-        ]
-        assert np.array_equal(torch.cat(got).numpy(), ref[: len(torch.cat(got))])
+    squares = torch.tensor([x * x + y * y for x, y in zip(a.tolist(), b.tolist())], dtype=torch.float64)
+    ref = torch.sqrt(squares).numpy()
+    assert np.array_equal(WS._norm(torch.from_numpy(a), torch.from_numpy(b)).numpy(), ref)
+    for size in (1, 3, 5, 7, 17):
+        got = torch.cat([WS._norm(torch.from_numpy(a[i : i + size]), torch.from_numpy(b[i : i + size]))
+                         for i in range(0, 3000, size)])  # fmt: skip
+        assert np.array_equal(got.numpy(), ref[: len(got)])
+    exact = np.array([math.hypot(x, y) for x, y in zip(a.tolist(), b.tolist())])
+    assert np.all(np.abs(ref - exact) <= np.spacing(exact))
 
 
-def test_numpy_trig_and_matmul_are_worlds():
-    """The projection's assumptions: numpy's cos/sin are math's, its batched matmul is World's per world."""
+def test_rotation_is_rz_ry_in_every_form():
+    """camera.rotation: Rz(yaw) Ry(pitch) (the frames of camera.py), the same bits for a number and for an
+    array of them, and torch's within 2e-16 of numpy's (Sleef against libm trig)."""
+    rng = np.random.default_rng(4)
+    ang = rng.uniform(-90, 90, (500, 2))
+    batch = C.rotation(ang[:, 0], ang[:, 1])
+    for (p, y), R in zip(ang, batch):
+        cp, sp = math.cos(math.radians(p)), math.sin(math.radians(p))
+        cy, sy = math.cos(math.radians(y)), math.sin(math.radians(y))
+        rz, ry = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]]), np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+        assert np.array_equal(C.rotation(p, y), R)
+        assert np.allclose(R, rz @ ry, rtol=0, atol=1e-15)
+    assert np.allclose(batch @ batch.transpose(0, 2, 1), np.eye(3), rtol=0, atol=1e-15)
+    t = C.rotation(*torch.from_numpy(ang).unbind(1))
+    assert t.dtype == torch.float64 and np.allclose(t.numpy(), batch, rtol=0, atol=2e-16)
+
+
+def test_projection_is_worlds_per_world():
+    """Worlds' projection on the CPU is camera.project_unclipped of each world bit for bit, and that is the
+    pinhole of the optical frame R^T (p - eye) (a matrix product, equal within rounding)."""
     rng = np.random.default_rng(2)
     r = rng.uniform(-math.pi / 2, math.pi / 2, 20_000)
     assert np.array_equal(np.cos(r), [math.cos(x) for x in r]) and np.array_equal(np.sin(r), [math.sin(x) for x in r])
     pos = rng.uniform([2, -5, -4], [6, 5, 6], (64, 2, 3))
     ang = rng.uniform(-90, 90, (64, 2))
-    uv, front = WS._project_np(pos, ang[:, 0], ang[:, 1], C.DEFAULT)
+    uv, front = WS._project(*(torch.from_numpy(x) for x in (pos, ang[:, 0], ang[:, 1])), C.DEFAULT)
+    cam = C.DEFAULT
     for b in range(64):
         ref_uv, ref_front = C.project_unclipped(pos[b], ang[b, 0], ang[b, 1])
-        assert np.array_equal(uv[b], ref_uv) and np.array_equal(front[b], ref_front)
+        assert np.array_equal(uv[b].numpy(), ref_uv) and np.array_equal(front[b].numpy(), ref_front)
+        body = (pos[b] - np.asarray(cam.position)) @ C.rotation(ang[b, 0], ang[b, 1])  # (K, 3): forward, left, up
+        X, Y, Z = -body[:, 1], -body[:, 2], body[:, 0]
+        pin = np.stack([cam.f * X / Z + cam.c[0], cam.f * Y / Z + cam.c[1]], axis=-1)
+        ok = Z > 1e-9
+        assert np.array_equal(ref_front, ok) and np.allclose(ref_uv[ok], pin[ok], rtol=0, atol=1e-9)
 
 
 def test_torch_projection_is_close():
-    """Off the CPU the projection stays on the device: torch's trig and sums, within rounding of World's."""
+    """Off the CPU the projection stays on the device: torch's trig, within rounding of World's."""
     rng = np.random.default_rng(3)
     pos = rng.uniform([-3, -5, -4], [6, 5, 6], (256, 3, 3))
     ang = rng.uniform(-90, 90, (256, 2))
-    uv, front = WS._project_np(pos, ang[:, 0], ang[:, 1], C.DEFAULT)
-    tuv, tfront = WS._project_torch(*(torch.from_numpy(x) for x in (pos, ang[:, 0], ang[:, 1])), C.DEFAULT)
-    assert np.array_equal(tfront.numpy(), front)
-    assert np.allclose(C.clip(tuv.numpy(), C.DEFAULT), C.clip(uv, C.DEFAULT), rtol=0, atol=1e-12)
+    args = [torch.from_numpy(x) for x in (pos, ang[:, 0], ang[:, 1])]
+    uv, front = WS._project(*args, C.DEFAULT)
+    tuv, tfront = WS._project(*args, C.DEFAULT, host=False)
+    assert torch.equal(tfront, front)
+    assert torch.allclose(C.clip(tuv, C.DEFAULT), C.clip(uv, C.DEFAULT), rtol=0, atol=1e-12)
+    assert not torch.equal(tuv, uv)  # torch's trig is not libm's: the host path is not a no-op
 
 
 def test_stalls_are_the_stalls_stream_drawn_once_per_refresh():

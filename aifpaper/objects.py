@@ -19,8 +19,8 @@ import pandas as pd
 
 from . import camera, colors, metrics
 from .analysis import prose
-from .analysis.conclusions import fragile
 from .analysis.fragility import FRAGILE, counted, is_fragile
+from .analysis.tables import fragile
 from .dataset import DatasetConfig
 from .plumbing import paths
 from .world import SceneConfig

@@ -15,6 +15,7 @@ import pytest
 from aifpaper import analysis
 from aifpaper.analysis import conclusions as C
 from aifpaper.analysis import factors as F
+from aifpaper.analysis import modes as M
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -590,11 +591,11 @@ def test_which_term_holds_the_belief():
     log = pd.DataFrame({"true_u_0": np.full(T, 18.0), "true_v_0": np.full(T, 16.0), "est_u_0": np.full(T, 16.0),
                         "est_v_0": np.full(T, 16.0), "du_int_0": np.full(T, -0.02), "dv_int_0": np.zeros(T),
                         "du_vis_0": np.full(T, 0.03), "dv_vis_0": np.zeros(T)})  # fmt: skip
-    text = C._holds({"thesis": {"modes_visible_closest": [log]}}, "thesis")
+    text = M._holds({"thesis": {"modes_visible_closest": [log]}}, "thesis")
     assert "the intention -0.020 px, vision 0.030 px, with the belief 2.0 px from the truth. So vision holds" in text
-    assert C._holds({"thesis": {"modes_visible_closest": [log.drop(columns="du_int_0")]}}, "thesis") == ""
+    assert M._holds({"thesis": {"modes_visible_closest": [log.drop(columns="du_int_0")]}}, "thesis") == ""
     pulled = log.assign(du_int_0=0.04, du_vis_0=-0.01)
-    assert "So the intention holds it on the truth." in C._holds({"t": {"modes_visible_closest": [pulled]}}, "t")
+    assert "So the intention holds it on the truth." in M._holds({"t": {"modes_visible_closest": [pulled]}}, "t")
 
 
 # --- the templates (notebooks/templates) -------------------------------------------------------------------------

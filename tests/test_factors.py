@@ -56,8 +56,6 @@ def test_statistics_table_of_the_original_itself_has_ratio_one():
 
 
 def test_fit_tradeoff_names_each_mechanisms_own_best_point():
-    from aifpaper.analysis import conclusions
-
     grid = [  # total = mean of the five groups; point 1 has the least total
         {"contrast": 0.5, "width_px": 2.0, "relax_target": 1.0, "relax_other": 3.0, "period2": 3.0,
          "saccade_lag": 3.0, "unattended": 3.0, "loss": 2.6},
@@ -71,9 +69,9 @@ def test_fit_tradeoff_names_each_mechanisms_own_best_point():
     assert (t.loc["relax_target", ["contrast", "width_px", "group_loss", "total_loss"]] == [0.5, 2.0, 1.0, 2.6]).all()
     assert (t.loc["period2", ["contrast", "width_px", "group_loss", "total_loss"]] == [1.4, 1.5, 0.5, 2.3]).all()
     assert t.loc["relax_other", "contrast"] == 1.0  # a tie (2.0 at points 1 and 2) goes to the first
-    text = conclusions._tradeoff(t.reset_index())
+    text = factors._tradeoff(t.reset_index())
     assert "the target's relaxation profile at contrast 0.50 and width 2.0 px" in text
     assert "the period-2 alternation at contrast 1.4 and width 1.5 px" in text
     assert "saccade lag" not in text and "unattended" not in text  # their best is the chosen point
     same = factors.fit_tradeoff([grid[1]])
-    assert "no trade-off" in conclusions._tradeoff(same)
+    assert "no trade-off" in factors._tradeoff(same)

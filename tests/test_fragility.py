@@ -14,6 +14,8 @@ from aifpaper import analysis, book
 from aifpaper.agent import Agent, AgentParams
 from aifpaper.analysis import conclusions as C
 from aifpaper.analysis import factors
+from aifpaper.analysis import ratios as R
+from aifpaper.analysis import tables as T
 
 
 def _claims(verdicts, conditions=("thesis", "thesis", "ideal")):
@@ -142,8 +144,8 @@ def test_conclusions_name_every_fragile_verdict():
     robust = analysis.mark_fragile(_claims(["reproduced"]), _claims(["reproduced"]))
     assert C.fragile(robust).endswith("none changed.") and "one of one" in C.fragile(robust)
     assert C.fragile(_claims(["reproduced"])) == ""  # not checked: nothing said
-    assert C._verdict(m, condition="thesis", claim="claim 1") == "direction only (fragile)"
-    assert C._verdict(m, condition="thesis", claim="claim 0") == "reproduced"
+    assert T.verdict_at(m, condition="thesis", claim="claim 1") == "direction only (fragile)"
+    assert T.verdict_at(m, condition="thesis", claim="claim 0") == "reproduced"
 
 
 def test_ratio_comparisons_count_a_fragile_one_apart():
@@ -151,7 +153,7 @@ def test_ratio_comparisons_count_a_fragile_one_apart():
                          "metric": ["opm", "opm", "perception_error"],
                          "verdict": ["reproduced", "reproduced", "not reproduced"],
                          "fragile": [False, True, False]})  # fmt: skip
-    text = C._comparisons(rows)
+    text = R._comparisons(rows)
     assert "one is beyond the seed spread in the thesis's direction (OPM against m = 0.1)" in text
     assert "one is fragile (another verdict on the perturbed replicate) (OPM against m = 0.25)" in text
     assert "one goes the other way (perception error against m = 0.5)" in text

@@ -3,7 +3,9 @@
 runs (a preset over seeds and conditions, metrics beside the original log), claims (the verdict rule),
 chapter4 (the VAE), focus (§5.1-5.2: focus and attention shifts), modes (§5.3, Table 5.1, Appendix B.1),
 precisions (§5.4, Appendix B.2), fragility (each verdict again on a last-bit-perturbed replicate)
-and factors (notebook 08: which ingredient brings which claim back).
+and factors (notebook 08: which ingredient brings which claim back). Each also computes the values its
+notebook's conclusions state (`<notebook>_values`; simulation and ratios for notebooks 01 and 06), reading
+the tables through tables and wording single values through prose; conclusions renders them.
 Every public name of the chapter modules is also available here, as `analysis.<name>`.
 """
 

@@ -4,7 +4,8 @@ The conditions go from ``ideal`` (sharp VAE, own focus sets, synchronous sensors
 calibrated ingredients), through one single-factor condition per ingredient. For each quantity (the Table 5.1
 cells, the baseline band, alpha = 1, pi_vis = 1e-4, pursuit of the moving ball) the table puts our mean and
 sd over seeds beside the original's value; for each claim it gives the verdict under every condition and
-the factors that turn a verdict of ``ideal`` into "reproduced".
+the factors that turn a verdict of ``ideal`` into "reproduced". factors_values and statistics_values compute
+what notebook 08's factor analysis and its perception statistics say.
 """
 
 from __future__ import annotations
@@ -19,7 +20,10 @@ from .. import calibration, fit, reference
 from ..plumbing.profiles import Profile
 from ..sweep import default_workers, run_sweep, run_trials_pooled
 from ..trial import presets
-from . import claims, fragility, modes, precisions, runs
+from . import claims, fragility, modes, precisions, prose, runs
+from .precisions import FAIL_PX, baseline_gain
+from .prose import finite, in_words, joined, num, pm, span, under
+from .tables import fragile, number_at, numbers, text_at, verdict_at
 
 CONDITIONS = ("ideal", "ideal+vae", "ideal+decoder", "ideal+focus", "ideal+async", "ideal+encoder", "thesis-relax",
               "thesis")  # fmt: skip
@@ -267,3 +271,230 @@ def calibration_table(res: Mapping) -> pd.DataFrame:
             row |= {f"{c} mean": st.mean, f"{c} sd": st.sd}
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+# --- notebook 08 -------------------------------------------------------------------------------------------
+
+_DRIFT, _STABLE, _FORGETS, _FORGETS_VECTOR, _OPM = (c[0] for c in modes.MODE_CLAIMS)
+"""The claims of modes.MODE_CLAIMS by their text (the factor analysis's verdicts name them so)."""
+
+_CLAIM_LABELS = {
+    "closest mode drifts off the target": "closest mode's drift",
+    "mean mode keeps a more stable reach": "mean mode's more stable reach",
+    "mean mode forgets the unseen ball, closest keeps it": "the forgotten unseen ball",
+    "closest mode has the higher object permanence": "closest mode's higher OPM",
+    "alpha near 1 makes reach fail": "the failure at α = 1",
+    "a high pi_vis is unstable": "π_vis's instability",
+    "a low pi_vis fails to adapt": "the failure at a low π_vis",
+}
+_FORGETS_CLAIM = f"{_FORGETS} (invisible)"
+
+
+def _label(claim: str) -> str:
+    for text, label in _CLAIM_LABELS.items():
+        if claim.startswith(text):
+            return label
+    return claim
+
+
+def _signed(x: float) -> str:
+    return "n/a" if not finite(x) else f"{x:+.2f}"
+
+
+def factors_values(
+    cal: pd.DataFrame,
+    table: pd.DataFrame,
+    verdicts: pd.DataFrame,
+    gains: pd.DataFrame,
+    lams: Mapping | None = None,
+    calibration: Mapping | None = None,
+) -> dict:
+    """Notebook 08: which ingredient of the thesis condition brings which claim back, as the values
+    notebooks/templates/08_factors.md.j2 words (conclusions.factors renders it).
+
+    cal: factors.calibration_table; table: factors.quantities; verdicts: factors.verdicts; gains:
+    stability.preset_gains of the calibrated model with a gain_ideal column; lams: stability.model_lambdas
+    (the gains at the high pi_vis values), optional; calibration: the calibrated model card's "calibration"
+    record (model_rate, target_rate; read from data/calibrated/ when None).
+    """
+    if calibration is None:
+        from ..condition import VAES
+        from ..vae import read_card
+
+        calibration = read_card(VAES["calibrated"])["calibration"]
+
+    conds = [c for c in CONDITIONS if c in verdicts]
+    singles = [c for c in conds if c not in ("ideal", "thesis", "thesis-relax")]  # one ingredient each
+
+    def q(quantity: str, c: str, stat: str = "mean") -> float:
+        return number_at(table, f"{c} {stat}", quantity=quantity)
+
+    def stat(statistic: str, c: str) -> float:
+        return number_at(cal, f"{c} mean" if c != "original" else "original", statistic=statistic)
+
+    def verdict(claim: str, c: str) -> str:
+        return verdict_at(verdicts, c, claim=claim)
+
+    def ratio(claim: str, c: str) -> float:
+        return number_at(verdicts, f"{c} ratio", claim=claim)
+
+    counts = [n for c in conds if f"{c} n" in table for n in numbers(table[f"{c} n"]).dropna().astype(int) if n]
+
+    lag = {c: stat("focus_moving: lag-1 autocorrelation", c) for c in [*conds, "original"]}
+    amp = {c: stat("focus_moving: period-2 amplitude (px)", c) for c in [*conds, "original"]}
+    g = number_at(gains, "gain_ideal", preset="focus_moving")
+    vae = "ideal+vae" in conds
+    sawtooth = {
+        "already": lag["ideal"] > 0, "smooth": [FACTOR[c] for c in singles if lag[c] > 0],
+        "alternates": lag["ideal"] < 0, "lag": _signed(lag["ideal"]), "amp": amp["ideal"], "gain": g, "past": g > 1,
+        "vae": {
+            "smooth": lag["ideal+vae"] > 0, "alike": bool(np.sign(lag["ideal+vae"]) == np.sign(lag["original"])),
+            "lag": _signed(lag["ideal+vae"]), "lag_orig": _signed(lag["original"]), "amp": amp["ideal+vae"],
+            "amp_orig": amp["original"],
+        } if vae else None,
+        "unchanged": len([c for c in ("ideal+focus", "ideal+async") if c in conds and abs(lag[c] - lag["ideal"]) < 0.1])
+        == 2,
+    }  # fmt: skip
+
+    rt = "baseline: reach_time"
+    o, osd = number_at(table, "original", quantity=rt), number_at(table, "original_sd", quantity=rt)
+    spread = [c for c in conds if q(rt, c, "sd") >= osd / 2]
+    seeds = {
+        "ideal_spreads": "ideal" in spread, "names": [FACTOR[c] for c in spread if c in singles],
+        "ideal": pm(q(rt, "ideal"), q(rt, "ideal", "sd")), "n": q(rt, "ideal", "n"),
+        "singles": [{"name": FACTOR[c], "pm": pm(q(rt, c), q(rt, c, "sd"))} for c in singles],
+        "thesis": pm(q(rt, "thesis"), q(rt, "thesis", "sd")), "original": pm(o, osd),
+    }  # fmt: skip
+
+    r = {c: ratio(_FORGETS_CLAIM, c) for c in conds}
+    carriers = [c for c in singles if finite(r["thesis"]) and r[c] >= 0.5 * r["thesis"] > 0]
+    opm = f"{_OPM} (invisible)"
+    back = text_at(verdicts, "brought back by", claim=opm)
+    forget = {
+        "carrier": FACTOR[carriers[0]] if len(carriers) == 1 else None, "vae_carrier": carriers == ["ideal+vae"],
+        "under": under({c: verdict(_FORGETS_CLAIM, c) for c in conds}), "ideal": r["ideal"],
+        "singles": [{"name": FACTOR[c], "ratio": r[c]} for c in singles], "thesis": r["thesis"],
+        "opm": {
+            "by": [b for b in back.split(", ") if b != FACTOR["thesis"]],
+            "shares": [{"c": c, "ratio": ratio(opm, c), "name": FACTOR[c] if c in singles else None}
+                       for c in conds if verdict(opm, c) == "reproduced"],
+        } if back not in ("", "none", "(reproduced in ideal)") else None,
+    }  # fmt: skip
+
+    claims = ("alpha near 1 makes reach fail", "a low pi_vis fails to adapt")
+    backs = {cl: [c for c in singles if verdict(cl, c) == "reproduced"] for cl in claims}
+    fails = {
+        "backs": [[FACTOR[c] for c in backs[cl]] for cl in claims], "any": any(backs.values()),
+        "same": backs[claims[0]] == backs[claims[1]], "either": all(len(b) == 2 for b in backs.values()),
+        "at": [
+            {"label": label, "per": [{"name": FACTOR[c], "err": q(quantity, c)} for c in singles],
+             "ideal": q(quantity, "ideal"), "thesis": q(quantity, "thesis"),
+             "original": number_at(table, "original", quantity=quantity)}
+            for quantity, label in (("alpha = 1: reach_error", "α = 1"),
+                                    ("pi_vis = 0.0001: reach_error", "π_vis = 1e-4"))
+        ],
+        "dead_reckons": q("alpha = 1: reach_error", "ideal") <= FAIL_PX,
+        "focus": "ideal+focus" in backs[claims[0]], "vae": "ideal+vae" in backs[claims[0]],
+    }  # fmt: skip
+
+    lost = verdicts[verdicts["lost by"].fillna("").astype(str) != ""]
+    losses = None
+    if len(lost):
+        drift = lost[lost.claim.str.startswith(_DRIFT)]
+        by = list(dict.fromkeys(x for s in drift["lost by"] for x in str(s).split(", ") if x != "all together"))
+        errs = [q(f"closest, {s}: reach_error", c) for s in ("visible", "invisible") for c in conds]
+        high = bool((lost.claim == "a high pi_vis is unstable").any())
+        g_ideal, g_cal = (
+            (baseline_gain(lams, "ideal", 5e-2), baseline_gain(lams, "thesis", 1e-1)) if high else (np.nan, np.nan)
+        )
+        losses = {
+            "labels": list(dict.fromkeys(_label(c) for c in lost.claim)),
+            "drift": {"share": span(100 * numbers(drift["ideal ratio"]), 0), "by": by,
+                      "focus": FACTOR["ideal+focus"] in by} if len(drift) else None,
+            "small": max(errs) < FAIL_PX, "worst": max(errs),
+            "original": [number_at(table, "original", quantity=f"closest, {s}: reach_error")
+                         for s in ("visible", "invisible")],
+            "g_ideal": g_ideal if finite(g_ideal) else None,
+            "g_cal": g_cal if finite(g_cal) and g_cal < 2 else None,
+        }  # fmt: skip
+
+    none = verdicts[verdicts["brought back by"] == "none"]
+    never = None
+    if len(none):
+        never = {
+            "labels": list(dict.fromkeys(_label(c) for c in none.claim)),
+            "opposite": all(numbers(none[f"{c} ratio"]).lt(0).all() for c in conds if f"{c} ratio" in none),
+        }
+
+    rate = "baseline: relaxation rate (1/step)"
+    relax = "thesis-relax" if "thesis-relax" in conds else "thesis"
+    o, ours = stat(rate, "original"), stat(rate, relax)
+    g, target = calibration.get("model_rate", np.nan), calibration.get("target_rate", np.nan)
+    slope = {
+        "relax": relax, "matched": finite(ours) and 0.5 <= ours / o <= 2, "exact": abs(g / target - 1) <= 0.1,
+        "g": g, "target": target, "ours": ours, "original": o,
+        "thesis": stat(rate, "thesis") if relax != "thesis" else None,
+    }  # fmt: skip
+
+    values = {
+        "seeds": span(counts, 0), "sawtooth": sawtooth, "spread": seeds, "forget": forget, "fails": fails,
+        "lost": losses, "never": never, "slope": slope, "fragile": fragile(verdicts, conds),
+    }  # fmt: skip
+    return values
+
+
+STATISTIC_RATIO = (0.67, 1.5)
+"""A statistic of ours within this ratio of the original's fit set counts as matching it."""
+
+
+_GROUP_WORDS = {"relax_target": "the target's relaxation profile", "relax_other": "the other ball's relaxation",
+                "period2": "the period-2 alternation", "saccade_lag": "the saccade lag",
+                "unattended": "the unattended ball's path"}  # fmt: skip
+
+
+def _tradeoff(tradeoff: pd.DataFrame) -> str:
+    """The fit's trade-off in words (factors.fit_tradeoff): the mechanisms whose own best grid point is not the
+    chosen one, each with what it would gain and what the total would lose."""
+    other = tradeoff[tradeoff["group_loss"] < tradeoff["group_loss_at_chosen"]]
+    if other.empty:
+        return "* **The fit's grid has no trade-off: the chosen point is every mechanism's best.**"
+    parts = [
+        f"{_GROUP_WORDS.get(r.group, r.group)} at contrast {num(r.contrast, sig=2)} and width {num(r.width_px, sig=2)} "
+        f"px (its loss {num(r.group_loss, sig=2)} there against {num(r.group_loss_at_chosen, sig=2)}, the total "
+        f"{num(r.total_loss, sig=2)} against {num(r.total_loss_at_chosen, sig=2)})"
+        for r in other.itertuples()
+    ]
+    return (
+        "* **Why `thesis` cannot match every statistic: the blob decoder's two parameters pull apart.** On the "
+        f"fit's grid each of these mechanisms alone would have chosen another point: {joined(parts)}."
+    )
+
+
+def statistics_values(table: pd.DataFrame, tradeoff: pd.DataFrame | None = None) -> dict:
+    """Notebook 08's perception statistics: per condition, how many of the original's fit-set statistics ours
+    match within STATISTIC_RATIO, and the first-encoding error and period-2 onset beside the original's; with
+    `tradeoff` (fit_tradeoff of the thesis model's grid) also which mechanisms the fit traded against each
+    other. table: statistics_table. The values notebooks/templates/08_statistics.md.j2 words (the trade-off
+    bullet by _tradeoff; conclusions.statistics renders it)."""
+    conds = [c.removesuffix(" ratio") for c in table.columns if c.endswith(" ratio")]
+    defined = table[np.isfinite(numbers(table["fit"]))]
+    lo, hi = STATISTIC_RATIO
+
+    def stat(name: str, col: str) -> float:
+        return number_at(table, col, statistic=name)
+
+    def onset(col: str) -> str | None:
+        pi = stat("period2_onset_pi", col)
+        return prose.value(pi) if finite(pi) else None
+
+    within = []
+    for c in conds:
+        r = numbers(defined[f"{c} ratio"])
+        within.append({"c": c, "k": int(((r >= lo) & (r <= hi)).sum())})
+    values = {
+        "defined": in_words(len(defined)), "lo": f"{lo:g}", "hi": f"{hi:g}", "within": within,
+        "first": {c: stat("first_error_median_px", c) for c in ("fit", "check", *conds)},
+        "fit_onset": prose.value(stat("period2_onset_pi", "fit")), "onsets": [{"c": c, "pi": onset(c)} for c in conds],
+        "tradeoff": _tradeoff(tradeoff) if tradeoff is not None and len(tradeoff) else None,
+    }  # fmt: skip
+    return values

@@ -1,4 +1,5 @@
-"""Chapter 5.3 and Appendix B.1: the intention modes (Table 5.1) and the mean-mode ratio m."""
+"""Chapter 5.3 and Appendix B.1: the intention modes (Table 5.1) and the mean-mode ratio m; the values notebook
+05 words (modes_values)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,10 @@ from .. import reference
 from ..agent import ModeSchedule
 from ..trial import INVISIBLE, VISIBLE
 from .claims import KEY_RTOL, SeedStats, at, comparison, summary_row
+from .precisions import FAIL_PX
+from .prose import num, printed, span, under, where_in_image, xy
 from .runs import AUTHOR, THESIS_METRICS, UNITS, metrics_frame
+from .tables import conditions_of, fragile, last_belief, number_at, plain_verdict, verdict_at
 
 TABLE_5_1 = THESIS_METRICS
 """The rows of thesis Table 5.1, in order."""
@@ -249,3 +253,116 @@ def claims_ratios(df: pd.DataFrame) -> pd.DataFrame:
             rows.append(comparison(f"{best} has a {better} {metric.replace('_', ' ')} than m = {m:g}", metric,
                                    UNITS[metric], hi, lo, t if better == "higher" else -t))  # fmt: skip
     return pd.DataFrame([*rows, summary_row("20 % mean is the best compromise", rows)])
+
+
+# --- notebook 05 -------------------------------------------------------------------------------------------
+
+_DRIFT, _STABLE, _FORGETS, _FORGETS_VECTOR, _OPM = (c[0] for c in MODE_CLAIMS)
+
+
+def _holds(runs_by: Mapping, condition: str, trial: str = "modes_visible_closest") -> str:
+    """Which term holds the believed red on the truth in `trial` (analysis.belief_terms over the second half,
+    mean over seeds), as a sentence; "" without the logs or their du/dv columns."""
+    logs = runs_by.get(condition, {}).get(trial) or []
+    if not logs or "du_int_0" not in logs[0]:
+        return ""
+    t = pd.DataFrame([belief_terms(lg, 0) for lg in logs]).mean()
+    who = "vision" if t.vision_px > 0 > t.intention_px else "the intention" if t.intention_px > 0 else "neither term"
+    return (
+        f" What holds the belief in `{trial}` under `{condition}` (second half, per step, toward the truth): the "
+        f"intention {num(t.intention_px, sig=2)} px, vision {num(t.vision_px, sig=2)} px, with the belief "
+        f"{num(t.error_px, sig=2)} px from the truth. So {who} holds it on the truth"
+        + (
+            ": the closest focus-set row pulls the belief toward a centred red, and our decoder's gradient pulls "
+            "it back at this distance, where the original's vision had stopped correcting a belief more than "
+            "a few px off."
+            if who == "vision"
+            else "."
+        )
+    )
+
+
+def modes_values(t51: pd.DataFrame, claims: pd.DataFrame, runs_by: Mapping) -> dict:
+    """Notebook 05 (§5.3): the claims on Table 5.1. t51: analysis.table_5_1 per condition; claims:
+    analysis.claims_modes per condition; runs_by: the logs (where the belief about the unseen ball ends).
+    The values notebooks/templates/05_modes.md.j2 words (conclusions.modes renders it)."""
+    conds = conditions_of(claims)
+    first, *rest = conds
+
+    def verdict(name: str, c: str) -> str:
+        return verdict_at(claims, "verdict", condition=c, claim=name)
+
+    def claim(name: str, c: str, col: str) -> float:
+        return number_at(claims, col, condition=c, claim=name)
+
+    def cell(c: str, run: str, metric: str, col: str = "ours_mean") -> float:
+        return number_at(t51, col, condition=c, run=run, metric=metric)
+
+    def pair(name: str, c: str) -> dict:
+        return {"c": c, "larger": claim(name, c, "larger_mean"), "smaller": claim(name, c, "smaller_mean")}
+
+    def split(names: list[str]) -> dict:
+        v = {c: " / ".join(dict.fromkeys(verdict(n, c) for n in names)) for c in conds}
+        return {"under": under(v), "split": any(" / " in x for x in v.values()),
+                "reproduced": [c for c in conds if v[c] == "reproduced"]}  # fmt: skip
+
+    name, vec = f"{_FORGETS} (invisible)", f"{_FORGETS_VECTOR} (invisible)"
+    v = {c: verdict(name, c) for c in conds}
+    last = last_belief(runs_by, first, "modes_invisible_mean", 1)
+    ends = {}
+    for c in rest:
+        e = [last_belief(runs_by, c, f"modes_invisible_{m}", 1) for m in ("mean", "closest")]
+        where = {where_in_image(*x[:2]) for x in e if x is not None}
+        ends[c] = where.pop() if len(where) == 1 and None not in e else None
+    thesis = cell(first, "closest, invisible", "perception_error_other", "thesis")
+    forget = {
+        "under": under(v), "ratios": [{"c": c, "ratio": claim(name, c, "effect_ratio")} for c in conds],
+        "thesis": [printed(cell(first, f"{m}, invisible", "perception_error_other", "thesis"))
+                   for m in ("mean", "closest")],
+        "same": all(verdict(vec, c) == v[c] for c in conds), "vector": pair(vec, first),
+        "last": {"where": where_in_image(*last[:2]), "xy": xy(*last[:2]), "true_xy": xy(*last[2:])} if last else None,
+        "pairs": [pair(name, c) | {"ends": ends.get(c)} for c in conds],
+        "loses": claim(name, first, "smaller_mean") > thesis, "thesis_closest": printed(thesis),
+    }  # fmt: skip
+
+    name = f"{_OPM} (invisible)"
+    v = {c: verdict(name, c) for c in conds}
+    opm = {
+        "under": under(v), "ratio": claim(name, first, "effect_ratio"),
+        "thesis": [printed(cell(first, f"{m}, invisible", "opm", "thesis")) for m in ("closest", "mean")],
+        "pairs": [pair(name, c) | {"opposite": plain_verdict(v[c]) == "not reproduced"} for c in conds],
+    }  # fmt: skip
+
+    names = [f"{_DRIFT} ({s})" for s in ("visible", "invisible")]
+    errs = {
+        c: [cell(c, f"{m}, {s}", "reach_error") for m in ("closest", "mean") for s in ("visible", "invisible")]
+        for c in conds
+    }
+    worst = max(max(x[:2]) for x in errs.values())
+    drift = split(names) | {
+        "ratios": {c: [claim(n, c, "effect_ratio") for n in names] for c in conds}, "errs": errs[first],
+        "thesis": [printed(cell(first, f"closest, {s}", "reach_error", "thesis")) for s in ("visible", "invisible")],
+        "worst": worst, "small": worst < FAIL_PX, "holds": _holds(runs_by, first) if worst < FAIL_PX else "",
+    }  # fmt: skip
+
+    stab = [cell(first, f"{m}, {s}", "reach_stability") for s in ("visible", "invisible") for m in ("mean", "closest")]
+    stable = split([f"{_STABLE} ({s})" for s in ("visible", "invisible")]) | {
+        "stab": stab, "opposite": stab[0] > stab[1] and stab[2] > stab[3],
+    }  # fmt: skip
+
+    runs = [f"{m}, {s}" for m in ("mean", "closest") for s in ("visible", "invisible")]
+    times = {
+        "ours": span([cell(first, r, "reach_time") for r in runs], 0),
+        "thesis": span([cell(first, r, "reach_time", "thesis") for r in runs], 0),
+        "order": all(
+            cell(first, f"{m}, visible", "reach_time") < cell(first, f"{m}, invisible", "reach_time")
+            for m in ("mean", "closest")
+        ),
+    }
+    values = {
+        "seeds": span(t51["defined"].astype(str).str.split("/").str[1].astype(int), 0), "first": first,
+        "forget": forget, "opm": opm, "drift": drift, "stable": stable, "times": times,
+        "band": [{"c": c, "k": k, "n": n} for c, (k, n) in in_band_counts(t51).items()] if "in_band" in t51 else None,
+        "band_sds": f"{BAND_SDS:g}", "fragile": fragile(claims),
+    }  # fmt: skip
+    return values

@@ -2,17 +2,22 @@
 
 A template (notebooks/templates/<name>.md.j2) only words a result; the analysis modules compute every number
 and every comparison it states. Undefined values are errors (StrictUndefined), so a template cannot silently
-print an empty gap where a number was meant to be.
+print an empty gap where a number was meant to be. The wording helpers here (num, pm, span, under, ...) turn
+one number, range or set of verdicts into text, for the values functions of the analysis modules and for the
+templates' filters.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
+from ..metrics import CENTER
 from ..plumbing import paths
+
+# --- wording -----------------------------------------------------------------------------------------------
 
 
 def finite(x) -> bool:
@@ -38,6 +43,108 @@ def num(x, digits: int | None = None, sig: int = 3) -> str:
 def pct(ratio) -> str:
     """A ratio as a percentage with two significant digits ("71 %")."""
     return "n/a" if not finite(ratio) else f"{num(100 * float(ratio), sig=2)} %"
+
+
+NEAR_CENTRE_PX = 4.0
+"""A believed position closer than this to the image centre is "near the centre", px."""
+EDGE_PX = 14.0
+"""A believed position at least this far from the centre along an axis is "at the image edge", px."""
+
+
+def pm(mean, sd) -> str:
+    """Mean and sd as "mean ± sd", the sd to the mean's decimals; the mean alone where the sd is undefined."""
+    d = decimals(mean)
+    return num(mean, d) if not finite(sd) else f"{num(mean, d)} ± {num(sd, d)}"
+
+
+def span(values: Iterable, digits: int | None = None) -> str:
+    """The range "lo-hi" of the finite values (one number where both print the same), "n/a" without any."""
+    v = [float(x) for x in values if finite(x)]
+    if not v:
+        return "n/a"
+    lo, hi = min(v), max(v)
+    d = decimals(max(abs(lo), abs(hi))) if digits is None else digits
+    a, b = num(lo, d), num(hi, d)
+    return a if a == b else f"{a}-{b}"
+
+
+def printed(x) -> str:
+    """A value of the thesis's own tables as printed there (at most its two decimals, no trailing zeros)."""
+    return "n/a" if not finite(x) else f"{float(x):g}"
+
+
+def value(v: float) -> str:
+    """A swept parameter value as the notebooks write it: 0.05, 2.5e-3, 1e-4."""
+    if not finite(v) or abs(v) >= 0.01 or v == 0:
+        return f"{v:g}"
+    mantissa, exponent = f"{v:e}".split("e")
+    return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
+
+
+def joined(items: Sequence[str], word: str = "and") -> str:
+    """The items joined as prose: "a", "a and b", "a, b and c" (`word` instead of "and")."""
+    items = list(items)
+    return items[0] if len(items) == 1 else f"{', '.join(items[:-1])} {word} {items[-1]}" if items else ""
+
+
+_WORDS = ("none", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten")
+
+
+def in_words(n: int) -> str:
+    """n in words up to ten."""
+    return _WORDS[n] if n < len(_WORDS) else str(n)
+
+
+def capitalised(s: str) -> str:
+    """s with its first letter upper case."""
+    return s[:1].upper() + s[1:]
+
+
+def under(verdicts: Mapping[str, str]) -> str:
+    """Verdicts per condition in words: "reproduced under both conditions", "reproduced under `thesis`,
+    not reproduced under `ideal`"."""
+    groups: dict[str, list[str]] = {}
+    for c, v in verdicts.items():
+        groups.setdefault(str(v), []).append(f"`{c}`")
+    if len(groups) == 1 and len(verdicts) > 1:
+        v = next(iter(groups))
+        return f"{v} under {all_conditions(verdicts, len(verdicts), v == 'not reproduced')}"
+    return ", ".join(f"{v} under {joined(cs)}" for v, cs in groups.items())
+
+
+def all_conditions(conds: Sequence[str], n: int, negated: bool = False) -> str:
+    """Conditions in words: "both conditions" / "every condition" ("either" / "any" when `negated`) where they
+    are all n of the run's, else their names."""
+    if len(conds) < n or n < 2:
+        return joined([f"`{c}`" for c in conds])
+    if negated:
+        return "either condition" if n == 2 else "any condition"
+    return "both conditions" if n == 2 else "every condition"
+
+
+def trend(values: Sequence[float]) -> str:
+    """The word "rises" / "falls" when the values do so strictly from each to the next, else ""."""
+    d = np.diff(np.asarray(values, dtype=float))
+    if len(d) and np.isfinite(d).all():
+        return "rises" if (d > 0).all() else "falls" if (d < 0).all() else ""
+    return ""
+
+
+def where_in_image(u: float, v: float) -> str:
+    """Where a believed position (px) lies in the image: near the centre, at the edge, or in between."""
+    if np.hypot(u - CENTER[0], v - CENTER[1]) < NEAR_CENTRE_PX:
+        return "near the image centre"
+    if max(abs(u - CENTER[0]), abs(v - CENTER[1])) >= EDGE_PX:
+        return "at the image edge"
+    return "between the centre and the edge"
+
+
+def xy(u: float, v: float) -> str:
+    """A position as "(u, v) px", one decimal each."""
+    return f"({num(u, 1)}, {num(v, 1)}) px"
+
+
+# --- the templates -----------------------------------------------------------------------------------------
 
 
 def folder() -> Path:

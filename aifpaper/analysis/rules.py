@@ -4,7 +4,8 @@ The thesis turns the camera by the attended ball's visual prediction error; the 
 the ball with the largest error (bottom-up), the smallest, and the mean over balls (aifpaper.actions). The
 presets action_<rule> run each on the precision baseline's scene and parameters. Per rule and condition over
 seeds: how many reach the target, the target's final believed radius, and how the belief about the other
-(unseen) ball moves: its drift (first to last belief) and its path length.
+(unseen) ball moves: its drift (first to last belief) and its path length. rules_values: what notebook 08's
+bottom-up section says of that table.
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ import pandas as pd
 from .. import metrics
 from ..actions import names as rule_names
 from ..plumbing.profiles import Profile
+from .prose import span
 from .runs import CONDITIONS, run_conditions, summarize_log
+from .tables import conditions_of
 
 RULES = ("attended", "largest_error", "smallest_error", "mean")
 """The rules of the original code, in the order the table shows them."""
@@ -66,3 +69,21 @@ def reaching(t: pd.DataFrame, condition: str) -> list[str]:
     """The rules under which at least one seed reaches the target."""
     r = t[t.condition == condition]
     return [rule for rule, k in zip(r.rule, r.reached) if int(str(k).split("/")[0]) > 0]
+
+
+def rules_values(table: pd.DataFrame) -> dict:
+    """Notebook 08's bottom-up section: which action rules reach the target, and how each moves the belief
+    about the unseen ball. table: analysis.rules.table. The values notebooks/templates/08_rules.md.j2 words
+    (conclusions.rules renders it)."""
+    per = []
+    for c in conditions_of(table):
+        t = table[table.condition == c]
+        ok = reaching(table, c)
+        every = [r.rule for r in t.itertuples() if str(r.reached).split("/")[0] == str(r.reached).split("/")[1]]
+        per.append({
+            "c": c, "ok": ok, "every": bool(ok) and set(ok) == set(every),
+            "far": [{"rule": r.rule, "px": r.final_radius_px} for r in t.itertuples() if r.rule not in ok],
+            "times": [{"rule": r.rule, "steps": r.reach_time_median} for r in t.itertuples() if r.rule in ok],
+            "drift": span(t.other_drift_px), "path": span(t.other_path_px), "radius": span(t.final_believed_radius_px),
+        })  # fmt: skip
+    return {"conditions": per}

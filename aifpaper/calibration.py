@@ -188,7 +188,7 @@ def stall_fraction(log: pd.DataFrame, k: int = 0, moving_deg: float = MOVING_DEG
     """
     motion = camera_motion(log, cam)
     motion = motion[motion["n_balls"] > 0]
-    reach = metrics.steps_to_reach(log, k)
+    reach = metrics.steps_to_reach(log, k, center=cam.c)
     moving = motion["rotation_deg"].to_numpy() >= moving_deg
     start = int(motion["row"].to_numpy()[moving][0]) if moving.any() else None
     out = {"n_refreshes": 0, "n_stalls": 0, "fraction": float("nan"), "start": start, "reach": reach}
@@ -218,7 +218,7 @@ def sessions() -> dict[str, list[str]]:
 def log_stall_fractions(moving_deg: float = MOVING_DEG) -> pd.DataFrame:
     """stall_fraction of every log of sessions(), target = target(name), change_50 from CSV row 93 on.
 
-    Columns: session, name, k, start, reach (rows, NaN if never), n_refreshes, n_stalls, fraction.
+    Columns: session, name, k, n_refreshes, n_stalls, fraction, start, reach (rows, NaN if never).
     """
     rows = []
     for session, names in sessions().items():

@@ -49,10 +49,13 @@ def phases(log: pd.DataFrame) -> list[tuple[int, int, int]]:
     return [(s, e, int(att[s])) for s, e in zip(cuts[:-1], cuts[1:])]
 
 
-def steps_to_reach(log: pd.DataFrame, k: int, start: int = 0, end: int | None = None) -> int | None:
+def steps_to_reach(
+    log: pd.DataFrame, k: int, start: int = 0, end: int | None = None, center: Point = CENTER
+) -> int | None:
     """Rows after row `start` until object k's true projection is first within REACH_PX of the image
-    centre, looking up to row `end` (exclusive); None if it never is."""
-    hit = np.flatnonzero(radial(log, k, "true")[start:end] <= REACH_PX)
+    centre (`center`, px: the thesis camera's by default), looking up to row `end` (exclusive); None if it
+    never is."""
+    hit = np.flatnonzero(radial(log, k, "true", center)[start:end] <= REACH_PX)
     return int(hit[0]) if hit.size else None
 
 

@@ -12,8 +12,9 @@ prop_stale) is bit-identical to B scalar worlds (tests/_world.py) stepped the sa
 IEEE operations in float64 in a fixed order (each correctly rounded, whatever the SIMD width), and the two
 library functions the physics needs are chosen for it:
 
-* the controller's norm is sqrt(a^2 + b^2) (`_norm`), not torch.hypot, whose last bit depends on whether a
-  value falls in a whole SIMD block (Sleef) or the rest (libm);
+* the controller's norm is sqrt(a^2 + b^2) (`_norm`, torch's square root: the same in every ATen build and at
+  every batch position), not torch.hypot, whose last bit depends on whether a value falls in a whole SIMD
+  block (Sleef) or the rest (libm);
 * the projection's trig on the CPU is numpy's on the angles (libm's, as camera.trig for numbers), because
   torch's (Sleef) differs from it in the last bit; the rest is camera.optical, written term by term. On
   another device torch's trig keeps it there, within 1e-12 px of the CPU's (tests/test_worlds.py).

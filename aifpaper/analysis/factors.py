@@ -275,8 +275,6 @@ def calibration_table(res: Mapping) -> pd.DataFrame:
 
 # --- notebook 08 -------------------------------------------------------------------------------------------
 
-_DRIFT, _STABLE, _FORGETS, _FORGETS_VECTOR, _OPM = (c[0] for c in modes.MODE_CLAIMS)
-"""The claims of modes.MODE_CLAIMS by their text (the factor analysis's verdicts name them so)."""
 
 _CLAIM_LABELS = {
     "closest mode drifts off the target": "closest mode's drift",
@@ -287,7 +285,7 @@ _CLAIM_LABELS = {
     "a high pi_vis is unstable": "π_vis's instability",
     "a low pi_vis fails to adapt": "the failure at a low π_vis",
 }
-_FORGETS_CLAIM = f"{_FORGETS} (invisible)"
+_FORGETS_CLAIM = f"{modes.FORGETS} (invisible)"
 
 
 def _label(claim: str) -> str:
@@ -368,7 +366,7 @@ def factors_values(
 
     r = {c: ratio(_FORGETS_CLAIM, c) for c in conds}
     carriers = [c for c in singles if finite(r["thesis"]) and r[c] >= 0.5 * r["thesis"] > 0]
-    opm = f"{_OPM} (invisible)"
+    opm = f"{modes.OPM} (invisible)"
     back = text_at(verdicts, "brought back by", claim=opm)
     forget = {
         "carrier": FACTOR[carriers[0]] if len(carriers) == 1 else None, "vae_carrier": carriers == ["ideal+vae"],
@@ -400,7 +398,7 @@ def factors_values(
     lost = verdicts[verdicts["lost by"].fillna("").astype(str) != ""]
     losses = None
     if len(lost):
-        drift = lost[lost.claim.str.startswith(_DRIFT)]
+        drift = lost[lost.claim.str.startswith(modes.DRIFT)]
         by = list(dict.fromkeys(x for s in drift["lost by"] for x in str(s).split(", ") if x != "all together"))
         errs = [q(f"closest, {s}: reach_error", c) for s in ("visible", "invisible") for c in conds]
         high = bool((lost.claim == "a high pi_vis is unstable").any())

@@ -167,6 +167,8 @@ MODE_CLAIMS = (
 )  # fmt: skip
 """§5.3's claims on Table 5.1: (claim, metric, mode with the larger value, mode with the smaller, scenarios,
 vector definition)."""
+DRIFT, STABLE, FORGETS, FORGETS_VECTOR, OPM = (c[0] for c in MODE_CLAIMS)
+"""The texts of MODE_CLAIMS, by name (verdict tables name the claims so, with " (<scenario>)" after them)."""
 
 
 def _t51_stats(t51: pd.DataFrame, run: str, metric: str, vector: bool) -> tuple[SeedStats, float]:
@@ -257,8 +259,6 @@ def claims_ratios(df: pd.DataFrame) -> pd.DataFrame:
 
 # --- notebook 05 -------------------------------------------------------------------------------------------
 
-_DRIFT, _STABLE, _FORGETS, _FORGETS_VECTOR, _OPM = (c[0] for c in MODE_CLAIMS)
-
 
 def _holds(runs_by: Mapping, condition: str, trial: str = "modes_visible_closest") -> str:
     """Which term holds the believed red on the truth in `trial` (analysis.belief_terms over the second half,
@@ -306,7 +306,7 @@ def modes_values(t51: pd.DataFrame, claims: pd.DataFrame, runs_by: Mapping) -> d
         return {"under": under(v), "split": any(" / " in x for x in v.values()),
                 "reproduced": [c for c in conds if v[c] == "reproduced"]}  # fmt: skip
 
-    name, vec = f"{_FORGETS} (invisible)", f"{_FORGETS_VECTOR} (invisible)"
+    name, vec = f"{FORGETS} (invisible)", f"{FORGETS_VECTOR} (invisible)"
     v = {c: verdict(name, c) for c in conds}
     last = last_belief(runs_by, first, "modes_invisible_mean", 1)
     ends = {}
@@ -325,7 +325,7 @@ def modes_values(t51: pd.DataFrame, claims: pd.DataFrame, runs_by: Mapping) -> d
         "loses": claim(name, first, "smaller_mean") > thesis, "thesis_closest": printed(thesis),
     }  # fmt: skip
 
-    name = f"{_OPM} (invisible)"
+    name = f"{OPM} (invisible)"
     v = {c: verdict(name, c) for c in conds}
     opm = {
         "under": under(v), "ratio": claim(name, first, "effect_ratio"),
@@ -333,7 +333,7 @@ def modes_values(t51: pd.DataFrame, claims: pd.DataFrame, runs_by: Mapping) -> d
         "pairs": [pair(name, c) | {"opposite": plain_verdict(v[c]) == "not reproduced"} for c in conds],
     }  # fmt: skip
 
-    names = [f"{_DRIFT} ({s})" for s in ("visible", "invisible")]
+    names = [f"{DRIFT} ({s})" for s in ("visible", "invisible")]
     errs = {
         c: [cell(c, f"{m}, {s}", "reach_error") for m in ("closest", "mean") for s in ("visible", "invisible")]
         for c in conds
@@ -346,7 +346,7 @@ def modes_values(t51: pd.DataFrame, claims: pd.DataFrame, runs_by: Mapping) -> d
     }  # fmt: skip
 
     stab = [cell(first, f"{m}, {s}", "reach_stability") for s in ("visible", "invisible") for m in ("mean", "closest")]
-    stable = split([f"{_STABLE} ({s})" for s in ("visible", "invisible")]) | {
+    stable = split([f"{STABLE} ({s})" for s in ("visible", "invisible")]) | {
         "stab": stab, "opposite": stab[0] > stab[1] and stab[2] > stab[3],
     }  # fmt: skip
 

@@ -102,12 +102,11 @@ def rotation(pitch_deg, yaw_deg) -> Array:
     (..., 3, 3) for arrays (numpy) or tensors (torch, their dtype and device). Its columns are the camera's
     forward, left and up axes in the world frame. The package's one rotation."""
     cp, sp, cy, sy = trig(pitch_deg, yaw_deg)
-    if isinstance(cp, torch.Tensor):
-        z = torch.zeros_like(cp)
-        return torch.stack([cy * cp, -sy, cy * sp, sy * cp, cy, sy * sp, -sp, z, cp], dim=-1).view(*cp.shape, 3, 3)
-    cp, sp, cy, sy = np.broadcast_arrays(cp, sp, cy, sy)
-    z = np.zeros_like(cp)
-    return np.stack([cy * cp, -sy, cy * sp, sy * cp, cy, sy * sp, -sp, z, cp], axis=-1).reshape(cp.shape + (3, 3))
+    xp = _xp(cp)
+    if xp is np:  # numbers become 0-d arrays
+        cp, sp, cy, sy = np.broadcast_arrays(cp, sp, cy, sy)
+    R = xp.stack([cy * cp, -sy, cy * sp, sy * cp, cy, sy * sp, -sp, xp.zeros_like(cp), cp], -1)
+    return R.reshape(*cp.shape, 3, 3)
 
 
 def optical(d: Array, cp, sp, cy, sy) -> tuple[Array, Array, Array]:
@@ -124,10 +123,15 @@ def optical(d: Array, cp, sp, cy, sy) -> tuple[Array, Array, Array]:
     return X, Y, Z
 
 
+def _optical_of(points, pitch_deg: float, yaw_deg: float, cam: CameraConfig) -> tuple:
+    """(X, Y, Z) of world points (..., 3) seen from the camera at (pitch, yaw), float64 numpy."""
+    d = np.asarray(points, dtype=np.float64) - np.asarray(cam.position)
+    return optical(d, *trig(pitch_deg, yaw_deg))
+
+
 def to_optical(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: CameraConfig = DEFAULT) -> np.ndarray:
     """World points (..., 3) -> optical-frame coordinates (..., 3) (X right, Y down, Z forward), world units."""
-    d = np.asarray(points, dtype=np.float64) - np.asarray(cam.position)
-    return np.stack(optical(d, *trig(pitch_deg, yaw_deg)), axis=-1)
+    return np.stack(_optical_of(points, pitch_deg, yaw_deg, cam), axis=-1)
 
 
 def image_plane(X: Array, Y: Array, Z: Array, cam: CameraConfig = DEFAULT) -> tuple[Array, Array]:
@@ -153,8 +157,7 @@ def project_unclipped(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam:
     so that after the clip it sits on the border on its own side (at least 26 px from the centre for the
     thesis camera), never mirrored into the image and never at the centre.
     """
-    d = np.asarray(points, dtype=np.float64) - np.asarray(cam.position)
-    return image_plane(*optical(d, *trig(pitch_deg, yaw_deg)), cam)
+    return image_plane(*_optical_of(points, pitch_deg, yaw_deg, cam), cam)
 
 
 def clip(uv: Array, cam: CameraConfig = DEFAULT) -> Array:

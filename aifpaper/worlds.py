@@ -57,8 +57,7 @@ def _norm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """|(a, b)| = sqrt(a^2 + b^2) in IEEE products and a sum, and torch's square root: on the CPU the same bits
     in every ATen build, on every CPU and at every batch position (torch.hypot is not: Sleef on whole SIMD
     blocks, libm on the rest). torch's CPU root is not always the correctly rounded one (tests/_world.py uses the
-    same); CUDA's is, so a device may differ there by an ulp. The angles are
-    degrees, far from overflow."""
+    same); CUDA's is, so a device may differ there by an ulp. The angles are degrees, far from overflow."""
     return torch.sqrt(a * a + b * b)
 
 

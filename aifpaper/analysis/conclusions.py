@@ -12,10 +12,8 @@ public names of this module are re-exported from their homes (analysis.prose, an
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-
-import numpy as np
-import pandas as pd
+import inspect
+from collections.abc import Callable
 
 from . import prose
 from .chapter4 import BALL_CHANNELS, traversal_shifts, vae_values
@@ -37,62 +35,32 @@ __all__ = [
 ]  # fmt: skip
 
 
-def simulation(summary: Mapping, trajectory: Mapping) -> str:
-    """Notebook 01: the world against the original (simulation.simulation_values), as Markdown."""
-    return prose.render("01_simulation", simulation_values(summary, trajectory)).rstrip("\n")
+def _loader(name: str, template: str, values: Callable[..., dict], what: str) -> Callable[..., str]:
+    """conclusions.<name>: the Markdown of `template` filled with values(...), which takes its arguments (and
+    gives the function its signature)."""
+
+    def render(*args, **kwargs) -> str:
+        return prose.render(template, values(*args, **kwargs)).rstrip("\n")
+
+    render.__name__ = render.__qualname__ = name
+    render.__doc__ = f"{what} ({values.__module__.rsplit('.', 1)[-1]}.{values.__name__}), as Markdown."
+    render.__signature__ = inspect.signature(values).replace(return_annotation=str)
+    return render
 
 
-def vae(err: Mapping, card: Mapping, prior: pd.DataFrame, intentions: Mapping, traversal: np.ndarray) -> str:
-    """Notebook 02: the VAE of this run against the thesis (chapter4.vae_values), as Markdown."""
-    return prose.render("02_vae", vae_values(err, card, prior, intentions, traversal)).rstrip("\n")
-
-
-def focus(tables: pd.DataFrame, checks: pd.DataFrame, runs_by: Mapping, lams: Mapping | None = None) -> str:
-    """Notebook 03 (§5.1): reaching a static ball, the seed spread, the unseen ball, pursuit and OPM
-    (focus.focus_values), as Markdown."""
-    return prose.render("03_focus", focus_values(tables, checks, runs_by, lams)).rstrip("\n")
-
-
-def shifts(checks: pd.DataFrame, original: pd.DataFrame | None = None) -> str:
-    """Notebook 04 (§5.2): the camera's turns toward the newly attended ball (focus.shifts_values), as Markdown."""
-    return prose.render("04_shifts", shifts_values(checks, original)).rstrip("\n")
-
-
-def modes(t51: pd.DataFrame, claims: pd.DataFrame, runs_by: Mapping) -> str:
-    """Notebook 05 (§5.3): the claims on Table 5.1 (modes.modes_values), as Markdown."""
-    return prose.render("05_modes", modes_values(t51, claims, runs_by)).rstrip("\n")
-
-
-def ratios(df: pd.DataFrame, claims: pd.DataFrame) -> str:
-    """Notebook 06 (Appendix B.1): is m = 0.2 the best compromise? (ratios.ratios_values), as Markdown."""
-    return prose.render("06_ratios", ratios_values(df, claims)).rstrip("\n")
-
-
-def precisions(df: pd.DataFrame, claims: pd.DataFrame, outliers: pd.DataFrame, lams: Mapping | None = None) -> str:
-    """Notebook 07 (§5.4, Appendix B.2): the failure and permanence claims and the original's outliers
-    (precisions.precisions_values), as Markdown."""
-    return prose.render("07_precisions", precisions_values(df, claims, outliers, lams)).rstrip("\n")
-
-
-def factors(
-    cal: pd.DataFrame,
-    table: pd.DataFrame,
-    verdicts: pd.DataFrame,
-    gains: pd.DataFrame,
-    lams: Mapping | None = None,
-    calibration: Mapping | None = None,
-) -> str:
-    """Notebook 08: which ingredient of the thesis condition brings which claim back (factors.factors_values),
-    as Markdown."""
-    return prose.render("08_factors", factors_values(cal, table, verdicts, gains, lams, calibration)).rstrip("\n")
-
-
-def rules(table: pd.DataFrame) -> str:
-    """Notebook 08's bottom-up section: which action rules reach the target (rules.rules_values), as Markdown."""
-    return prose.render("08_rules", rules_values(table)).rstrip("\n")
-
-
-def statistics(table: pd.DataFrame, tradeoff: pd.DataFrame | None = None) -> str:
-    """Notebook 08's perception statistics beside the original's fit set (factors.statistics_values), as
-    Markdown."""
-    return prose.render("08_statistics", statistics_values(table, tradeoff)).rstrip("\n")
+simulation = _loader("simulation", "01_simulation", simulation_values, "Notebook 01: the world against the original")
+vae = _loader("vae", "02_vae", vae_values, "Notebook 02: the VAE of this run against the thesis")
+focus = _loader("focus", "03_focus", focus_values, "Notebook 03 (§5.1): reaching a static ball, the seed spread, "
+                "the unseen ball, pursuit and OPM")  # fmt: skip
+shifts = _loader("shifts", "04_shifts", shifts_values, "Notebook 04 (§5.2): the camera's turns toward the newly "
+                 "attended ball")  # fmt: skip
+modes = _loader("modes", "05_modes", modes_values, "Notebook 05 (§5.3): the claims on Table 5.1")
+ratios = _loader("ratios", "06_ratios", ratios_values, "Notebook 06 (Appendix B.1): is m = 0.2 the best compromise?")
+precisions = _loader("precisions", "07_precisions", precisions_values, "Notebook 07 (§5.4, Appendix B.2): the "
+                     "failure and permanence claims and the original's outliers")  # fmt: skip
+factors = _loader("factors", "08_factors", factors_values, "Notebook 08: which ingredient of the thesis condition "
+                  "brings which claim back")  # fmt: skip
+rules = _loader("rules", "08_rules", rules_values, "Notebook 08's bottom-up section: which action rules reach the "
+                "target")  # fmt: skip
+statistics = _loader("statistics", "08_statistics", statistics_values, "Notebook 08's perception statistics "
+                     "beside the original's fit set")  # fmt: skip

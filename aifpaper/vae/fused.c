@@ -7,10 +7,13 @@
  * between) gives the raw RGB prediction P. With e = image - P the kernel returns P and g = J^T e.
  *
  * One block is one image row of 32 pixels (V vectors of LANES lanes). A block's hidden activations live in
- * small arrays that stay in L1, and each D x D layer runs as register tiles of G channels x 2 vectors. Every
- * batch row is computed alone, by the same code in the same order, so a row's bits depend neither on the batch
- * size nor on the row's position. Plain C with GCC vector extensions; the compiler flags (fused.py) pick the ISA,
- * and with it the vector width, and turn a * b + c into fused multiply-adds.
+ * small arrays that stay in L1. Every layer but the first runs as register tiles of g output channels x t
+ * vectors (`tile`), with the weights broadcast and the activations read from L1: 12 accumulators hide the
+ * latency of two FMA ports, as 8 do not. A tile's shape changes the order of no sum: each output is its init
+ * plus its terms in input order. Every batch row is computed alone, by the same code in the same order, so a
+ * row's bits depend neither on the batch size nor on the row's position. Plain C with GCC vector extensions;
+ * the compiler flags (fused.py) pick the ISA, and with it the vector width, and turn a * b + c into fused
+ * multiply-adds.
  */
 
 #include <float.h>
@@ -18,14 +21,17 @@
 #include <stdint.h>
 
 #if defined(__AVX512F__)
-#define LANES 16 /* 32 registers of 16 floats: a tile of 8 channels x 2 vectors keeps 16 accumulators */
+#define LANES 16 /* 32 registers of 16 floats: tiles of 8 channels x 2 vectors, 16 accumulators */
 #define GROUP 8
-#elif defined(__AVX__)
-#define LANES 8 /* 16 registers of 8 floats */
-#define GROUP 4
+#define SPAN 2
 #else
-#define LANES 4 /* SSE2, NEON: 16 or 32 registers of 4 floats */
-#define GROUP 4
+#define LANES 8 /* AVX2: 16 registers of 8 floats: tiles of 3 channels x 4 vectors, 12 accumulators */
+#define GROUP 3
+#define SPAN 4
+#if !defined(__AVX__)
+#undef LANES
+#define LANES 4 /* SSE2, NEON: 4 floats, a block row is 8 vectors, tiled as two halves of 4 */
+#endif
 #endif
 
 enum {
@@ -33,13 +39,17 @@ enum {
     PIX = SIDE * SIDE, /* pixels per channel */
     W = LANES,         /* lanes per vector */
     V = SIDE / W,      /* vectors per block (image row) */
-    T = 2,             /* vectors per register tile */
+    T = SPAN,          /* vectors per register tile of a D x D layer */
     D = 32,            /* hidden width */
-    G = GROUP,         /* output channels per register tile */
-    NG = D / G,        /* channel groups per layer */
+    G = GROUP,         /* output channels per register tile of a D x D layer (the last group may be narrower) */
     MAXK = 8,          /* most objects */
     MAXF = 8,          /* most free latents */
     HEAD = 144,        /* floats before the first layer in the packed weights */
+    TG = 8,            /* most channels of a tile */
+    TT = 4,            /* most vectors of a tile */
+    REM_T = V < 4 ? V : 4, /* vectors per tile of the last, narrower group of a D x D layer */
+    OUT_T = V < 4 ? V : 4, /* vectors per tile of the output layer (3 channels) */
+    IN_T = V < 2 ? V : 2,  /* vectors per tile into the input channels (4 channels) */
 };
 
 typedef float vec __attribute__((vector_size(4 * LANES)));
@@ -68,16 +78,18 @@ struct net {
     const float *gu, *gv, *xm, *ym;
     const float *w1;  /* [C][D]: the first layer, channel-major */
     const float *b1;  /* [D] */
-    const float *p2f; /* [NG][D][G]: p2f[b][i][r] = W2[G b + r][i] */
+    const float *p2f; /* W2 by groups of G rows: the group at c0 holds [D][g] at c0 D, [i][r] = W2[c0 + r][i] */
     const float *b2;  /* [D] */
-    const float *p2b; /* [NG][D][G]: p2b[b][o][r] = W2[o][G b + r], the transpose */
+    const float *p2b; /* the transpose of W2 alike: [o][r] = W2[o][c0 + r] */
     const float *w3;  /* [3][D] */
     const float *b3;  /* [3] */
+    const float *w3t; /* [D][3]: w3t[c][o] = W3[o][c] */
+    const float *w1t; /* [D][K + F]: w1t[c][ch] = W1[c][ch], the channels that depend on z */
 };
 
 int64_t aif_packed_size(int K, int F)
 {
-    return HEAD + (int64_t)(K + F + 2) * D + D + D * D + D + D * D + 3 * D + 3;
+    return HEAD + (int64_t)(K + F + 2) * D + D + D * D + D + D * D + 3 * D + 3 + 3 * D + (int64_t)(K + F) * D;
 }
 
 static struct net view(const float *p, int K, int F)
@@ -90,6 +102,8 @@ static struct net view(const float *p, int K, int F)
     n.p2b = n.b2 + D;
     n.w3 = n.p2b + D * D;
     n.b3 = n.w3 + 3 * D;
+    n.w3t = n.b3 + 3;
+    n.w1t = n.w3t + 3 * D;
     return n;
 }
 
@@ -114,41 +128,98 @@ int aif_pack(int K, int F, float s2, const float *gu, const float *gv, const flo
         out[112 + i] = ym[i];
     }
     float *o1 = out + HEAD, *ob1 = o1 + C * D, *o2f = ob1 + D, *ob2 = o2f + D * D, *o2b = ob2 + D;
-    float *o3 = o2b + D * D, *ob3 = o3 + 3 * D;
+    float *o3 = o2b + D * D, *ob3 = o3 + 3 * D, *o3t = ob3 + 3, *o1t = o3t + 3 * D;
     for (int c = 0; c < D; c++) {
         for (int ch = 0; ch < C; ch++)
             o1[ch * D + c] = w1[c * C + ch];
         ob1[c] = b1[c];
         ob2[c] = b2[c];
     }
-    for (int b = 0; b < NG; b++)
+    for (int c0 = 0; c0 < D; c0 += G) {
+        const int g = D - c0 < G ? D - c0 : G;
         for (int i = 0; i < D; i++)
-            for (int r = 0; r < G; r++) {
-                o2f[(b * D + i) * G + r] = w2[(G * b + r) * D + i];
-                o2b[(b * D + i) * G + r] = w2[i * D + G * b + r];
+            for (int r = 0; r < g; r++) {
+                o2f[c0 * D + i * g + r] = w2[(c0 + r) * D + i];
+                o2b[c0 * D + i * g + r] = w2[i * D + c0 + r];
             }
+    }
     for (int k = 0; k < 3 * D; k++)
         o3[k] = w3[k];
+    for (int c = 0; c < D; c++) {
+        for (int o = 0; o < 3; o++)
+            o3t[c * 3 + o] = w3[o * D + c];
+        for (int ch = 0; ch < K + F; ch++)
+            o1t[c * (K + F) + ch] = w1[c * C + ch];
+    }
     for (int k = 0; k < 3; k++)
         ob3[k] = b3[k];
     return 0;
 }
 
-/* acc[r][t] += sum_i m[i][r] x[i][v + t]: one register tile (G channels x T vectors) of a D x D layer, the sum
- * over i in order. */
-static inline __attribute__((always_inline)) void tile(const float *m, vec x[D][V], int v, vec acc[G][T])
+/* acc[r][q] += sum_i m[i ws + r] x[i][v + q] for r < g, q < t: one register tile, the sum over i in order.
+ * g <= TG, t <= TT and ws are constants where it is inlined, so the accumulators live in registers. */
+static inline __attribute__((always_inline)) void tile(const int g, const int t, const float *m, const int ws,
+                                                       const vec x[D][V], const int v, vec acc[TG][TT])
 {
 #pragma GCC unroll 32
-    for (int i = 0; i < D; i++) {
-        vec a = x[i][v], b = x[i][v + 1];
-#ifdef __AVX512F__
-        __asm__("" : "+v"(a), "+v"(b)); /* the activations from registers, the weights as broadcasts */
-#endif
+    for (int i = 0; i < D; i++)
 #pragma GCC unroll 8
-        for (int r = 0; r < G; r++) {
-            acc[r][0] += m[i * G + r] * a;
-            acc[r][1] += m[i * G + r] * b;
+        for (int r = 0; r < g; r++) {
+            const float w = m[i * ws + r];
+#pragma GCC unroll 4
+            for (int q = 0; q < t; q++)
+                acc[r][q] += w * x[i][v + q];
         }
+}
+
+/* h2 = ReLU(b2 + W2 h1) for the g channels from c0 */
+static inline __attribute__((always_inline)) void forward(const struct net *n, const int g, const int t, const int c0,
+                                                          const vec h1[D][V], vec h2[D][V])
+{
+    const vec zero = {0};
+    for (int v = 0; v < V; v += t) {
+        vec acc[TG][TT];
+        for (int r = 0; r < g; r++)
+            for (int q = 0; q < t; q++)
+                acc[r][q] = zero + n->b2[c0 + r];
+        tile(g, t, n->p2f + c0 * D, g, h1, v, acc);
+        for (int r = 0; r < g; r++)
+            for (int q = 0; q < t; q++)
+                h2[c0 + r][v + q] = keep(acc[r][q], ~(acc[r][q] <= zero)); /* ReLU, NaN stays */
+    }
+}
+
+/* ga = W2^T gh2 where h1 > 0 (the first ReLU's mask), for the g channels from c0 */
+static inline __attribute__((always_inline)) void backward(const struct net *n, const int g, const int t, const int c0,
+                                                           const vec gh2[D][V], const vec h1[D][V], vec ga[D][V])
+{
+    const vec zero = {0};
+    for (int v = 0; v < V; v += t) {
+        vec acc[TG][TT];
+        for (int r = 0; r < g; r++)
+            for (int q = 0; q < t; q++)
+                acc[r][q] = zero;
+        tile(g, t, n->p2b + c0 * D, g, gh2, v, acc);
+        for (int r = 0; r < g; r++)
+            for (int q = 0; q < t; q++)
+                ga[c0 + r][v + q] = keep(acc[r][q], ~(h1[c0 + r][v + q] <= zero));
+    }
+}
+
+/* gin = W1^T ga for the g input channels from ch0 of the kz = K + F that depend on z */
+static inline __attribute__((always_inline)) void inputs(const struct net *n, const int g, const int ch0,
+                                                         const int kz, const vec ga[D][V], vec gin[][V])
+{
+    const vec zero = {0};
+    for (int v = 0; v < V; v += IN_T) {
+        vec acc[TG][TT];
+        for (int r = 0; r < g; r++)
+            for (int q = 0; q < IN_T; q++)
+                acc[r][q] = zero;
+        tile(g, IN_T, n->w1t + ch0, kz, ga, v, acc);
+        for (int r = 0; r < g; r++)
+            for (int q = 0; q < IN_T; q++)
+                gin[ch0 + r][v + q] = acc[r][q];
     }
 }
 
@@ -185,7 +256,7 @@ static inline __attribute__((always_inline)) void row(const struct net *n, const
     }
 
     for (int j = 0; j < SIDE; j++) {
-        vec heat[MAXK][V], h1[D][V], h2[D][V], gh2[D][V], gin[MAXK + MAXF][V], out[3][V];
+        vec heat[MAXK][V], h1[D][V], h2[D][V], gh2[D][V], ga[D][V], gin[MAXK + MAXF][V], out[3][V];
         for (int k = 0; k < K; k++)
             for (int v = 0; v < V; v++) {
                 vec h = load(ex[k] + W * v) * ey[k][j];
@@ -203,35 +274,28 @@ static inline __attribute__((always_inline)) void row(const struct net *n, const
             }
         }
 
-        /* second layer, the output layer accumulated tile by tile (channels in order) */
-        for (int o = 0; o < 3; o++)
-            for (int v = 0; v < V; v++)
-                out[o][v] = zero + n->b3[o];
-        for (int b = 0; b < NG; b++)
-            for (int v = 0; v < V; v += T) {
-                vec acc[G][T];
-                for (int r = 0; r < G; r++)
-                    for (int t = 0; t < T; t++)
-                        acc[r][t] = zero + n->b2[G * b + r];
-                tile(n->p2f + b * D * G, h1, v, acc);
-                for (int r = 0; r < G; r++) {
-                    const int c = G * b + r;
-                    for (int t = 0; t < T; t++) {
-                        vec h = keep(acc[r][t], ~(acc[r][t] <= zero));
-                        h2[c][v + t] = h;
-                        for (int o = 0; o < 3; o++)
-                            out[o][v + t] += n->w3[o * D + c] * h;
-                    }
-                }
-            }
+        /* second layer and its ReLU, G channels at a time */
+        for (int c0 = 0; c0 + G <= D; c0 += G)
+            forward(n, G, T, c0, h1, h2);
+        if (D % G)
+            forward(n, D % G, REM_T, D - D % G, h1, h2);
 
-        /* the prediction error e = image - P, back through the output layer and the second ReLU */
-        for (int o = 0; o < 3; o++)
-            for (int v = 0; v < V; v++) {
-                const int at = o * PIX + j * SIDE + W * v;
-                store(pred + at, out[o][v]);
-                out[o][v] = load(img + at) - out[o][v];
-            }
+        /* the output layer, then the prediction error e = image - P */
+        for (int v = 0; v < V; v += OUT_T) {
+            vec acc[TG][TT];
+            for (int o = 0; o < 3; o++)
+                for (int q = 0; q < OUT_T; q++)
+                    acc[o][q] = zero + n->b3[o];
+            tile(3, OUT_T, n->w3t, 3, h2, v, acc);
+            for (int o = 0; o < 3; o++)
+                for (int q = 0; q < OUT_T; q++) {
+                    const int at = o * PIX + j * SIDE + W * (v + q);
+                    store(pred + at, acc[o][q]);
+                    out[o][v + q] = load(img + at) - acc[o][q];
+                }
+        }
+
+        /* back through the output layer and the second ReLU */
         for (int c = 0; c < D; c++)
             for (int v = 0; v < V; v++) {
                 vec s = n->w3[c] * out[0][v];
@@ -240,26 +304,17 @@ static inline __attribute__((always_inline)) void row(const struct net *n, const
                 gh2[c][v] = keep(s, ~(h2[c][v] <= zero)); /* as torch: a NaN passes */
             }
 
-        /* back through the second layer and the first ReLU, into the input channels that depend on z */
-        for (int ch = 0; ch < K + F; ch++)
-            for (int v = 0; v < V; v++)
-                gin[ch][v] = zero;
-        for (int b = 0; b < NG; b++)
-            for (int v = 0; v < V; v += T) {
-                vec acc[G][T];
-                for (int r = 0; r < G; r++)
-                    for (int t = 0; t < T; t++)
-                        acc[r][t] = zero;
-                tile(n->p2b + b * D * G, gh2, v, acc);
-                for (int r = 0; r < G; r++) {
-                    const int c = G * b + r;
-                    for (int t = 0; t < T; t++) {
-                        vec a = keep(acc[r][t], ~(h1[c][v + t] <= zero));
-                        for (int ch = 0; ch < K + F; ch++)
-                            gin[ch][v + t] += n->w1[ch * D + c] * a;
-                    }
-                }
-            }
+        /* back through the second layer and the first ReLU */
+        for (int c0 = 0; c0 + G <= D; c0 += G)
+            backward(n, G, T, c0, gh2, h1, ga);
+        if (D % G)
+            backward(n, D % G, REM_T, D - D % G, gh2, h1, ga);
+
+        /* into the input channels that depend on z, 4 at a time */
+        for (int ch0 = 0; ch0 + 4 <= K + F; ch0 += 4)
+            inputs(n, 4, ch0, K + F, ga, gin);
+        if ((K + F) % 4)
+            inputs(n, (K + F) % 4, K + F - (K + F) % 4, K + F, ga, gin);
 
         /* d heat_k / d u_k = heat_k (gu - u_k) / s^2, likewise for v_k; a free latent's g is its channel's sum */
         for (int v = 0; v < V; v++) {

@@ -731,6 +731,91 @@ def _table(res: dict) -> str:
     return "\n".join(f"{a:<{w}}  {b}" for a, b in rows)
 
 
+# -- an accelerator ------------------------------------------------------------------------------------------
+DEVICE_BATCHES = (256, 1024, 4096)
+"""The batch sizes `device_run` times run_trials at."""
+
+
+def _sync(device: torch.device) -> None:
+    """Wait for the device's queued work (a no-op on the CPU)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def device_peak_gflops(device: torch.device | str, n: int, repeats: int) -> float:
+    """The device's exact-FP32 matmul rate, GFLOP/s (2 n^3 FLOPs per (n x n) @ (n x n) product), in wall time
+    around a synchronised product (median of `repeats` after two untimed ones). TF32 is switched off for the
+    measurement (and restored): it is not float32 arithmetic. On the CPU it runs on the torch threads set."""
+    device = torch.device(device)
+    g = torch.Generator().manual_seed(0)
+    a, b = (torch.randn(n, n, generator=g).to(device) for _ in range(2))
+    out = torch.empty(n, n, device=device)
+    tf32 = torch.backends.cuda.matmul.allow_tf32
+    torch.backends.cuda.matmul.allow_tf32 = False
+    try:
+
+        def product():
+            torch.mm(a, b, out=out)
+            _sync(device)
+
+        return 2 * n**3 / _median_times(product, repeats, warmup=2)[0] / 1e9
+    finally:
+        torch.backends.cuda.matmul.allow_tf32 = tf32
+
+
+def device_trial_rate(device: torch.device | str, B: int, length: int, repeats: int) -> dict:
+    """run_trials of B `shift_moving` trials of `length` steps on `device` (the sync-free loop; the default
+    condition's model, the decoder by autograd there), timed in wall time from the call to the host logs it
+    returns (median of `repeats` after one untimed call of one trial): {"agent_steps_per_s", "seconds"}."""
+    from .trial import presets, run_trials, with_seeds
+
+    specs = with_seeds(dataclasses.replace(presets["shift_moving"], length=length), range(B))
+    run_trials(specs[:1], progress=False, device=device, host_shortcuts=False)  # loads the model, warms up
+    walls = []
+    for _ in range(repeats):
+        with Clock() as c:
+            run_trials(specs, progress=False, device=device, host_shortcuts=False)
+        walls.append(c.wall)
+    wall = statistics.median(walls)
+    return {"agent_steps_per_s": B * length / wall, "seconds": wall}
+
+
+def device_run(device: torch.device | str = "cuda", batches: tuple[int, ...] = DEVICE_BATCHES, length: int = 100,
+               repeats: int = 2, matmul_n: int = 8192, json_path: str | None = None) -> dict:  # fmt: skip
+    """The bench on an accelerator, short (a few minutes on one GPU): the device's exact-FP32 peak
+    (`device_peak_gflops`), the decoder FLOPs of one agent-step by autograd (2x the counted forward FLOPs,
+    module docstring), hence the device's ceiling in agent-steps/s, and run_trials at each of `batches` (wall
+    time) with its fraction of that ceiling. Prints a table, writes JSON to json_path if given, returns it.
+    A device that is not there is a ValueError before any work."""
+    device = torch.device(device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("bench --device cuda: no CUDA device here (torch.cuda.is_available() is False)")
+    res: dict = {"device": str(device), "machine": machine_entry(), "length": length}
+    if device.type == "cuda":
+        res["device_name"] = torch.cuda.get_device_name(device)
+    t0 = time.perf_counter()
+    res["peak_gflops"] = device_peak_gflops(device, matmul_n, repeats + 1)
+    vae = V.load_vae()
+    res["decoder_flop_per_agent_step"] = flops = 2 * decoder_flops(vae.decoder, torch.zeros(1, vae.latent_dim))
+    res["ceiling_agent_steps_per_s"] = ceiling = res["peak_gflops"] * 1e9 / flops
+    res["trials"] = {}
+    for B in batches:
+        r = device_trial_rate(device, B, length, repeats)
+        res["trials"][str(B)] = r | {"fraction_of_ceiling": r["agent_steps_per_s"] / ceiling}
+    res["bench_s"] = time.perf_counter() - t0
+    lines = [f"device {res.get('device_name', res['device'])}: exact-FP32 matmul {res['peak_gflops']:.0f} GFLOP/s, "
+             f"{flops / 1e6:.2f} MFLOP per agent-step, ceiling {ceiling:,.0f} agent-steps/s",
+             "run_trials (shift_moving, wall time):"]  # fmt: skip
+    for B, r in res["trials"].items():
+        lines.append(f"  B = {B:>5}: {r['agent_steps_per_s']:>12,.0f} agent-steps/s = {_pct(r['fraction_of_ceiling'])}"
+                     " of the ceiling")  # fmt: skip
+    print("\n".join(lines))
+    if json_path:
+        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(json_path).write_text(json.dumps(res, indent=1))
+    return res
+
+
 def run(quick: bool = False, json_path: str | None = None, reproduce: bool = False, _tiny: bool = False) -> dict:
     """Run the benchmarks, print a table and (json_path) write the results as JSON; returns them.
 
@@ -821,5 +906,5 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
     return res
 
 
-__all__ = ["run", "cpu_model", "decoder_flops", "fma_peak_gflops", "fractions_of_ceiling", "matmul_peak_gflops",
-           "peak"]  # fmt: skip
+__all__ = ["run", "device_run", "cpu_model", "decoder_flops", "device_peak_gflops", "fma_peak_gflops",
+           "fractions_of_ceiling", "matmul_peak_gflops", "peak"]  # fmt: skip

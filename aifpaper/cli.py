@@ -389,6 +389,11 @@ def _assignment(text: str) -> tuple[str, object]:
 def _bench(args) -> int:
     if args.json is not None:  # before the benchmark's imports: a bad path fails at once
         _check_writable("bench --json", args.json)
+    if args.device is not None:
+        from .bench import device_run
+
+        device_run(args.device, json_path=args.json)
+        return 0
     from .bench import run
 
     run(quick=args.quick, json_path=args.json, reproduce=args.reproduce)
@@ -556,6 +561,8 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="a run under a minute")
     b.add_argument("--json", help="write the results as JSON to this path (into an existing folder)")
     b.add_argument("--reproduce", action="store_true", help="also time `make reproduce` (default profile)")
+    b.add_argument("--device", help="instead: the short bench on an accelerator (e.g. cuda): its FP32 peak and "
+                   "run_trials at B = 256 / 1024 / 4096 as fractions of its ceiling")  # fmt: skip
     b.set_defaults(fn=_bench)
     return p
 

@@ -133,3 +133,27 @@ def test_flop_counter_counts_multiply_adds_from_the_layer_shapes():
         nn.ConvTranspose2d(2, 1, 4, stride=2, padding=1),  # 2 * (2 * 2 * 2 inputs) * (1 * 4 * 4) = 256
     )
     assert bench.decoder_flops(net, torch.zeros(5, 3)) == 5 * (24 + 144 + 256)
+
+
+def test_the_device_bench_on_the_cpu_writes_rates_as_fractions_of_its_own_ceiling(tmp_path, capsys):
+    path = tmp_path / "device.json"
+    res = bench.device_run("cpu", batches=(2, 3), length=4, repeats=1, matmul_n=64, json_path=str(path))
+    assert json.loads(path.read_text()) == json.loads(json.dumps(res))
+    assert res["peak_gflops"] > 0 and set(res["trials"]) == {"2", "3"}
+    vae = bench.V.load_vae()
+    assert res["decoder_flop_per_agent_step"] == 2 * bench.decoder_flops(vae.decoder, torch.zeros(1, vae.latent_dim))
+    flops = res["decoder_flop_per_agent_step"]
+    assert res["ceiling_agent_steps_per_s"] == pytest.approx(res["peak_gflops"] * 1e9 / flops)
+    for B, r in res["trials"].items():
+        assert r["agent_steps_per_s"] == pytest.approx(int(B) * 4 / r["seconds"])
+        assert r["fraction_of_ceiling"] == pytest.approx(r["agent_steps_per_s"] / res["ceiling_agent_steps_per_s"])
+    assert "B =     3" in capsys.readouterr().out
+
+
+def test_the_device_bench_refuses_a_missing_device_before_any_work(monkeypatch, capsys):
+    from aifpaper import cli
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    monkeypatch.setattr(bench, "device_peak_gflops", lambda *a: pytest.fail("timed a missing device"))
+    assert cli.main(["bench", "--device", "cuda"]) == 2
+    assert "no CUDA device here" in capsys.readouterr().err

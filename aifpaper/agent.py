@@ -28,6 +28,7 @@ nothing may reduce in a batch-dependent order:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Literal, get_args
@@ -36,7 +37,7 @@ import torch
 from torch import Tensor
 
 from . import actions, intentions, numerics
-from .camera import CameraConfig, atan_deg, latent_to_pixels, pixels_to_angles
+from .camera import CameraConfig, atan_deg, latent_to_pixels
 from .plumbing.checks import integer, number
 from .vae import VAE, decoder_vjp
 from .vae.model import ROW_CHUNK
@@ -292,6 +293,11 @@ def _lanewise(fn, *xs: Tensor):
     return tuple(o[:n].view(xs[0].shape) for o in out)
 
 
+def _atan_deg(x: Tensor, f: float) -> Tensor:
+    """camera.atan_deg(x, f), lanewise (every element through the vector code path)."""
+    return _lanewise(lambda y: atan_deg(y, f), x)
+
+
 def _per_agent(name: str, value, cls, n: int) -> list:
     items = [value] * n if isinstance(value, cls) else list(value)
     if len(items) != n:
@@ -379,7 +385,7 @@ class Agent:
         self.p = BatchedParams.of(self.params, dev)
         self._perturbed = any(q.vjp_scale != 1.0 for q in self.params)  # x * 1.0 is exact, but costs a pass
         self._rules = tuple(sorted({actions.index(q.action_rule) for q in self.params}))
-        self._k_f = self.p.k * self.p.intentions  # the dynamics' gain, 0 without intentions (Eq. 3.6)
+        self._k_f = (self.p.k * self.p.intentions)[:, None, None]  # the dynamics' gain, 0 without intentions (Eq. 3.6)
         self._no_prop = not all(q.prop_action for q in self.params)
         # the mode schedules run on the host (integers, exact anywhere), so each step's modes are known there
         host = [torch.tensor(v) for v in zip(*(m._indices() for m in self.modes))]  # kind, fixed, base, alt
@@ -387,7 +393,20 @@ class Agent:
         self._timer = col([a.kind == "timer" for a in self.attention], torch.bool)
         self._timer_first = col([a.first for a in self.attention])
         self._timer_period = col([a.period for a in self.attention])
-        self._B_j = torch.cat([torch.ones(n, K + 2, device=dev), self.p.beta[:, None].expand(n, L)], 1)  # Eq. 3.11
+        B_j = torch.cat([torch.ones(n, K + 2, device=dev), self.p.beta[:, None].expand(n, L)], 1)  # Eq. 3.11
+        self._B_j = B_j[:, None]  # (B, 1, D)
+        # the per-agent factors of every step, (B, 1) or (B, D): the products step computes, computed once
+        p = self.p
+        self._dt = p.dt[:, None]
+        self._a_lim = -p.a_max[:, None], p.a_max[:, None]
+        self._pi = torch.cat([p.pi_need[:, None].expand(n, K), (p.alpha * p.pi_prop)[:, None].expand(n, 2),
+                              ((1 - p.alpha) * p.pi_vis)[:, None].expand(n, L)], 1)  # fmt: skip
+        timer = [a.kind == "timer" for a in self.attention]
+        self._all_timer, self._no_timer = all(timer), not any(timer)
+        self._objects = torch.arange(K, device=dev)
+        self._c = torch.tensor([self.cam.c[1], self.cam.c[0]], device=dev)  # (cv, cu)
+        self._signs = torch.tensor([1.0, -1.0], device=dev)  # x * -1 is -x, exactly
+        self._half = torch.tensor([self.cam.width / 2, -self.cam.width / 2], device=dev)  # (half, -half), step 8
         self.mu = None
         self._bad_input = None
 
@@ -418,13 +437,14 @@ class Agent:
             # scalar code alike in every build
             z = torch.stack([torch.randn(self.noise_chunk, 2, generator=g, dtype=torch.float64) for g in self._gens])
             z = z.float()
-            self._noise_buf, self._noise_at = z.to(self.device), 0
-        z = self._noise_buf[:, self._noise_at]
+            self._noise_buf, self._noise_at = self.p.noise_std[:, None, None] * z.to(self.device), 0
+        noise = self._noise_buf[:, self._noise_at]
         self._noise_at += 1
-        return self.p.noise_std[:, None] * z
+        return noise
 
     # --- inputs ---------------------------------------------------------------------------------------------
-    def _inputs(self, s_n, s_p, image) -> tuple[Tensor, Tensor, Tensor]:
+    def _inputs(self, s_n, s_p, image) -> tuple[Tensor, Tensor]:
+        """(s (B, K + 2) the needs and proprioception side by side, the image (B, 3, H, W)), checked."""
         n, K, cam = self.n_agents, self.K, self.cam
         s_n = torch.as_tensor(s_n, dtype=torch.float32, device=self.device)
         s_p = torch.as_tensor(s_p, dtype=torch.float32, device=self.device)
@@ -433,10 +453,11 @@ class Agent:
             raise ValueError(f"needs s_n has shape {tuple(s_n.shape)}: expected (B, K) = ({n}, {K})")
         if s_p.shape != (n, 2):
             raise ValueError(f"proprioception s_p has shape {tuple(s_p.shape)}: expected (B, 2) = ({n}, 2)")
+        s = torch.cat([s_n, s_p], 1)
         if self.checks == "deferred":  # no host sync: the flag is read by check_inputs
-            bad = ~torch.isfinite(torch.cat([s_n, s_p], 1)).all()
+            bad = ~torch.isfinite(s).all()
             self._bad_input = bad if self._bad_input is None else self._bad_input | bad
-        elif not bool(torch.isfinite(torch.cat([s_n, s_p], 1)).all()):  # one check for both on the good path
+        elif not bool(torch.isfinite(s).all()):  # one check for both on the good path
             if not bool(torch.isfinite(s_n).all()):
                 raise ValueError(f"needs s_n contains NaN or inf: {s_n.tolist()}")
             raise ValueError(f"proprioception s_p contains NaN or inf: {s_p.tolist()}")
@@ -446,14 +467,14 @@ class Agent:
             raise ValueError(
                 f"image has shape {tuple(image.shape)}: expected (B, 3, H, W) = ({n}, 3, {cam.height}, {cam.width})"
             )
-        return s_n, s_p, image.to(self.device, torch.float32)
+        return s, image.to(self.device, torch.float32)
 
     # --- the agent --------------------------------------------------------------------------------------
     def reset(self, s_n: Tensor, s_p: Tensor, image: Tensor, offset_px: Tensor | None = None) -> None:
         """Initialise the belief from the first sensations (`init_belief`): needs (B, K), prop (B, 2) deg,
         image (B, 3, H, W) in [0, 1]. mu = [s_n, s_p, encoder mean], mu' = 0, a = 0, step 1. offset_px: (B, K, 2)
         px added to each object's encoded (u, v) (an encoder error model, aifpaper.condition.first_offsets)."""
-        s_n, s_p, image = self._inputs(s_n, s_p, image)
+        s, image = self._inputs(s_n, s_p, image)
         n = self.n_agents
         with torch.no_grad(), numerics.exact():  # one image at a time: z does not depend on the batch
             z = _encode_each(self.vae, image).to(self.device, torch.float32)
@@ -466,7 +487,7 @@ class Agent:
             half = self.cam.width / 2  # px -> latent units
             c, o = z[:, : 2 * self.K], off.reshape(n, -1)
             z = torch.cat([torch.where(o != 0, c + o / half, c), z[:, 2 * self.K :]], 1)  # a zero leaves z's bits
-        self.mu = torch.stack([torch.cat([s_n, s_p, z], 1), torch.zeros(n, self.D, device=self.device)], 1)
+        self.mu = torch.stack([torch.cat([s, z], 1), torch.zeros(n, self.D, device=self.device)], 1)
         self.a = torch.zeros(n, 2, device=self.device)
         self.step_no = 1
         self._gens = [torch.Generator().manual_seed(s) for s in self.seeds]
@@ -486,11 +507,11 @@ class Agent:
         """
         if self.mu is None:
             raise RuntimeError("Agent.step called before Agent.reset")
-        s_n, s_p, s_v = self._inputs(s_n, s_p, image)
+        s, s_v = self._inputs(s_n, s_p, image)
         n, K, cam = self.n_agents, self.K, self.cam
         mu, mu1 = self.mu[:, 0], self.mu[:, 1]
         z = mu[:, K + 2 :]
-        mode, used, p = self._next_mode, self._next_used, self.p
+        mode, used, p, dt = self._next_mode, self._next_used, self.p, self._dt
 
         # 1. predictions (Alg. 1 line 3): identity for needs and prop, the decoder for vision
         p_n, p_p = mu[:, :K], mu[:, K : K + 2]
@@ -499,31 +520,30 @@ class Agent:
             JTe_v = JTe_v * p.vjp_scale[:, None]
 
         # 2. intentions h (Alg. 1 line 4), (B, K, D)
-        px = latent_to_pixels(z[:, : 2 * K].reshape(n, K, 2), cam)  # extract_pixels: (u, v) of each object
-        pitch, yaw = _lanewise(lambda u, v: pixels_to_angles(u, v, cam), px[..., 0], px[..., 1])
+        px = latent_to_pixels(z[:, : 2 * K].reshape(n, K, 2).flip(-1), cam)  # extract_pixels: (v, u) of each object
+        angles = _atan_deg((px - self._c) * self._signs, cam.f)  # pixels_to_angles: atan2((v - cv, -(u - cu)), f)
         h_n = p_n[:, None].expand(n, K, K)  # Eq. 3.12
-        h_p = p_p[:, None] + torch.stack([pitch, yaw], -1)  # Eq. 3.13
+        h_p = p_p[:, None] + angles  # Eq. 3.13
         h_v, rows = intentions.visual_rows(z, self.focus, mode, used)  # (B, K, L), Eq. 3.14 (mean) / 3.15 (closest)
         h = torch.cat([h_n, h_p, h_v], -1)
 
         # 3. attention (Alg. 1 line 5): one-hot Gamma on j, row j of B = [1]*K, [1, 1], [beta]*L
-        j = torch.where(self._timer, self._next_timer, p_n.argmax(1))
-        Gamma = (j[:, None] == torch.arange(K, device=j.device)).to(mu.dtype)  # one_hot, without its sync
-        gamma = Gamma[:, :, None] * self._B_j[:, None, :]  # Eq. 3.11
+        if self._all_timer or self._no_timer:
+            j = self._next_timer if self._all_timer else p_n.argmax(1)
+        else:
+            j = torch.where(self._timer, self._next_timer, p_n.argmax(1))
+        gamma = (j[:, None] == self._objects)[..., None] * self._B_j  # Eq. 3.11
 
         # 4. sensory errors (Alg. 1 line 8); e_v = s_v - P_v lives inside decoder_vjp
-        e_n = s_n - p_n  # Eq. 3.8
-        e_p = s_p - p_p  # Eq. 3.8
+        e_s = s - mu[:, : K + 2]  # Eq. 3.8: e_n, e_p
 
         # 5. dynamics errors (Alg. 1 lines 6-7)
         e_i = h - mu[:, None]  # Eq. 3.5
-        E_f = mu1[:, None] - self._k_f[:, None, None] * e_i  # Eq. 3.8 with f = k e_i (Eq. 3.6)
+        E_f = mu1[:, None] - self._k_f * e_i  # Eq. 3.8 with f = k e_i (Eq. 3.6)
 
         # 6. likelihood terms, precisions [1, alpha, 1 - alpha] * [pi_need, pi_prop, pi_vis] (Alg. 1 line 9)
-        eps_n = p.pi_need[:, None] * e_n  # Eq. 3.10
-        eps_p = (p.alpha * p.pi_prop)[:, None] * e_p  # Eq. 3.10
-        eps_v = ((1 - p.alpha) * p.pi_vis)[:, None] * JTe_v  # Eq. 3.10
-        eps_s = torch.cat([eps_n, eps_p, eps_v], 1)  # G^T (pi * E_s)
+        eps_s = self._pi * torch.cat([e_s, JTe_v], 1)  # Eq. 3.10: G^T (pi * E_s) = eps_n, eps_p, eps_v
+        eps_p, eps_v = eps_s[:, K : K + 2], eps_s[:, K + 2 :]
 
         # 7. belief derivatives, no backward term (Alg. 1 lines 10-12)
         mu_dot = mu1 + eps_s  # Eq. 3.9
@@ -535,27 +555,20 @@ class Agent:
 
         # 8. action derivative (Alg. 1 line 13): the attended object's latent gradient (or the action rule's)
         g = actions.visual(eps_v[:, : 2 * K].reshape(n, K, 2), j, p.action_rule, self._rules)  # latent units
-        half = cam.width / 2  # latent -> px scale; atan(x / f) = atan2(x, f) since f > 0
-
-        def to_angles(g_u: Tensor, g_v: Tensor) -> tuple[Tensor, Tensor]:  # (pitch, yaw), degrees
-            return atan_deg(half * g_v, cam.f), atan_deg(-half * g_u, cam.f)
-
-        pitch_v, yaw_v = _lanewise(to_angles, g[:, 0], g[:, 1])
-        dt = p.dt[:, None]
+        # (pitch, yaw) = atan(half g_v / f), atan(-half g_u / f), half = W / 2 (latent -> px); f > 0
+        angles_v = _atan_deg(g.flip(-1) * self._half, cam.f)
         e_a = p.prop_action[:, None] * eps_p if self._no_prop else eps_p  # the proprioceptive action term
-        a_dot = dt * torch.stack([pitch_v, yaw_v], 1) - dt * e_a  # Eq. 3.1 with the inverse models 3.3-3.4
+        a_dot = dt * angles_v - dt * e_a  # Eq. 3.1 with the inverse models 3.3-3.4
 
         # what moves each object's believed (u, v), latent units: dt mu' (the intention) + dt eps_v (vision)
         du_intention, du_vision = dt * mu1[:, K + 2 : 3 * K + 2], dt * eps_v[:, : 2 * K]
 
         # 9. Euler integration, derivatives from the old values (Alg. 1 lines 14-15)
-        mu = mu + dt * mu_dot
-        mu1 = mu1 + dt * mu1_dot
-        a_max = p.a_max[:, None]
-        a = torch.minimum(torch.maximum(self.a + dt * a_dot, -a_max), a_max)
-        command = s_p + dt * (a + self._noise())  # decision 11: the agent's own a stays noise-free
+        mu = self.mu + dt[..., None] * torch.stack([mu_dot, mu1_dot], 1)
+        a = torch.clamp(self.a + dt * a_dot, *self._a_lim)
+        command = s[:, K:] + dt * (a + self._noise())  # decision 11: the agent's own a stays noise-free
 
-        self.mu, self.a, self.command = torch.stack([mu, mu1], 1), a, command
+        self.mu, self.a, self.command = mu, a, command
         self.pred, self.h, self.attended, self.mode, self.focus_row = P_v, h, j, mode, rows
         self.du_intention, self.du_vision = du_intention, du_vision
         self._flag_divergence()
@@ -587,6 +600,10 @@ class Agent:
     _QUANTITIES = ("prediction", "mu", "a")
 
     def _flag_divergence(self) -> None:
+        if self.checks == "eager":  # a host sync per step already: skip the per-agent work when all is finite
+            # a finite sum has finite terms (an overflow merely takes the long way)
+            if math.isfinite(self.pred.sum().item() + self.mu.sum().item() + self.a.sum().item()):
+                return
         # 0 * x is 0 for finite x and NaN for NaN or inf, and a sum of zeros cannot overflow: one cheap pass
         bad = ~torch.isfinite(
             torch.stack([(0 * self.pred).flatten(1).sum(1), (0 * self.mu).flatten(1).sum(1), (0 * self.a).sum(1)], 1)

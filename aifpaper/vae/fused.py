@@ -319,9 +319,14 @@ def supports(decoder: nn.Module) -> bool:
     """Whether fused_vjp handles this decoder: a HeatmapDecoder (exactly, not a subclass) with dec_width 32,
     a 32 x 32 image, 1 <= K <= 8, 0 <= F <= 8, float32 parameters on the CPU. Training mode is irrelevant (the
     decoder has no dropout or batch norm). Cheap (microseconds) for a decoder fused_vjp has already run."""
-    if type(decoder) is HeatmapDecoder and (hit := _PACKS.get(decoder)) is not None and hit[0] == _key(decoder):
-        return True
-    return _shape(decoder) is not None
+    return type(decoder) is HeatmapDecoder and _fits(decoder, _key(decoder))
+
+
+def _fits(decoder: HeatmapDecoder, key: tuple) -> bool:
+    """`supports` for a heatmap decoder whose _key is `key`: packed with this key already, or of a shape the
+    kernel handles."""
+    hit = _PACKS.get(decoder)
+    return (hit is not None and hit[0] == key) or _shape(decoder) is not None
 
 
 def _key(decoder: HeatmapDecoder) -> tuple:
@@ -334,10 +339,12 @@ def _key(decoder: HeatmapDecoder) -> tuple:
     return tuple(map(id, mods)) + tuple((t.data_ptr(), t._version, t.dtype, t.is_cpu) for t in tensors)
 
 
-def _packed(decoder: nn.Module) -> tuple[int, int, torch.Tensor]:
+def _packed(decoder: nn.Module, key: tuple | None = None) -> tuple[int, int, torch.Tensor]:
     """(K, F, the decoder's weights in the kernel's layout (aif_pack)), cached per decoder and repacked when
-    _key changes; ValueError for a decoder that `supports` rejects."""
-    key = _key(decoder) if type(decoder) is HeatmapDecoder else None
+    _key changes (key: _key(decoder), where the caller has it); ValueError for a decoder that `supports`
+    rejects."""
+    if key is None and type(decoder) is HeatmapDecoder:
+        key = _key(decoder)
     hit = _PACKS.get(decoder) if key is not None else None
     if hit is not None and hit[0] == key:
         return hit[1]
@@ -371,7 +378,24 @@ def fused_vjp(decoder: nn.Module, z: torch.Tensor, image: torch.Tensor) -> tuple
     lib = None if disabled() else _library()
     if lib is None:
         raise RuntimeError(f"fused_vjp: the kernel is not available ({why_unavailable()})")
-    K, F, w = _packed(decoder)
+    return _vjp(lib, _packed(decoder), z, image)
+
+
+def try_vjp(decoder: nn.Module, z: torch.Tensor, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """fused_vjp(decoder, z, image) where `supports(decoder)` and the kernel is `available`, else None (the
+    kernel left unbuilt for a decoder it cannot run): decoder_vjp's test and call in one, reading the packed
+    weights' key once."""
+    if type(decoder) is not HeatmapDecoder:
+        return None
+    key = _key(decoder)
+    if not _fits(decoder, key) or not available():
+        return None
+    return _vjp(_library(), _packed(decoder, key), z, image)
+
+
+def _vjp(lib: ctypes.CDLL, packed: tuple[int, int, torch.Tensor], z: torch.Tensor, image: torch.Tensor):
+    """fused_vjp with the library and the decoder's packed weights in hand."""
+    K, F, w = packed
     L, B = 2 * K + F, len(z)
     if z.shape != (B, L) or image.shape != (B, CHANNELS, SIDE, SIDE):
         raise ValueError(f"fused_vjp: z {tuple(z.shape)} and image {tuple(image.shape)} do not fit (B, {L}) and "

@@ -122,8 +122,8 @@ def decoder_vjp(
     """
     path = numerics.decoder_choice(path)
     on_cpu = z.device.type == image.device.type == "cpu" and z.dtype == image.dtype == torch.float32
-    if path != "autograd" and on_cpu and fused.supports(decoder) and fused.available():
-        return fused.fused_vjp(decoder, z, image)
+    if path != "autograd" and on_cpu and (out := fused.try_vjp(decoder, z, image)) is not None:
+        return out
     if path == "fused":
         raise ValueError(f"decoder_vjp: path 'fused' asked for, but {_not_fused(decoder, z.device)}")
     return autograd_vjp(decoder, z, image, chunk)

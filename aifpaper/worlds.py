@@ -150,6 +150,7 @@ class Worlds:
         self._turn = per(lambda t: math.degrees(t.controller_speed * t.controller_dt))  # degrees per tick
         self._snap = per(lambda t: t.snap_deg)
         self._lim = per(lambda t: t.limit_deg)
+        self._lim_lo, self._lim_hi = -self._lim[:, None], self._lim[:, None]  # (B, 1): restart copies them
         self._p = per(lambda t: t.stale_prop_p or 0.0)
         self._period = torch.tensor([t.sensor_period_steps for t in timings], device=self.device)
         self._ticks = max(int(t.sim_dt_per_step // t.controller_dt) + 2 for t in timings)  # bound on ticks per step
@@ -284,16 +285,14 @@ class Worlds:
         c = torch.as_tensor(cmd).to(dtype=torch.float64, device=self.device)
         if tuple(c.shape) != (self.B, 2):
             raise ValueError(f"cmd must have shape ({self.B}, 2) (pitch, yaw degrees), got {tuple(c.shape)}")
-        if self._cpu and not bool(torch.isfinite(c[m]).all()):
+        if self._cpu and not bool(torch.isfinite(c).all()) and not bool(torch.isfinite(c[m]).all()):
             bad = torch.nonzero(m & ~torch.isfinite(c).all(dim=1)).flatten().tolist()
             raise ValueError(f"orientation commands of worlds {bad} must be finite (degrees): {c[bad].tolist()}")
-        p = torch.minimum(torch.maximum(c[:, 0], -self._lim), self._lim)
-        y = torch.minimum(torch.maximum(c[:, 1], -self._lim), self._lim)
-        dp, dy = p - self.pitch, y - self.yaw
-        n = _norm(dp, dy)
-        some = n > 0
-        direction = torch.stack([torch.where(some, dp / n, 0.0), torch.where(some, dy / n, 0.0)], dim=1)
-        self.target = torch.where(m[:, None], torch.stack([p, y], dim=1), self.target)
+        target = torch.clamp(c, self._lim_lo, self._lim_hi)  # (pitch, yaw)
+        d = target - self.orientation()
+        n = _norm(d[:, 0], d[:, 1])[:, None]
+        direction = torch.where(n > 0, d / n, 0.0)
+        self.target = torch.where(m[:, None], target, self.target)
         self.direction = torch.where(m[:, None], direction, self.direction)
         self.moving = self.moving | m
 

@@ -284,18 +284,21 @@ def _hull_depth(rel, oc, r, oo, R, g, bb, meets) -> torch.Tensor:
         test = meets & ~sure
     else:
         depth, test = torch.full_like(bb, math.inf), meets
-    bi, ki, pi = test.nonzero(as_tuple=True)
-    if bi.numel() == 0:
+    B, K, P = bb.shape
+    (q,) = test.view(-1).nonzero(as_tuple=True)  # the candidates in (b, k, pixel) order
+    if q.numel() == 0:
         return depth
-    dw = torch.einsum("nij,nj->ni", R[bi], g["d"][pi])  # world-frame rays (N, 3): t is the depth
+    bk, pi = q // P, q % P
+    dw = torch.einsum("nij,nj->ni", R.index_select(0, bk // K), g["d"].index_select(0, pi))  # (N, 3): t is the depth
     nd = dw @ n  # (N, F)
-    num = (r[:, None] * h + rel @ n)[bi, ki]  # plane f: t (n . dw) <= r h + n . (c - eye)
+    num = (r[:, None] * h + rel @ n).view(B * K, -1).index_select(0, bk)  # plane f: t (n . dw) <= r h + n . (c - eye)
     t = num / nd
-    enter = torch.where(nd < 0, t, -math.inf).amax(-1)
-    free = (nd < 0) | (num >= 0)  # no upper bound; a plane parallel to the ray (nd == 0) passes or blocks it
+    front = nd < 0
+    enter = torch.where(front, t, -math.inf).amax(-1)
+    free = front | (num >= 0)  # no upper bound; a plane parallel to the ray (nd == 0) passes or blocks it
     leave = torch.where(nd > 0, t, torch.where(free, math.inf, -math.inf)).amin(-1)
     hit = (enter <= leave) & (enter > NEAR) & (enter < FAR)
-    depth[bi, ki, pi] = torch.where(hit, enter, math.inf)
+    depth.view(-1).index_copy_(0, q, torch.where(hit, enter, math.inf))
     return depth
 
 
@@ -372,8 +375,9 @@ def _render_boxes(rel, oc, r, oo, c, b, R, g, cam: C.CameraConfig, hull: bool, c
             nd = dw @ n
             num = (r[:, None] * h + rel @ n).view(B * K, -1).index_select(0, bk)
             t = num / nd
-            enter = torch.where(nd < 0, t, -math.inf).amax(-1)
-            free = (nd < 0) | (num >= 0)
+            front = nd < 0
+            enter = torch.where(front, t, -math.inf).amax(-1)
+            free = front | (num >= 0)
             leave = torch.where(nd > 0, t, torch.where(free, math.inf, -math.inf)).amin(-1)
             hit = (enter <= leave) & (enter > NEAR) & (enter < FAR)
             depth.view(-1).index_copy_(0, sel, torch.where(hit, enter, math.inf))

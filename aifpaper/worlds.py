@@ -53,12 +53,60 @@ _TIMING = Timing()
 
 
 # -- the controller's norm and the projection ------------------------------------------------------------------
-def _norm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+def _norm(a, b):
     """|(a, b)| = sqrt(a^2 + b^2) in IEEE products and a sum, and torch's square root: on the CPU the same bits
     in every ATen build, on every CPU and at every batch position (torch.hypot is not: Sleef on whole SIMD
     blocks, libm on the rest). torch's CPU root is not always the correctly rounded one (tests/_world.py uses the
-    same); CUDA's is, so a device may differ there by an ulp. The angles are degrees, far from overflow."""
-    return torch.sqrt(a * a + b * b)
+    same); CUDA's is, so a device may differ there by an ulp. The angles are degrees, far from overflow. Tensors
+    or numpy arrays (the host's physics, `Worlds._physics`), whose root is torch's all the same."""
+    s = a * a + b * b
+    return torch.sqrt(s) if isinstance(s, torch.Tensor) else torch.sqrt(torch.from_numpy(s)).numpy()
+
+
+# -- the physics, on tensors or on numpy arrays (Worlds._physics) ----------------------------------------------
+def _aimed(xp, c, lo, hi, pitch, yaw, m, target, direction, moving):
+    """World.command for the worlds in m: the clamped target and the unit direction toward it (0 when there)."""
+    aim = xp.minimum(xp.maximum(c, lo), hi)  # (pitch, yaw)
+    d = aim - xp.stack([pitch, yaw], 1)
+    n = _norm(d[:, 0], d[:, 1])[:, None]
+    return xp.where(m[:, None], aim, target), xp.where(m[:, None], xp.where(n > 0, d / n, 0.0), direction), moving | m
+
+
+def _moved(xp, m, pos, vel, dt, lo, hi, moves):
+    """World._move_balls for the worlds in m: y and z advance, then bounce off the turning points."""
+    new = pos[..., 1:] + vel * dt[:, None, None]  # (B, K, 2): y, z
+    over, under = new > hi, new < lo
+    go = (m[:, None] & moves)[..., None]
+    flip = (over | under) & go
+    new = xp.where(flip, 2 * xp.where(over, hi, lo) - new, new)
+    return xp.concatenate([pos[..., :1], xp.where(go, new, pos[..., 1:])], -1), xp.where(flip, -vel, vel)
+
+
+def _ticked(xp, due, moving, target, direction, pitch, yaw, turn, snap_deg):
+    """_Controller.tick for the worlds in due: a fixed-speed move toward the target, or the snap onto it."""
+    act = due & moving
+    tp, ty = target[:, 0], target[:, 1]
+    far = _norm(tp - pitch, ty - yaw) > snap_deg
+    go, snap = act & far, act & ~far
+    pitch = xp.where(go, pitch + turn * direction[:, 0], xp.where(snap, tp, pitch))
+    yaw = xp.where(go, yaw + turn * direction[:, 1], xp.where(snap, ty, yaw))
+    return pitch, yaw, moving & ~snap
+
+
+def _clocked(xp, m, clock, t, steps, dt, due_at, cdt, period, *controller, ticks):
+    """World.step's clocks for the worlds in m: the controller ticks due (`controller`: _ticked's arguments
+    after due) and the sensor refresh; (clock, t, steps, pitch, yaw, moving, refresh mask). On the host
+    (numpy) the loop stops at the first tick nobody is due for."""
+    clock = xp.where(m, clock + dt, clock)
+    moving, target, direction, pitch, yaw, turn, snap_deg = controller
+    for _ in range(ticks):
+        due = m & (clock >= due_at)
+        if xp is np and not due.any():
+            break
+        pitch, yaw, moving = _ticked(xp, due, moving, target, direction, pitch, yaw, turn, snap_deg)
+        clock = xp.where(due, clock - cdt, clock)
+    steps = steps + m
+    return clock, xp.where(m, t + dt, t), steps, pitch, yaw, moving, m & (steps % period == 0)
 
 
 def _project(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, cam: C.CameraConfig, host: bool = True):
@@ -288,13 +336,9 @@ class Worlds:
         if self._cpu and not bool(torch.isfinite(c).all()) and not bool(torch.isfinite(c[m]).all()):
             bad = torch.nonzero(m & ~torch.isfinite(c).all(dim=1)).flatten().tolist()
             raise ValueError(f"orientation commands of worlds {bad} must be finite (degrees): {c[bad].tolist()}")
-        target = torch.clamp(c, self._lim_lo, self._lim_hi)  # (pitch, yaw)
-        d = target - self.orientation()
-        n = _norm(d[:, 0], d[:, 1])[:, None]
-        direction = torch.where(n > 0, d / n, 0.0)
-        self.target = torch.where(m[:, None], target, self.target)
-        self.direction = torch.where(m[:, None], direction, self.direction)
-        self.moving = self.moving | m
+        self.target, self.direction, self.moving = self._physics(
+            _aimed, c, self._lim_lo, self._lim_hi, self.pitch, self.yaw, m, self.target, self.direction, self.moving
+        )
 
     # -- time -------------------------------------------------------------------------------------------------
     def step(self, live: Mask = None):
@@ -305,39 +349,32 @@ class Worlds:
         m = self._mask(live)
         self._calls += 1
         self._move(m)
-        clock = torch.where(m, self.clock + self._dt, self.clock)
-        for _ in range(self._ticks):
-            due = m & (clock >= self._due)
-            if self._cpu and not bool(due.any()):
-                break
-            self._tick(due)
-            clock = torch.where(due, clock - self._cdt, clock)
-        self.clock = clock
-        self.t = torch.where(m, self.t + self._dt, self.t)
-        self.steps = self.steps + m
-        self._refresh(m & (self.steps % self._period == 0))
+        clocks = (m, self.clock, self.t, self.steps, self._dt, self._due, self._cdt, self._period)
+        controller = (self.moving, self.target, self.direction, self.pitch, self.yaw, self._turn, self._snap)
+        out = self._physics(_clocked, *clocks, *controller, ticks=self._ticks)
+        self.clock, self.t, self.steps, self.pitch, self.yaw, self.moving, refresh = out
+        self._refresh(refresh)
         if self._calls == CHUNK:  # at the end of a step, where the trial loop flushes its log (trial.FLUSH)
             self._refill()
 
+    def _physics(self, fn, *arrays: torch.Tensor, **options):
+        """fn(xp, *arrays, **options), a tuple of arrays: on the CPU with the host shortcuts in numpy on the
+        tensors' memory (float64 IEEE operations, torch's bits, in a fraction of torch's time per call on a few
+        numbers; _norm keeps torch's root), returned as tensors; else in torch."""
+        if not self._cpu:
+            return fn(torch, *arrays, **options)
+        with np.errstate(all="ignore"):  # NaN and inf as torch gives them, unwarned
+            out = fn(np, *(a.numpy() for a in arrays), **options)
+        return tuple(torch.from_numpy(o) for o in out)
+
     def _move(self, m: torch.Tensor):
-        """World._move_balls for the worlds in m: y and z advance, then bounce off the turning points."""
-        new = self.pos[..., 1:] + self.vel * self._dt[:, None, None]  # (B, K, 2): y, z
-        over, under = new > self._hi, new < self._lo
-        go = (m[:, None] & self._moves)[..., None]
-        flip = (over | under) & go
-        new = torch.where(flip, 2 * torch.where(over, self._hi, self._lo) - new, new)
-        self.pos = torch.cat([self.pos[..., :1], torch.where(go, new, self.pos[..., 1:])], dim=-1)
-        self.vel = torch.where(flip, -self.vel, self.vel)
+        """World._move_balls for the worlds in m (_moved)."""
+        self.pos, self.vel = self._physics(_moved, m, self.pos, self.vel, self._dt, self._lo, self._hi, self._moves)
 
     def _tick(self, due: torch.Tensor):
-        """_Controller.tick for the worlds in due: a fixed-speed move toward the target, or the snap onto it."""
-        act = due & self.moving
-        tp, ty = self.target[:, 0], self.target[:, 1]
-        far = _norm(tp - self.pitch, ty - self.yaw) > self._snap
-        go, snap = act & far, act & ~far
-        self.pitch = torch.where(go, self.pitch + self._turn * self.direction[:, 0], torch.where(snap, tp, self.pitch))
-        self.yaw = torch.where(go, self.yaw + self._turn * self.direction[:, 1], torch.where(snap, ty, self.yaw))
-        self.moving = self.moving & ~snap
+        """_Controller.tick for the worlds in due (_ticked)."""
+        args = (due, self.moving, self.target, self.direction, self.pitch, self.yaw, self._turn, self._snap)
+        self.pitch, self.yaw, self.moving = self._physics(_ticked, *args)
 
     # -- sensing ----------------------------------------------------------------------------------------------
     def _refresh(self, r: torch.Tensor):

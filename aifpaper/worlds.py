@@ -113,13 +113,19 @@ def _project(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, cam: C.C
     """camera.project_unclipped for B worlds: pos (B, K, 3), pitch and yaw (B,) degrees -> (uv (B, K, 2) px,
     in_front (B, K)). On the CPU (host) the trig is numpy's on the angles' memory, libm's as camera.trig gives
     for numbers, so the result is World's bit for bit; elsewhere torch's trig keeps it on the device (within an
-    ulp of libm's). The rest is camera.optical and camera.image_plane in torch ops."""
+    ulp of libm's). The rest is camera.optical and camera.image_plane, in numpy on the host (IEEE float64
+    operations: torch's bits), in torch ops elsewhere."""
     if host and pos.device.type == "cpu":
-        terms = (torch.from_numpy(t) for t in C.trig(pitch.numpy(), yaw.numpy()))
-    else:
-        terms = C.trig(pitch, yaw)
+        terms = C.trig(pitch.numpy(), yaw.numpy())
+        with np.errstate(all="ignore"):
+            X, Y, Z = C.optical(pos.numpy() - np.asarray(cam.position), *(t[:, None] for t in terms))
+            uv, front = C.image_plane(X, Y, Z, cam)
+        if front.all():
+            return torch.from_numpy(uv), torch.from_numpy(front)
+        # a point behind the camera is placed by a square root, numpy's and torch's not always alike: torch's
+        return C.image_plane(*(torch.from_numpy(a) for a in (X, Y, Z)), cam)
     d = pos - torch.tensor(cam.position, dtype=pos.dtype, device=pos.device)
-    return C.image_plane(*C.optical(d, *(t[:, None] for t in terms)), cam)
+    return C.image_plane(*C.optical(d, *(t[:, None] for t in C.trig(pitch, yaw))), cam)
 
 
 class Worlds:

@@ -472,6 +472,7 @@ def run_batch(
     alive = np.ones(B, dtype=bool)
     pov_steps = set(int(p) for p in pov_steps)
     lengths = np.array([s.length for s in specs])
+    periods = np.array([s.timing.sensor_period_steps for s in specs])  # a live world refreshes at its multiples
     tick("setup")
     buffer = None if synced else _Buffer(B, data.shape[2] - len(CLOCK), lengths, device)
     host = torch.from_numpy(data)[:, :, len(CLOCK) :]  # the synced loop writes each step's rows there
@@ -504,7 +505,8 @@ def run_batch(
                     recs[b].pov[step] = _pov(agent, b, image[b].cpu(), K)
             tick("log")
             worlds.command(cmd, mask)
-            worlds.step(mask)
+            # off the host path the worlds cannot skip an idle refresh by asking the device: tell them
+            worlds.step(mask, synced or bool(((step % periods == 0) & (step <= lengths)).any()))
             if buffer is not None and (step % FLUSH == 0 or step == T):
                 buffer.flush(data, mode, rows, recs, agent, on_divergence)
             tick("world")

@@ -347,9 +347,14 @@ class Worlds:
         )
 
     # -- time -------------------------------------------------------------------------------------------------
-    def step(self, live: Mask = None):
+    def step(self, live: Mask = None, due: bool = True):
         """Advance the worlds in `live` (B,) bool (None: all) by one agent step, as World.step: ball motion,
-        the controller ticks due in sim_dt_per_step seconds, t and steps, a sensor refresh every period."""
+        the controller ticks due in sim_dt_per_step seconds, t and steps, a sensor refresh every period.
+
+        due: False where the caller knows that no world in `live` is due for a sensor refresh in this step (the
+        trial loop: every live world has been live at every step so far, so its step count is the loop's); the
+        refresh's render and projection are then skipped without asking the device. A wrong False leaves a due
+        world's sensors unrefreshed."""
         if self._closed:
             raise RuntimeError("Worlds.step after close()")
         m = self._mask(live)
@@ -359,7 +364,10 @@ class Worlds:
         controller = (self.moving, self.target, self.direction, self.pitch, self.yaw, self._turn, self._snap)
         out = self._physics(_clocked, *clocks, *controller, ticks=self._ticks)
         self.clock, self.t, self.steps, self.pitch, self.yaw, self.moving, refresh = out
-        self._refresh(refresh)
+        if due:
+            self._refresh(refresh)
+        else:
+            self.refreshed = refresh  # all False, as the caller knows
         if self._calls == CHUNK:  # at the end of a step, where the trial loop flushes its log (trial.FLUSH)
             self._refill()
 

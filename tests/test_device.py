@@ -179,3 +179,25 @@ def test_the_sync_free_loop_visits_the_host_only_at_its_flushes(monkeypatch):
     with _HostVisits(monkeypatch) as cpu:  # the CPU's own loop, for contrast: it visits every step
         trial.run_batch(specs[:1], vae=vae, focus=focus, progress=False, clock=cpu.clock)
     assert set(range(2, spec.length + 1)) <= {s for s, _ in cpu.seen}
+
+
+def test_the_sync_free_loop_renders_only_at_the_steps_a_sensor_refresh_is_due(monkeypatch):
+    """Period 2: from 9 steps to 11 one more refresh is due (step 10), so the renderer runs once more, not twice;
+    the logs are the CPU loop's (test_the_accelerator_operations_give_the_cpu_logs)."""
+    calls = []
+
+    def counting(pos, pitch, yaw, radius, color, background, cam, out):
+        calls.append(1)
+        return _blank(pos, pitch, yaw, radius, color, background, cam, out)
+
+    monkeypatch.setattr(renderers, "TorchRenderer", lambda: counting)
+    spec = presets["shift_moving"]
+    assert spec.timing.sensor_period_steps == 2
+    vae, focus = trial.conditions.load(spec.condition)
+    counts = {}
+    for length in (9, 11):
+        calls.clear()
+        specs = with_seeds(dataclasses.replace(spec, length=length), [0, 1])
+        trial.run_batch(specs, vae=vae, focus=focus, progress=False, device="cpu", host_shortcuts=False)
+        counts[length] = len(calls)
+    assert counts[11] - counts[9] == 1

@@ -37,6 +37,7 @@ and `ceiling_matmul_agent_steps_per_s` are kept for comparison.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import platform
@@ -230,12 +231,26 @@ def machine_entry() -> dict:
 
 
 # -- the measurements ---------------------------------------------------------------------------------------
-def matmul_peak_gflops(n: int, repeats: int, cpu: bool = False) -> float:
-    """Single-thread float32 matmul rate, GFLOP/s (2 n^3 FLOPs per product), in wall time (cpu: CPU time)."""
+def matmul_peak_gflops(n: int, repeats: int, cpu: bool = False, device: torch.device | str = "cpu") -> float:
+    """The float32 (n x n) @ (n x n) matmul rate, GFLOP/s (2 n^3 FLOPs per product; on the CPU on the torch
+    threads set), in wall time (cpu: CPU time), median of `repeats` after two untimed products. On another device
+    each product is synchronised, and TF32 is off for the measurement (and restored): it is not float32."""
+    device = torch.device(device)
     g = torch.Generator().manual_seed(0)
-    a, b = torch.randn(n, n, generator=g), torch.randn(n, n, generator=g)
-    out = torch.empty(n, n)
-    return 2 * n**3 / _median_times(lambda: torch.mm(a, b, out=out), repeats, warmup=2)[int(cpu)] / 1e9
+    a, b = (torch.randn(n, n, generator=g).to(device) for _ in range(2))
+    out = torch.empty(n, n, device=device)
+
+    def product():
+        torch.mm(a, b, out=out)
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+
+    tf32 = torch.backends.cuda.matmul.allow_tf32
+    torch.backends.cuda.matmul.allow_tf32 = False
+    try:
+        return 2 * n**3 / _median_times(product, repeats, warmup=2)[int(cpu)] / 1e9
+    finally:
+        torch.backends.cuda.matmul.allow_tf32 = tf32
 
 
 def fma_peak_gflops(iterations: int, repeats: int) -> float:
@@ -300,21 +315,25 @@ def _faults() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 
 
-def trial_rate(B: int, length: int, repeats: int, vae: V.VAE | None = None, focus=None) -> dict:
+def trial_rate(B: int, length: int, repeats: int, vae: V.VAE | None = None, focus=None,
+               device: torch.device | str = "cpu") -> dict:  # fmt: skip
     """The whole run_trials call (worlds, render, agent, logs) for B `shift_moving` trials of `length` steps:
     {"agent_steps_per_s" (wall time), "agent_steps_per_cpu_s" (this process's CPU time), "page_faults_per_step"}
-    (minor faults per lockstep step), each the median over the timings.
+    (minor faults per lockstep step), each the median over the timings. Wall time runs from the call to the
+    host logs it returns, so on a device it includes the device's work.
 
-    vae None: the trials' own condition brings its model (the default condition's, as a user runs them)."""
+    vae None: the trials' own condition brings its model (the default condition's, as a user runs them).
+    device: run_trials' (the CPU: the CPU loop with its host shortcuts; another: the sync-free loop)."""
     from .trial import presets, run_trials, with_seeds
 
     specs = with_seeds(dataclasses.replace(presets["shift_moving"], length=length), range(B))
-    run_trials(specs[:1], vae, focus, progress=False)  # loads the model, builds the kernels
+    run = functools.partial(run_trials, vae=vae, focus=focus, progress=False, device=device)
+    run(specs[:1])  # loads the model, builds the kernels
     walls, cpus, faults = [], [], []
     for _ in range(repeats):
         f0 = _faults()
         with Clock() as c:
-            run_trials(specs, vae, focus, progress=False)
+            run(specs)
         walls.append(c.wall)
         cpus.append(c.cpu)
         faults.append((_faults() - f0) / length)
@@ -736,57 +755,13 @@ DEVICE_BATCHES = (256, 1024, 4096)
 """The batch sizes `device_run` times run_trials at."""
 
 
-def _sync(device: torch.device) -> None:
-    """Wait for the device's queued work (a no-op on the CPU)."""
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
-def device_peak_gflops(device: torch.device | str, n: int, repeats: int) -> float:
-    """The device's exact-FP32 matmul rate, GFLOP/s (2 n^3 FLOPs per (n x n) @ (n x n) product), in wall time
-    around a synchronised product (median of `repeats` after two untimed ones). TF32 is switched off for the
-    measurement (and restored): it is not float32 arithmetic. On the CPU it runs on the torch threads set."""
-    device = torch.device(device)
-    g = torch.Generator().manual_seed(0)
-    a, b = (torch.randn(n, n, generator=g).to(device) for _ in range(2))
-    out = torch.empty(n, n, device=device)
-    tf32 = torch.backends.cuda.matmul.allow_tf32
-    torch.backends.cuda.matmul.allow_tf32 = False
-    try:
-
-        def product():
-            torch.mm(a, b, out=out)
-            _sync(device)
-
-        return 2 * n**3 / _median_times(product, repeats, warmup=2)[0] / 1e9
-    finally:
-        torch.backends.cuda.matmul.allow_tf32 = tf32
-
-
-def device_trial_rate(device: torch.device | str, B: int, length: int, repeats: int) -> dict:
-    """run_trials of B `shift_moving` trials of `length` steps on `device` (the sync-free loop; the default
-    condition's model, the decoder by autograd there), timed in wall time from the call to the host logs it
-    returns (median of `repeats` after one untimed call of one trial): {"agent_steps_per_s", "seconds"}."""
-    from .trial import presets, run_trials, with_seeds
-
-    specs = with_seeds(dataclasses.replace(presets["shift_moving"], length=length), range(B))
-    run_trials(specs[:1], progress=False, device=device, host_shortcuts=False)  # loads the model, warms up
-    walls = []
-    for _ in range(repeats):
-        with Clock() as c:
-            run_trials(specs, progress=False, device=device, host_shortcuts=False)
-        walls.append(c.wall)
-    wall = statistics.median(walls)
-    return {"agent_steps_per_s": B * length / wall, "seconds": wall}
-
-
 def device_run(device: torch.device | str = "cuda", batches: tuple[int, ...] = DEVICE_BATCHES, length: int = 100,
                repeats: int = 2, matmul_n: int = 8192, json_path: str | None = None) -> dict:  # fmt: skip
     """The bench on an accelerator, short (a few minutes on one GPU): the device's exact-FP32 peak
-    (`device_peak_gflops`), the decoder FLOPs of one agent-step by autograd (2x the counted forward FLOPs,
-    module docstring), hence the device's ceiling in agent-steps/s, and run_trials at each of `batches` (wall
-    time) with its fraction of that ceiling. Prints a table, writes JSON to json_path if given, returns it.
-    A device that is not there is a ValueError before any work."""
+    (`matmul_peak_gflops` on the device), the decoder FLOPs of one agent-step by autograd (2x the counted
+    forward FLOPs, module docstring), hence the device's ceiling in agent-steps/s, and run_trials at each of
+    `batches` (`trial_rate`, wall time) with its fraction of that ceiling. Prints a table, writes JSON to
+    json_path if given, returns it. A device that is not there is a ValueError before any work."""
     device = torch.device(device)
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ValueError("bench --device cuda: no CUDA device here (torch.cuda.is_available() is False)")
@@ -794,14 +769,15 @@ def device_run(device: torch.device | str = "cuda", batches: tuple[int, ...] = D
     if device.type == "cuda":
         res["device_name"] = torch.cuda.get_device_name(device)
     t0 = time.perf_counter()
-    res["peak_gflops"] = device_peak_gflops(device, matmul_n, repeats + 1)
+    res["peak_gflops"] = matmul_peak_gflops(matmul_n, repeats + 1, device=device)
     vae = V.load_vae()
     res["decoder_flop_per_agent_step"] = flops = 2 * decoder_flops(vae.decoder, torch.zeros(1, vae.latent_dim))
     res["ceiling_agent_steps_per_s"] = ceiling = res["peak_gflops"] * 1e9 / flops
     res["trials"] = {}
     for B in batches:
-        r = device_trial_rate(device, B, length, repeats)
-        res["trials"][str(B)] = r | {"fraction_of_ceiling": r["agent_steps_per_s"] / ceiling}
+        rate = trial_rate(B, length, repeats, device=device)["agent_steps_per_s"]
+        res["trials"][str(B)] = {"agent_steps_per_s": rate, "seconds": B * length / rate,
+                                 "fraction_of_ceiling": rate / ceiling}  # fmt: skip
     res["bench_s"] = time.perf_counter() - t0
     lines = [f"device {res.get('device_name', res['device'])}: exact-FP32 matmul {res['peak_gflops']:.0f} GFLOP/s, "
              f"{flops / 1e6:.2f} MFLOP per agent-step, ceiling {ceiling:,.0f} agent-steps/s",
@@ -906,5 +882,5 @@ def run(quick: bool = False, json_path: str | None = None, reproduce: bool = Fal
     return res
 
 
-__all__ = ["run", "device_run", "cpu_model", "decoder_flops", "device_peak_gflops", "fma_peak_gflops",
-           "fractions_of_ceiling", "matmul_peak_gflops", "peak"]  # fmt: skip
+__all__ = ["run", "device_run", "cpu_model", "decoder_flops", "fma_peak_gflops", "fractions_of_ceiling",
+           "matmul_peak_gflops", "peak"]  # fmt: skip

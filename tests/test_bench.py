@@ -154,6 +154,6 @@ def test_the_device_bench_refuses_a_missing_device_before_any_work(monkeypatch, 
     from aifpaper import cli
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-    monkeypatch.setattr(bench, "device_peak_gflops", lambda *a: pytest.fail("timed a missing device"))
+    monkeypatch.setattr(bench, "matmul_peak_gflops", lambda *a, **k: pytest.fail("timed a missing device"))
     assert cli.main(["bench", "--device", "cuda"]) == 2
     assert "no CUDA device here" in capsys.readouterr().err

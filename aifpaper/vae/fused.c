@@ -172,54 +172,28 @@ static inline __attribute__((always_inline)) void tile(const int g, const int t,
         }
 }
 
-/* h2 = ReLU(b2 + W2 h1) for the g channels from c0 */
-static inline __attribute__((always_inline)) void forward(const struct net *n, const int g, const int t, const int c0,
-                                                          const vec h1[D][V], vec h2[D][V])
+enum { LINEAR, RELU, GATED }; /* what a dense layer does to its sums: nothing, a ReLU, the mask where gate > 0 */
+
+/* out[c0 + r] = bias[c0 + r] (0 without one) + sum_i m[i ws + r] x[i] for the g outputs from c0, tiles of t
+ * vectors (`tile`), then `how` (gate: the pre-ReLU layer whose mask a backward pass applies, GATED only) */
+static inline __attribute__((always_inline)) void dense(const int g, const int t, const float *m, const int ws,
+                                                        const vec x[D][V], const float *bias, const int how,
+                                                        const vec gate[D][V], const int c0, vec out[][V])
 {
     const vec zero = {0};
     for (int v = 0; v < V; v += t) {
         vec acc[TG][TT];
         for (int r = 0; r < g; r++)
             for (int q = 0; q < t; q++)
-                acc[r][q] = zero + n->b2[c0 + r];
-        tile(g, t, n->p2f + c0 * D, g, h1, v, acc);
+                acc[r][q] = bias ? zero + bias[c0 + r] : zero;
+        tile(g, t, m, ws, x, v, acc);
         for (int r = 0; r < g; r++)
-            for (int q = 0; q < t; q++)
-                h2[c0 + r][v + q] = keep(acc[r][q], ~(acc[r][q] <= zero)); /* ReLU, NaN stays */
-    }
-}
-
-/* ga = W2^T gh2 where h1 > 0 (the first ReLU's mask), for the g channels from c0 */
-static inline __attribute__((always_inline)) void backward(const struct net *n, const int g, const int t, const int c0,
-                                                           const vec gh2[D][V], const vec h1[D][V], vec ga[D][V])
-{
-    const vec zero = {0};
-    for (int v = 0; v < V; v += t) {
-        vec acc[TG][TT];
-        for (int r = 0; r < g; r++)
-            for (int q = 0; q < t; q++)
-                acc[r][q] = zero;
-        tile(g, t, n->p2b + c0 * D, g, gh2, v, acc);
-        for (int r = 0; r < g; r++)
-            for (int q = 0; q < t; q++)
-                ga[c0 + r][v + q] = keep(acc[r][q], ~(h1[c0 + r][v + q] <= zero));
-    }
-}
-
-/* gin = W1^T ga for the g input channels from ch0 of the kz = K + F that depend on z */
-static inline __attribute__((always_inline)) void inputs(const struct net *n, const int g, const int ch0,
-                                                         const int kz, const vec ga[D][V], vec gin[][V])
-{
-    const vec zero = {0};
-    for (int v = 0; v < V; v += IN_T) {
-        vec acc[TG][TT];
-        for (int r = 0; r < g; r++)
-            for (int q = 0; q < IN_T; q++)
-                acc[r][q] = zero;
-        tile(g, IN_T, n->w1t + ch0, kz, ga, v, acc);
-        for (int r = 0; r < g; r++)
-            for (int q = 0; q < IN_T; q++)
-                gin[ch0 + r][v + q] = acc[r][q];
+            for (int q = 0; q < t; q++) {
+                const vec a = acc[r][q];
+                out[c0 + r][v + q] = how == RELU    ? keep(a, ~(a <= zero)) /* NaN stays, as in torch */
+                                     : how == GATED ? keep(a, ~(gate[c0 + r][v + q] <= zero))
+                                                    : a;
+            }
     }
 }
 
@@ -276,24 +250,18 @@ static inline __attribute__((always_inline)) void row(const struct net *n, const
 
         /* second layer and its ReLU, G channels at a time */
         for (int c0 = 0; c0 + G <= D; c0 += G)
-            forward(n, G, T, c0, h1, h2);
+            dense(G, T, n->p2f + c0 * D, G, h1, n->b2, RELU, 0, c0, h2);
         if (D % G)
-            forward(n, D % G, REM_T, D - D % G, h1, h2);
+            dense(D % G, REM_T, n->p2f + (D - D % G) * D, D % G, h1, n->b2, RELU, 0, D - D % G, h2);
 
         /* the output layer, then the prediction error e = image - P */
-        for (int v = 0; v < V; v += OUT_T) {
-            vec acc[TG][TT];
-            for (int o = 0; o < 3; o++)
-                for (int q = 0; q < OUT_T; q++)
-                    acc[o][q] = zero + n->b3[o];
-            tile(3, OUT_T, n->w3t, 3, h2, v, acc);
-            for (int o = 0; o < 3; o++)
-                for (int q = 0; q < OUT_T; q++) {
-                    const int at = o * PIX + j * SIDE + W * (v + q);
-                    store(pred + at, acc[o][q]);
-                    out[o][v + q] = load(img + at) - acc[o][q];
-                }
-        }
+        dense(3, OUT_T, n->w3t, 3, h2, n->b3, LINEAR, 0, 0, out);
+        for (int o = 0; o < 3; o++)
+            for (int v = 0; v < V; v++) {
+                const int at = o * PIX + j * SIDE + W * v;
+                store(pred + at, out[o][v]);
+                out[o][v] = load(img + at) - out[o][v];
+            }
 
         /* back through the output layer and the second ReLU */
         for (int c = 0; c < D; c++)
@@ -306,15 +274,15 @@ static inline __attribute__((always_inline)) void row(const struct net *n, const
 
         /* back through the second layer and the first ReLU */
         for (int c0 = 0; c0 + G <= D; c0 += G)
-            backward(n, G, T, c0, gh2, h1, ga);
+            dense(G, T, n->p2b + c0 * D, G, gh2, 0, GATED, h1, c0, ga);
         if (D % G)
-            backward(n, D % G, REM_T, D - D % G, gh2, h1, ga);
+            dense(D % G, REM_T, n->p2b + (D - D % G) * D, D % G, gh2, 0, GATED, h1, D - D % G, ga);
 
         /* into the input channels that depend on z, 4 at a time */
         for (int ch0 = 0; ch0 + 4 <= K + F; ch0 += 4)
-            inputs(n, 4, ch0, K + F, ga, gin);
+            dense(4, IN_T, n->w1t + ch0, K + F, ga, 0, LINEAR, 0, ch0, gin);
         if ((K + F) % 4)
-            inputs(n, (K + F) % 4, K + F - (K + F) % 4, K + F, ga, gin);
+            dense((K + F) % 4, IN_T, n->w1t + K + F - (K + F) % 4, K + F, ga, 0, LINEAR, 0, K + F - (K + F) % 4, gin);
 
         /* d heat_k / d u_k = heat_k (gu - u_k) / s^2, likewise for v_k; a free latent's g is its channel's sum */
         for (int v = 0; v < V; v++) {

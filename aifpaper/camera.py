@@ -134,6 +134,16 @@ def to_optical(points: np.ndarray, pitch_deg: float, yaw_deg: float, cam: Camera
     return np.stack(_optical_of(points, pitch_deg, yaw_deg, cam), axis=-1)
 
 
+def root(x: Array) -> Array:
+    """The square root by torch's: for tensors and for numpy arrays or numbers alike (as a float64 array), so
+    that the package's numpy and torch paths agree bit for bit. torch's CPU root is the same in every ATen build
+    and at every batch position, but not always the correctly rounded one that numpy's is (they differ in the
+    last bit of about 1 % of values); CUDA's is, so a device may differ there by an ulp."""
+    if isinstance(x, torch.Tensor):
+        return torch.sqrt(x)
+    return torch.sqrt(torch.from_numpy(np.asarray(x, dtype=np.float64))).numpy()
+
+
 def image_plane(X: Array, Y: Array, Z: Array, cam: CameraConfig = DEFAULT) -> tuple[Array, Array]:
     """Optical-frame coordinates (...) -> (uv (..., 2) px, in_front (...) bool), without the clip; numpy or
     torch in, the same kind out (project_unclipped's second half)."""
@@ -144,7 +154,7 @@ def image_plane(X: Array, Y: Array, Z: Array, cam: CameraConfig = DEFAULT) -> tu
     uv = xp.stack([cam.f * X / Zs + cu, cam.f * Y / Zs + cv], -1)
     on_axis = X * X + Y * Y < 1e-24  # |(X, Y)| < 1e-12
     dx, dy = xp.where(on_axis, 1.0, X), xp.where(on_axis, 1.0, Y)
-    n = xp.sqrt(dx * dx + dy * dy)
+    n = root(dx * dx + dy * dy)
     behind = xp.stack([cu + BEHIND_PX * (dx / n), cv + BEHIND_PX * (dy / n)], -1)
     return xp.where(in_front[..., None], uv, behind), in_front
 

@@ -54,13 +54,11 @@ _TIMING = Timing()
 
 # -- the controller's norm and the projection ------------------------------------------------------------------
 def _norm(a, b):
-    """|(a, b)| = sqrt(a^2 + b^2) in IEEE products and a sum, and torch's square root: on the CPU the same bits
-    in every ATen build, on every CPU and at every batch position (torch.hypot is not: Sleef on whole SIMD
-    blocks, libm on the rest). torch's CPU root is not always the correctly rounded one (tests/_world.py uses the
-    same); CUDA's is, so a device may differ there by an ulp. The angles are degrees, far from overflow. Tensors
-    or numpy arrays (the host's physics, `Worlds._physics`), whose root is torch's all the same."""
-    s = a * a + b * b
-    return torch.sqrt(s) if isinstance(s, torch.Tensor) else torch.sqrt(torch.from_numpy(s)).numpy()
+    """|(a, b)| = sqrt(a^2 + b^2) in IEEE products and a sum, and torch's square root (camera.root, the one
+    tests/_world.py takes too): on the CPU the same bits in every ATen build, on every CPU and at every batch
+    position (torch.hypot is not: Sleef on whole SIMD blocks, libm on the rest). Tensors or numpy arrays (the
+    host's physics, `Worlds._physics`). The angles are degrees, far from overflow."""
+    return C.root(a * a + b * b)
 
 
 # -- the physics, on tensors or on numpy arrays (Worlds._physics) ----------------------------------------------
@@ -114,16 +112,13 @@ def _project(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, cam: C.C
     in_front (B, K)). On the CPU (host) the trig is numpy's on the angles' memory, libm's as camera.trig gives
     for numbers, so the result is World's bit for bit; elsewhere torch's trig keeps it on the device (within an
     ulp of libm's). The rest is camera.optical and camera.image_plane, in numpy on the host (IEEE float64
-    operations: torch's bits), in torch ops elsewhere."""
+    operations and camera.root: torch's bits), in torch ops elsewhere."""
     if host and pos.device.type == "cpu":
         terms = C.trig(pitch.numpy(), yaw.numpy())
         with np.errstate(all="ignore"):
             X, Y, Z = C.optical(pos.numpy() - np.asarray(cam.position), *(t[:, None] for t in terms))
             uv, front = C.image_plane(X, Y, Z, cam)
-        if front.all():
-            return torch.from_numpy(uv), torch.from_numpy(front)
-        # a point behind the camera is placed by a square root, numpy's and torch's not always alike: torch's
-        return C.image_plane(*(torch.from_numpy(a) for a in (X, Y, Z)), cam)
+        return torch.from_numpy(uv), torch.from_numpy(front)
     d = pos - torch.tensor(cam.position, dtype=pos.dtype, device=pos.device)
     return C.image_plane(*C.optical(d, *(t[:, None] for t in C.trig(pitch, yaw))), cam)
 

@@ -122,3 +122,22 @@ def test_inside_is_the_half_open_image_for_numpy_and_torch():
     assert C.inside(torch.tensor(uv)).tolist() == want
     wide = C.CameraConfig(width=40)
     assert C.inside(np.array([[35.0, 5.0], [35.0, 35.0]]), wide).tolist() == [True, False]
+
+
+def test_root_is_torchs_square_root_for_arrays_numbers_and_tensors():
+    x = np.random.default_rng(0).uniform(0, 1e4, 30_000)
+    ours = C.root(x)
+    assert np.array_equal(ours, torch.sqrt(torch.from_numpy(x)).numpy())
+    assert np.array_equal(C.root(torch.from_numpy(x)).numpy(), ours)
+    assert float(C.root(2.0)) == float(torch.sqrt(torch.tensor(2.0, dtype=torch.float64)))
+    assert np.abs(ours - np.sqrt(x)).max() <= np.spacing(np.sqrt(x)).max()  # within an ulp of the exact root
+
+
+def test_image_plane_places_points_behind_the_camera_alike_in_numpy_and_torch():
+    g = np.random.default_rng(1)
+    X, Y = g.normal(0, 5, 4000), g.normal(0, 5, 4000)
+    Z = -np.abs(g.normal(0, 5, 4000))  # behind the camera: the root's branch
+    uv_np, front_np = C.image_plane(X, Y, Z)
+    uv_t, front_t = C.image_plane(*(torch.from_numpy(a) for a in (X, Y, Z)))
+    assert not front_np.any() and np.array_equal(front_np, front_t.numpy())
+    assert np.array_equal(uv_np, uv_t.numpy())

@@ -445,7 +445,7 @@ class Worlds:
             if tuple(o.shape) != (self.B, 2) or not bool(torch.isfinite(o).all()):
                 raise ValueError(f"Worlds.place: orientation must be finite (pitch, yaw) degrees of shape "
                                  f"({self.B}, 2), got {tuple(o.shape)}")  # fmt: skip
-            o = torch.minimum(torch.maximum(o, -self._lim[:, None]), self._lim[:, None])
+            o = torch.minimum(torch.maximum(o, self._lim_lo), self._lim_hi)
             self.pitch, self.yaw = o[:, 0].clone(), o[:, 1].clone()
             self.target, self.direction = o.clone(), torch.zeros_like(o)
             self.moving = torch.zeros_like(self.moving)

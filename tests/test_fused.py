@@ -16,6 +16,7 @@ import torch
 
 from aifpaper import numerics
 from aifpaper import vae as V
+from aifpaper.plumbing import native
 from aifpaper.vae import compact, fused, model
 
 pytestmark = pytest.mark.skipif(not fused.available(), reason=f"fused kernel unavailable: {fused.why_unavailable()}")
@@ -227,7 +228,7 @@ def test_library_cache(tmp_path, monkeypatch):
         fused._reset()
         assert fused.available()
         (lib,) = (tmp_path / "kernels").glob("*.so")
-        assert sorted(p.name for p in lib.parent.iterdir()) == sorted([lib.name, fused.record_path(lib).name])
+        assert sorted(p.name for p in lib.parent.iterdir()) == sorted([lib.name, native.record_path(lib).name])
         assert lib == fused.library_path()[0]
         stamp = lib.stat().st_mtime_ns
         compiles = []

@@ -1,4 +1,4 @@
-"""The fused kernel's library is loaded only when it is this user's and intact (vae.fused.untrusted): a
+"""The fused kernel's library is loaded only when it is this user's and intact (vae.native.untrusted): a
 truncated or overwritten library, a symbolic link planted under its name, a library without its recorded
 SHA-256 and another user's file are removed and built again, with one warning naming the file and the reason;
 where that build fails the kernel is unavailable, with the reason, and decoders fall back to autograd.
@@ -19,7 +19,7 @@ import pytest
 
 from aifpaper import numerics
 from aifpaper import vae as V
-from aifpaper.plumbing import paths
+from aifpaper.plumbing import native, paths
 from aifpaper.vae import compact, fused, model
 
 pytestmark = pytest.mark.skipif(not fused.available(), reason=f"fused kernel unavailable: {fused.why_unavailable()}")
@@ -84,8 +84,8 @@ def trusted(lib: Path, before: os.stat_result) -> None:
     st = os.lstat(lib)
     assert not lib.is_symlink() and lib.is_file()
     assert (st.st_ino, st.st_mtime_ns) != (before.st_ino, before.st_mtime_ns)
-    assert fused._recorded(lib) == fused._sha256(lib) and fused.untrusted(lib) is None
-    assert sorted(p.name for p in lib.parent.iterdir()) == [lib.name, fused.record_path(lib).name]
+    assert native.recorded(lib) == native.sha256(lib) and native.untrusted(lib) is None
+    assert sorted(p.name for p in lib.parent.iterdir()) == [lib.name, native.record_path(lib).name]
 
 
 def load_in_child(lib: Path, reason: str) -> None:
@@ -103,8 +103,8 @@ def load_in_child(lib: Path, reason: str) -> None:
 
 
 def test_built_library_has_its_record(built):
-    digest = fused._sha256(built)
-    assert fused.record_path(built).read_text() == f"{digest}  {built.name}\n"  # `sha256sum -c` reads it
+    digest = native.sha256(built)
+    assert native.record_path(built).read_text() == f"{digest}  {built.name}\n"  # `sha256sum -c` reads it
     assert sorted(p.name for p in built.parent.iterdir()) == [built.name, f"{built.name}.sha256"]  # no temp file
     assert built.name == fused.library_path()[0].name  # keyed by the source, flags and compiler, not the folder
 
@@ -140,7 +140,7 @@ def test_planted_link_is_removed_not_followed(lib, tmp_path):
 
 
 def test_missing_record_means_a_rebuild(lib):
-    fused.record_path(lib).unlink()
+    native.record_path(lib).unlink()
     before = os.lstat(lib)
     with pytest.warns(RuntimeWarning, match=f"{lib.name} has no recorded SHA-256"):
         assert fused.available(), fused.why_unavailable()
@@ -161,7 +161,7 @@ def test_another_users_library_is_rebuilt(lib, monkeypatch):
 def test_failed_rebuild_falls_back_to_autograd(lib, monkeypatch):
     """A library without its record whose rebuild fails: not loaded, removed, and the reason reaches
     decoder_path. (Intact bytes: were it loaded after all, this process would not crash.)"""
-    fused.record_path(lib).unlink()
+    native.record_path(lib).unlink()
     run = subprocess.run
 
     def no_build(cmd, **kw):

@@ -15,25 +15,16 @@ to ~3e-3 relative in such rows (a few per thousand), and (b) for small errors (i
 the rounding of P: autograd itself is then up to ~3e-5 (relative) from a float64 evaluation, and so is the
 kernel; for the same e both agree to 1e-6.
 
-Build: on first use gcc compiles fused.c into build("kernels")/fused-<hash>.so (paths.build, so
-$AIFPAPER_BUILD relocates it; a few seconds). The hash covers the source, the flags, `gcc --version` and the
-machine type, so a stale library is never loaded. Flags: -O3 -std=gnu11 -fPIC -shared -ffp-contract=fast
-(a * b + c becomes one fused multiply-add wherever the ISA has one, decided at compile time, hence alike for
-every row) plus the ISA of `isa_flags`. Under pinned numerics (the default, aifpaper.numerics) that is AVX2 +
-FMA (-mavx2 -mfma) on every CPU that lists both, AVX-512 ones included, so they all compute the same bits; else
-none (the compiler's default target). Under AIFPAPER_NUMERICS=native it is AVX-512 where the CPU lists avx512f,
-avx512vl, avx512bw and avx512dq, else the same. fused.c sets its vector width, and with it the order of its
-sums over lanes, from the ISA (16, 8 or 4 floats). No -ffast-math and no -march=native.
-
-Trust: the library is compiled into a private temporary file in its folder and renamed into place, then its
-SHA-256 is written beside it (fused-<hash>.so.sha256, in the format of `sha256sum`, also by a rename). Before
-loading, `untrusted` checks the file without following links: a symbolic link, anything but a regular file, a
-file another user owns, or one with no recorded SHA-256 or other bytes than recorded (a truncated or
-overwritten library, which would kill the process with SIGBUS or SIGILL when loaded) is removed (a link
-itself, never its target) and built again, with one warning naming the file and the reason. Where that build
-fails the kernel is unavailable and why_unavailable() says why (with no compiler at all, nothing is looked
-at). This guards against corruption and against files planted by other users, not against a process of this
-user that rewrites the folder between the check and the load.
+Build: on first use gcc compiles fused.c into build("kernels")/fused-<hash>.so, checked before every load
+(aifpaper.plumbing.native: the hash, the recorded SHA-256, the rebuild of an untrusted file). Flags: -O3
+-std=gnu11 -fPIC -shared -ffp-contract=fast (a * b + c becomes one fused multiply-add wherever the ISA has one,
+decided at compile time, hence alike for every row) plus the ISA of `isa_flags`. Under pinned numerics (the
+default, aifpaper.numerics) that is AVX2 + FMA (-mavx2 -mfma) on every CPU that lists both, AVX-512 ones
+included, so they all compute the same bits; else none (the compiler's default target). Under
+AIFPAPER_NUMERICS=native it is AVX-512 where the CPU lists avx512f, avx512vl, avx512bw and avx512dq, else the
+same. fused.c sets its vector width, and with it the order of its sums over lanes, from the ISA (16, 8 or 4
+floats). No -ffast-math and no -march=native. Where the build fails the kernel is unavailable and
+why_unavailable() says why (with no compiler at all, nothing is looked at).
 
 $AIFPAPER_FUSED=0 at import (aifpaper.numerics.DECODER) turns the kernel off: available() is False and callers
 fall back to autograd. A run that asks for autograd itself (run_trials(decoder="autograd")) leaves it on.
@@ -43,12 +34,6 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
-import os
-import platform
-import shutil
-import stat
-import subprocess
 import weakref
 from pathlib import Path
 
@@ -56,11 +41,14 @@ import torch
 from torch import nn
 
 from .. import numerics
-from ..plumbing import atomic, paths
+from ..plumbing import native
+from ..plumbing.native import compiler
 from .compact import HeatmapDecoder
 
 SOURCE = Path(__file__).with_name("fused.c")
 """The kernel's source, shipped in the package."""
+NAME = "the fused kernel's library"
+"""How warnings name the library."""
 ENV = numerics.FUSED_ENV
 """Environment variable: "0" (read once, at import) disables the kernel."""
 WIDTH, SIDE, CHANNELS = 32, 32, 3
@@ -122,16 +110,6 @@ def isa_name(flags: tuple[str, ...]) -> str:
     return {AVX512: "avx512", AVX2: "avx2+fma"}.get(tuple(flags), "generic")
 
 
-def compiler() -> tuple[str, str]:
-    """(path, first line of --version) of gcc, else cc; FileNotFoundError where neither runs."""
-    for name in ("gcc", "cc"):
-        exe = shutil.which(name)
-        if exe:
-            out = subprocess.run([exe, "--version"], capture_output=True, text=True, timeout=30, check=True)
-            return exe, out.stdout.splitlines()[0] if out.stdout else ""
-    raise FileNotFoundError("no C compiler (gcc or cc) on PATH")
-
-
 @functools.cache
 def _cc() -> str:
     try:
@@ -149,104 +127,13 @@ def kernel_record() -> dict[str, str]:
 
 def library_path() -> tuple[Path, list[str]]:
     """Where the library for this source, compiler and CPU lives, and the compile command (source last)."""
-    exe, version = compiler()
-    flags = [*BASE_FLAGS, *isa_flags()]
-    parts = [SOURCE.read_text(), " ".join(flags), version, platform.machine()]
-    key = hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
-    return paths.build("kernels", f"fused-{key}.so"), [exe, *flags, str(SOURCE)]
-
-
-def record_path(path: Path) -> Path:
-    """Where the SHA-256 of the library at `path` is recorded: <name>.sha256 beside it."""
-    return path.with_name(f"{path.name}.sha256")
-
-
-def _sha256(path: str | os.PathLike) -> str:
-    """The SHA-256 of a file's bytes, in hex."""
-    with open(path, "rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()
-
-
-def _owner(st: os.stat_result) -> str | None:
-    """Why a file of this status is not this user's (None: it is, or the platform has no user ids)."""
-    if hasattr(os, "getuid") and st.st_uid != os.getuid():
-        return f"is owned by uid {st.st_uid}, not by this user (uid {os.getuid()})"
-    return None
-
-
-def _recorded(path: Path) -> str | None:
-    """The SHA-256 recorded for the library at `path`, or None where there is no record this user wrote (a
-    missing, linked, foreign or malformed <name>.sha256)."""
-    record = record_path(path)
-    try:
-        st = os.lstat(record)
-        text = record.read_text() if stat.S_ISREG(st.st_mode) and _owner(st) is None else ""
-    except (OSError, UnicodeDecodeError):
-        return None
-    digest = text.split()[0].lower() if text.split() else ""
-    return digest if len(digest) == 64 and all(c in "0123456789abcdef" for c in digest) else None
-
-
-def untrusted(path: Path) -> str | None:
-    """Why the library at `path` (which exists, perhaps as a dangling link) must not be loaded, or None: a
-    symbolic link, not a regular file, another user's file, no recorded SHA-256, or not the bytes recorded.
-    Never follows a link."""
-    st = os.lstat(path)
-    if stat.S_ISLNK(st.st_mode):
-        return "is a symbolic link"
-    if not stat.S_ISREG(st.st_mode):
-        return "is not a regular file"
-    if (why := _owner(st)) is not None:
-        return why
-    digest = _recorded(path)
-    if digest is None:
-        return f"has no recorded SHA-256 ({record_path(path).name})"
-    if _sha256(path) != digest:
-        return f"does not match its recorded SHA-256 ({record_path(path).name}): truncated or overwritten"
-    return None
-
-
-def _remove(path: Path) -> None:
-    """Remove what is at `path`: a link itself (never its target), a file, or a folder; gone already is fine."""
-    try:
-        if stat.S_ISDIR(os.lstat(path).st_mode):
-            shutil.rmtree(path)
-        else:
-            os.unlink(path)
-    except FileNotFoundError:
-        pass  # another process removed it first
-
-
-def _build(path: Path, cmd: list[str]) -> None:
-    """Compile the library into a private temporary file beside `path` (atomic.write: mkstemp in that
-    folder, then a rename), then record its SHA-256 in record_path(path), also by a rename."""
-    digest = []
-
-    def compile_to(tmp: str) -> None:
-        out = subprocess.run([*cmd[:-1], "-o", tmp, cmd[-1]], capture_output=True, text=True, timeout=300)
-        if out.returncode:
-            raise RuntimeError(f"{' '.join(cmd)} failed: {out.stderr.strip()[-2000:]}")
-        digest.append(_sha256(tmp))
-
-    atomic.write(path, compile_to)
-    atomic.write_text(record_path(path), f"{digest[0]}  {path.name}\n")
+    return native.library_path(SOURCE, [*BASE_FLAGS, *isa_flags()])
 
 
 def _load() -> ctypes.CDLL:
-    """Build the library unless present and trusted (`untrusted`: else removed, warned about once, and built
-    again), then load it and declare its functions."""
-    path, cmd = library_path()
-    if not os.path.lexists(path):
-        _build(path, cmd)
-    elif (why := untrusted(path)) is not None:
-        numerics.warn_once(f"fused-untrusted:{path}", f"aifpaper: the fused kernel's library {path} {why}; "
-                           "removing it and building it again")  # fmt: skip
-        _remove(path)
-        try:
-            _build(path, cmd)
-        except Exception as err:
-            raise RuntimeError(f"{path} {why}, was removed, and building it again failed: {err}") from err
-    lib = ctypes.CDLL(str(path))
+    """Build the library unless present and trusted (aifpaper.plumbing.native), load it and declare its
+    functions."""
+    lib = native.load(SOURCE, [*BASE_FLAGS, *isa_flags()], NAME, numerics.warn_once)
     ptr, i32, i64 = ctypes.c_void_p, ctypes.c_int, ctypes.c_int64
     lib.aif_packed_size.argtypes, lib.aif_packed_size.restype = [i32, i32], i64
     lib.aif_pack.argtypes, lib.aif_pack.restype = [i32, i32, ctypes.c_float, *[ptr] * 11], i32

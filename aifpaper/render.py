@@ -27,17 +27,27 @@ pixels only (`_boxes`, conservative by a pixel), with the same arithmetic on the
 are those of the test on every pixel, bit for bit (at K = 2 and B = 64 to 256 the box path takes about 0.6
 of its time). One thread, thesis camera, K = 4: about 0.3 ms a frame at B = 1 (pybullet: 0.1 ms), 0.04-0.05
 ms a frame at B = 64 or 256 (measured before the boxes).
+
+Compiled. On the CPU, hull=True and float32 images of up to MAX_COMPILED balls are drawn by render.c (built on
+first use, as aifpaper.plumbing.native builds and checks every library of the package) after the same torch
+code has rotated the centres: the same float32 operations on the same values in the same order, so the same
+images bit for bit (tests/test_render.py), in about a quarter of the time at B = 1 and at B = 256.
+Without a C compiler the torch code draws them; ``compiled=False`` asks for it.
 """
 
 from __future__ import annotations
 
+import ctypes
 import functools
 import math
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from . import camera as C
+from . import numerics
+from .plumbing import native
 
 RADIUS_SCALE = 0.96
 """Radius of the true sphere drawn by ``hull=False``, as a fraction of the ball's radius.
@@ -132,6 +142,7 @@ def _geometry(cam: C.CameraConfig, device: torch.device, dtype) -> dict[str, tor
         g = {"d": d, "unitT": (d / norm[:, None]).T.contiguous(), "inv": 1.0 / norm, "eye": torch.tensor(cam.position)}
         g |= {"n": torch.as_tensor(n.T.copy()), "h": torch.as_tensor(h)}
         _CACHE[key] = {k: t.to(device=device, dtype=dtype) for k, t in g.items()}
+        _CACHE[key]["hmin"] = float(_CACHE[key]["h"].min())  # the inscribed radius / r, in dtype
     return _CACHE[key]
 
 
@@ -204,6 +215,7 @@ def render(
     hull: bool = True,
     dtype: torch.dtype = torch.float32,
     validate: bool = True,
+    compiled: bool | None = None,
 ) -> torch.Tensor:
     """Camera images (B, 3, H, W) float32 in [0, 1] of K flat-coloured balls, on pos's device.
 
@@ -216,7 +228,9 @@ def render(
     Not differentiable (hard edges): runs under no_grad. A ValueError names the first bad input: a shape, a
     position or angle that is NaN or infinite, a radius that is not positive and finite, a colour outside [0, 1]
     (the ball by its index k). validate=False checks the shapes only: the trial loop's worlds (aifpaper.worlds),
-    whose scenes were validated when built, render every refresh without a host sync.
+    whose scenes were validated when built, render every refresh without a host sync. compiled: None (the
+    default) draws with render.c where it applies (the CPU, hull, float32, K <= MAX_COMPILED) and builds, else
+    with torch; False always with torch; True with render.c or a RuntimeError saying why not.
 
     Where two balls' surfaces lie at exactly the same depth (two balls of one radius at one centre), the pixel
     takes the ball of the lower index. pybullet's rasteriser has no such rule there (z-fighting: for two balls
@@ -244,6 +258,8 @@ def render(
     rel = pos.to(dtype) - g["eye"]  # (B, K, 3): centres relative to the eye, world frame
     oc = rel @ R  # rows R^T (c - eye): the centres in the camera frames
     r = radius.to(dev, dtype) * (1.0 if hull else RADIUS_SCALE)
+    if compiled is not False and _compiled(dev, hull, dtype, K, compiled):
+        return _draw_compiled(rel, oc, r, R, g, color, float(background), out)
     b = oc @ g["unitT"]  # (B, K, P): distance along each unit ray to the point nearest the centre
     oo = (oc * oc).sum(-1)
     c = oo - r * r
@@ -262,6 +278,60 @@ def render(
     k.masked_fill_(near == math.inf, K)
     lut = torch.cat([color.to(dev, torch.float32), torch.full((1, 3), float(background), device=dev)])  # (K+1, 3)
     out.view(B, 3, -1).copy_(lut.index_select(0, k.view(-1)).view(B, -1, 3).transpose(1, 2))
+    return out
+
+
+# -- render.c ---------------------------------------------------------------------------------------------------
+SOURCE = Path(__file__).with_name("render.c")
+"""The compiled hull renderer's source, shipped in the package."""
+FLAGS = ("-O3", "-std=gnu11", "-fPIC", "-shared", "-ffp-contract=off")
+"""Its gcc flags: no fused multiply-add (torch's products round each term) and no -ffast-math; no ISA flags,
+since nothing in it is summed across vector lanes (every CPU computes the same bits)."""
+MAX_COMPILED = 8
+"""The most balls render.c draws."""
+_LIB: dict = {}
+"""The build's outcome: "lib" (the loaded library or None) and "why" (the reason when None)."""
+
+
+def _library() -> ctypes.CDLL | None:
+    """render.c's library, built and checked on first call (the outcome cached for the process), or None."""
+    if "lib" not in _LIB:
+        try:
+            lib = native.load(SOURCE, FLAGS, "the hull renderer's library", numerics.warn_once)
+            i32, i64, f32, ptr = ctypes.c_int, ctypes.c_int64, ctypes.c_float, ctypes.c_void_p
+            lib.aif_render.argtypes = [i64, i32, i64, i32, i32, *[ptr] * 8, f32, f32, f32, ptr, ptr]
+            lib.aif_render.restype = i32
+            _LIB["lib"], _LIB["why"] = lib, None
+        except Exception as err:  # no compiler, a compile error, an unwritable cache: torch draws instead
+            _LIB["lib"], _LIB["why"] = None, f"{type(err).__name__}: {err}"
+    return _LIB["lib"]
+
+
+def compiled_unavailable() -> str | None:
+    """Why render.c cannot draw here (no compiler, a failed build), or None where it can. Never raises."""
+    return None if _library() is not None else _LIB["why"]
+
+
+def _compiled(dev: torch.device, hull: bool, dtype: torch.dtype, K: int, asked: bool | None) -> bool:
+    """Whether render.c draws this call (`render`'s compiled: None or True); RuntimeError where True cannot."""
+    if dev.type == "cpu" and hull and dtype == torch.float32 and K <= MAX_COMPILED and _library() is not None:
+        return True
+    if asked:
+        why = _LIB.get("why") or f"it draws hull=True float32 images of up to {MAX_COMPILED} balls on the CPU"
+        raise RuntimeError(f"render: compiled=True, but render.c cannot draw this call ({why})")
+    return False
+
+
+def _draw_compiled(rel, oc, r, R, g, color, background: float, out: torch.Tensor) -> torch.Tensor:
+    """render's hull images by render.c from the centres rel (B, K, 3) and oc (B, K, 3) that render computed."""
+    B, K = rel.shape[:2]
+    P, F = g["d"].shape[0], g["h"].shape[0]
+    lut = torch.cat([color.to(torch.float32), torch.full((1, 3), background)])
+    parts = [t.contiguous() for t in (oc, rel, R, r, g["unitT"], g["d"], g["n"], g["h"])]
+    shortcut = B * K * P >= SHORTCUT_RAYS  # _hull_depth's sure hits, where render takes them
+    if _library().aif_render(B, K, P, F, int(shortcut), *[t.data_ptr() for t in parts], g["hmin"], NEAR, FAR,
+                             lut.data_ptr(), out.data_ptr()):  # fmt: skip
+        raise MemoryError("render: render.c could not allocate its scratch memory")
     return out
 
 

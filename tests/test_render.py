@@ -326,10 +326,52 @@ def test_box_path_equals_the_all_pixel_path(monkeypatch, frames, sets, cam):
     monkeypatch.setattr(R, "_render_boxes", lambda *a: drawn.append(boxes(*a)) or drawn[-1])
     for scene in _odd_scenes(sets, seed=frames, frames=frames):
         monkeypatch.setattr(R, "BOX_RAYS", 1 << 62)
-        every = _draw(scene, cam)
+        every = _draw(scene, cam, compiled=False)
         monkeypatch.setattr(R, "BOX_RAYS", 0)
-        assert torch.equal(_draw(scene, cam), every)
+        assert torch.equal(_draw(scene, cam, compiled=False), every)
     assert sum(d is not None for d in drawn) >= sets // 4  # the rest fell back: a box too large
+
+
+compiled = pytest.mark.skipif(R.compiled_unavailable() is not None, reason=f"no render.c: {R.compiled_unavailable()}")
+
+
+@compiled
+@pytest.mark.parametrize(("frames", "sets", "cam"), [(1, 60, C.DEFAULT), (5, 30, C.DEFAULT), (40, 12, C.DEFAULT),
+                                                     (300, 6, C.DEFAULT), (24, 12, WIDE)])  # fmt: skip
+def test_compiled_equals_torch(frames, sets, cam):
+    """render.c draws the torch code's images bit for bit, for every kind of scene, in batches below and above
+    the sure-hit shortcut and the boxes (B K P from 1,024 to about 4.9M rays), on a non-square camera too."""
+    drawn = 0
+    for pos, pitch, yaw, radius, color, _, _ in _odd_scenes(sets, seed=100 + frames, frames=frames):
+        scene = (pos, pitch, yaw, radius, color, True, torch.float32)
+        mine, theirs = _draw(scene, cam, compiled=True), _draw(scene, cam, compiled=False)
+        assert torch.equal(mine, theirs), f"{int((mine != theirs).any(1).sum())} pixels differ"
+        drawn += int((theirs != BG).any(1).sum())
+    assert drawn > 0.01 * frames * sets * cam.width * cam.height  # the scenes put balls in view
+
+
+@compiled
+def test_compiled_takes_the_lower_index_on_a_tie_and_clips_like_torch():
+    """Coincident balls of one radius (equal depths) take the lower index, and balls about the near and far
+    planes are clipped as the torch code clips them."""
+    for x in (4.0, C.DEFAULT.position[0] + 0.3, 99.7, 100.3):
+        pos = np.array([[[x, 0.0, 1.0], [x, 0.0, 1.0], [x + 1e-6, 0.0, 1.0]]])
+        scene = (pos, np.zeros(1), np.zeros(1), np.array([0.5, 0.5, 0.5]), RGB[:3], True, torch.float32)
+        assert torch.equal(_draw(scene, compiled=True), _draw(scene, compiled=False))
+
+
+def test_compiled_true_refuses_what_it_cannot_draw(monkeypatch):
+    """compiled=True names why render.c cannot draw a call (a true sphere, float64, no library); None then
+    draws with torch, the same images as compiled=False."""
+    pos, pitch, yaw = np.array([[[4.0, 0.0, 1.0]]]), np.zeros(1), np.zeros(1)
+    with pytest.raises(RuntimeError, match="cannot draw"):
+        _torch(pos, pitch, yaw, hull=False, compiled=True)
+    with pytest.raises(RuntimeError, match="cannot draw"):
+        _torch(pos, pitch, yaw, dtype=torch.float64, compiled=True)
+    monkeypatch.setattr(R, "_LIB", {"lib": None, "why": "RuntimeError: no compiler here"})
+    with pytest.raises(RuntimeError, match="no compiler here"):
+        _torch(pos, pitch, yaw, compiled=True)
+    np.testing.assert_array_equal(_torch(pos, pitch, yaw), _torch(pos, pitch, yaw, compiled=False))
 
 
 def test_boxes_hold_every_pixel_whose_ray_meets_the_sphere():

@@ -24,13 +24,22 @@ nothing may reduce in a batch-dependent order:
   tail of a tensor in scalar code, whose atan2 differs from the SIMD one in the last bit;
 - the focus-set distances and the sum over objects in mu' are explicit sums in a fixed order;
 - the action noise of agent b comes from its own generator, seeded by its own seed.
+
+On the CPU under eager checks, steps 2-11 after the decoder run in C (agent.c, built on first use as every C
+library of the package is, aifpaper.plumbing.native) for the built-in intention modes and action rules: the
+torch code's float32 operations on the same values in the same order, and its atan2 (the 4-lane Sleef code
+ATen's AVX2 kernels call), so every output is the torch code's bit for bit (tests/test_agent.py) in a fraction
+of the time at small B. A step under a registered mode, an agent with a registered action rule, a device, the
+sync-free loop's deferred checks, a machine without a compiler or AVX2, and `compiled=False` run the torch code.
 """
 
 from __future__ import annotations
 
+import ctypes
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from pathlib import Path
 from typing import Literal, get_args
 
 import torch
@@ -38,8 +47,9 @@ from torch import Tensor
 
 from . import actions, intentions, numerics
 from .camera import CameraConfig, atan_deg, latent_to_pixels
+from .plumbing import native
 from .plumbing.checks import integer, number
-from .vae import VAE, decoder_vjp
+from .vae import VAE, decoder_vjp, fused
 from .vae.model import ROW_CHUNK
 
 
@@ -298,6 +308,41 @@ def _atan_deg(x: Tensor, f: float) -> Tensor:
     return _lanewise(lambda y: atan_deg(y, f), x)
 
 
+# --- agent.c: the step after the decoder, compiled -------------------------------------------------------------
+SOURCE = Path(__file__).with_name("agent.c")
+"""The compiled step's source, shipped in the package."""
+FLAGS = ("-O2", "-std=gnu11", "-fPIC", "-shared", "-ffp-contract=off", "-mavx2")
+"""Its gcc flags: no fused multiply-add and no -ffast-math (the torch code's roundings); AVX2 for the 4-lane
+Sleef atan2 it calls, where the CPU lists avx2."""
+BUILT_IN_MODES, BUILT_IN_RULES = ("closest", "mean"), ("attended", "largest_error", "smallest_error", "mean")
+"""The intention modes and action rules agent.c computes, by their registry index."""
+
+
+def _sleef_atan2() -> int:
+    """The address of the 4-lane float64 atan2 that ATen's AVX2 kernels call, in the loaded libtorch_cpu."""
+    return ctypes.cast(ctypes.CDLL(str(Path(torch.__file__).parent / "lib" / "libtorch_cpu.so")).Sleef_atan2d4_u10,
+                       ctypes.c_void_p).value  # fmt: skip
+
+
+def _declare(lib: ctypes.CDLL) -> None:
+    if not {"avx2"} <= fused.cpu_flags():
+        raise RuntimeError("agent.c needs a CPU with avx2")
+    i32, i64, f64, ptr = ctypes.c_int, ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
+    lib.aif_agent_atan2.argtypes, lib.aif_agent_atan2.restype = [ptr], None
+    lib.aif_agent_atan2(_sleef_atan2())
+    lib.aif_agent_step.argtypes = [i64, i32, i32, i64, i64, f64, i64, *[ptr] * 35]
+    lib.aif_agent_step.restype = i32
+
+
+LIBRARY = native.Library(SOURCE, FLAGS, "the compiled agent step's library", numerics.warn_once, _declare)
+"""agent.c's library, built and checked on first use."""
+
+
+def compiled_unavailable() -> str | None:
+    """Why agent.c cannot run here (no compiler, no avx2, a failed build), or None where it can. Never raises."""
+    return LIBRARY.why()
+
+
 def _per_agent(name: str, value, cls, n: int) -> list:
     items = [value] * n if isinstance(value, cls) else list(value)
     if len(items) != n:
@@ -337,6 +382,7 @@ class Agent:
         device: torch.device | str | None = None,
         checks: Literal["eager", "deferred"] | None = None,
         decoder: Literal["auto", "fused", "autograd"] | None = None,
+        compiled: bool | None = None,
     ):
         self.vae, self.cam = vae, cam if cam is not None else CameraConfig()
         self.decoder = numerics.decoder_choice(decoder)  # the decoder path (vae.decoder_vjp), None: the default
@@ -409,6 +455,28 @@ class Agent:
         self._half = torch.tensor([self.cam.width / 2, -self.cam.width / 2], device=dev)  # (half, -half), step 8
         self.mu = None
         self._bad_input = None
+        why = self._why_not_compiled() if compiled is not False else "compiled=False"
+        if compiled and why is not None:
+            raise RuntimeError(f"Agent: compiled=True, but agent.c cannot step these agents ({why})")
+        self.compiled = why is None
+        """Whether agent.c computes the step after the decoder (the `compiled` argument: None, where it can)."""
+        if self.compiled:
+            self._consts = [t.data_ptr() for t in (self.focus.padded, self.focus.mean)], [
+                None if t is None else t.data_ptr()
+                for t in (self._B_j, self._k_f, self._pi, self._c, self._half, p.action_rule,
+                          p.prop_action if self._no_prop else None, self._dt, p.a_max)]  # fmt: skip
+
+    def _why_not_compiled(self) -> str | None:
+        """Why agent.c cannot step these agents, or None where it can (then it does, unless compiled=False)."""
+        if self.device.type != "cpu" or self.checks != "eager":
+            return "it steps agents on the CPU under eager checks only"
+        if self.K > 8 or self.D > 64:
+            return f"it steps up to 8 objects and 64 belief entries, not K = {self.K}, D = {self.D}"
+        if tuple(intentions.names()[:2]) != BUILT_IN_MODES or tuple(actions.names()[:4]) != BUILT_IN_RULES:
+            return "the registries do not begin with its intention modes and action rules"
+        if max(self._rules) >= len(BUILT_IN_RULES):
+            return f"it computes the action rules {', '.join(BUILT_IN_RULES)} only"
+        return LIBRARY.why()
 
     # --- per-agent schedules, vectorised ------------------------------------------------------------------
     def _modes_for(self, step) -> Tensor:
@@ -516,6 +584,8 @@ class Agent:
         # 1. predictions (Alg. 1 line 3): identity for needs and prop, the decoder for vision
         p_n, p_p = mu[:, :K], mu[:, K : K + 2]
         P_v, JTe_v = decoder_vjp(self.vae.decoder, z, s_v, self._vjp_chunk, self.decoder)  # D(z), J_D^T (s_v - D)
+        if self.compiled and used[-1] < len(BUILT_IN_MODES):  # steps 2-11 below, by agent.c
+            return self._compiled_step(s, P_v, JTe_v, mode)
         if self._perturbed:
             JTe_v = JTe_v * p.vjp_scale[:, None]
 
@@ -574,6 +644,41 @@ class Agent:
         self._flag_divergence()
 
         # 11. mode switch and attention timer for the next step
+        self._next_mode, self._next_timer = self._schedules(self.step_no + 1)
+        self.step_no += 1
+        return command
+
+    def _compiled_step(self, s: Tensor, P_v: Tensor, JTe_v: Tensor, mode: Tensor) -> Tensor:
+        """Steps 2-11 of `step` by agent.c: the same outputs bit for bit (tests/test_agent.py)."""
+        n, K, D = self.n_agents, self.K, self.D
+        long = torch.long
+        mu, a, command, h = torch.empty(n, 2, D), torch.empty(n, 2), torch.empty(n, 2), torch.empty(n, K, D)
+        j, rows, du_i, du_v = (
+            torch.empty(n, dtype=long),
+            torch.empty(n, K, dtype=long),
+            torch.empty(n, 2 * K),
+            torch.empty(n, 2 * K),
+        )
+        diverged, div_step, div_what = (
+            torch.empty(n, dtype=torch.bool),
+            torch.empty(n, dtype=long),
+            torch.empty(n, dtype=long),
+        )
+        noise = self._noise().contiguous()
+        P_v, JTe_v = P_v.contiguous(), JTe_v.contiguous()
+        (focus, fmean), (bj, kf, pi, cvu, half, rule, prop, dt, amax) = self._consts
+        scale = self.p.vjp_scale.data_ptr() if self._perturbed else None
+        tensors = (self.mu, s, JTe_v, scale, P_v, focus, fmean, mode, self._timer, self._next_timer, bj, kf, pi,
+                   cvu, half, rule, prop, dt, amax, self.a, noise, self.diverged, self._div_step, self._div_what,
+                   mu, a, command, h, j, rows, du_i, du_v, diverged, div_step, div_what)  # fmt: skip
+        ptrs = [t.data_ptr() if isinstance(t, Tensor) else t for t in tensors]
+        N, npred = self.focus.padded.shape[1], P_v[0].numel()
+        if LIBRARY.get().aif_agent_step(n, K, self.L, N, npred, self.cam.f, self.step_no, *ptrs):
+            raise RuntimeError(f"agent.c refused K = {K}, L = {self.L}, N = {N}")
+        self.mu, self.a, self.command = mu, a, command
+        self.pred, self.h, self.attended, self.mode, self.focus_row = P_v, h, j, mode, rows
+        self.du_intention, self.du_vision = du_i, du_v
+        self.diverged, self._div_step, self._div_what = diverged, div_step, div_what
         self._next_mode, self._next_timer = self._schedules(self.step_no + 1)
         self.step_no += 1
         return command

@@ -289,35 +289,29 @@ FLAGS = ("-O3", "-std=gnu11", "-fPIC", "-shared", "-ffp-contract=off")
 since nothing in it is summed across vector lanes (every CPU computes the same bits)."""
 MAX_COMPILED = 8
 """The most balls render.c draws."""
-_LIB: dict = {}
-"""The build's outcome: "lib" (the loaded library or None) and "why" (the reason when None)."""
 
 
-def _library() -> ctypes.CDLL | None:
-    """render.c's library, built and checked on first call (the outcome cached for the process), or None."""
-    if "lib" not in _LIB:
-        try:
-            lib = native.load(SOURCE, FLAGS, "the hull renderer's library", numerics.warn_once)
-            i32, i64, f32, ptr = ctypes.c_int, ctypes.c_int64, ctypes.c_float, ctypes.c_void_p
-            lib.aif_render.argtypes = [i64, i32, i64, i32, i32, *[ptr] * 8, f32, f32, f32, ptr, ptr]
-            lib.aif_render.restype = i32
-            _LIB["lib"], _LIB["why"] = lib, None
-        except Exception as err:  # no compiler, a compile error, an unwritable cache: torch draws instead
-            _LIB["lib"], _LIB["why"] = None, f"{type(err).__name__}: {err}"
-    return _LIB["lib"]
+def _declare(lib: ctypes.CDLL) -> None:
+    i32, i64, f32, ptr = ctypes.c_int, ctypes.c_int64, ctypes.c_float, ctypes.c_void_p
+    lib.aif_render.argtypes = [i64, i32, i64, i32, i32, *[ptr] * 8, f32, f32, f32, ptr, ptr]
+    lib.aif_render.restype = i32
+
+
+LIBRARY = native.Library(SOURCE, FLAGS, "the hull renderer's library", numerics.warn_once, _declare)
+"""render.c's library, built and checked on first use."""
 
 
 def compiled_unavailable() -> str | None:
     """Why render.c cannot draw here (no compiler, a failed build), or None where it can. Never raises."""
-    return None if _library() is not None else _LIB["why"]
+    return LIBRARY.why()
 
 
 def _compiled(dev: torch.device, hull: bool, dtype: torch.dtype, K: int, asked: bool | None) -> bool:
     """Whether render.c draws this call (`render`'s compiled: None or True); RuntimeError where True cannot."""
-    if dev.type == "cpu" and hull and dtype == torch.float32 and K <= MAX_COMPILED and _library() is not None:
+    if dev.type == "cpu" and hull and dtype == torch.float32 and K <= MAX_COMPILED and LIBRARY.get() is not None:
         return True
     if asked:
-        why = _LIB.get("why") or f"it draws hull=True float32 images of up to {MAX_COMPILED} balls on the CPU"
+        why = LIBRARY.why() or f"it draws hull=True float32 images of up to {MAX_COMPILED} balls on the CPU"
         raise RuntimeError(f"render: compiled=True, but render.c cannot draw this call ({why})")
     return False
 
@@ -329,7 +323,7 @@ def _draw_compiled(rel, oc, r, R, g, color, background: float, out: torch.Tensor
     lut = torch.cat([color.to(torch.float32), torch.full((1, 3), background)])
     parts = [t.contiguous() for t in (oc, rel, R, r, g["unitT"], g["d"], g["n"], g["h"])]
     shortcut = B * K * P >= SHORTCUT_RAYS  # _hull_depth's sure hits, where render takes them
-    if _library().aif_render(B, K, P, F, int(shortcut), *[t.data_ptr() for t in parts], g["hmin"], NEAR, FAR,
+    if LIBRARY.get().aif_render(B, K, P, F, int(shortcut), *[t.data_ptr() for t in parts], g["hmin"], NEAR, FAR,
                              lut.data_ptr(), out.data_ptr()):  # fmt: skip
         raise MemoryError("render: render.c could not allocate its scratch memory")
     return out

@@ -11,6 +11,7 @@ import pytest
 import torch
 from torch import nn
 
+from aifpaper import agent as agent_module
 from aifpaper import intentions
 from aifpaper.agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
 from aifpaper.vae import decoder_vjp
@@ -629,3 +630,91 @@ def test_reset_encodes_each_distinct_image_once_and_alone(tiny_vae, monkeypatch)
     z = A._encode_each(tiny_vae, images)
     assert calls == [1, 1, 1]  # a, b and c, one image per call
     assert torch.equal(z, alone)  # the bits of each image encoded alone
+
+
+# --- agent.c: the step after the decoder, compiled ------------------------------------------------------------
+OUTPUTS = ("mu", "a", "command", "pred", "h", "attended", "mode", "focus_row", "du_intention", "du_vision",
+           "diverged", "_div_step", "_div_what")  # fmt: skip
+"""Everything a step leaves on the agent (private names: the divergence record)."""
+
+compiled = pytest.mark.skipif(agent_module.compiled_unavailable() is not None,
+                              reason=f"no agent.c: {agent_module.compiled_unavailable()}")  # fmt: skip
+
+
+def bits(t: torch.Tensor) -> torch.Tensor:
+    """A tensor's bits: floats as integers of their width, so that -0 and +0 differ, with every NaN as one
+    (a new NaN's sign depends on the order of an operation's operands, which no log or figure shows)."""
+    if t.dtype != torch.float32:
+        return t
+    return torch.where(torch.isnan(t), math.nan, t).view(torch.int32)
+
+
+def varied(n: int, seed: int) -> tuple[list, list, list, list]:
+    """n agents' params, modes, attention and seeds drawn to cover every branch of the step: each action rule,
+    both modes and their schedules, timer and needs attention, intentions and the proprioceptive action term
+    on and off, a perturbed VJP, a clamp that binds."""
+    rng = np.random.default_rng(seed)
+    rules = ["attended", "largest_error", "smallest_error", "mean"]
+    schedules = [ModeSchedule(), ModeSchedule.fixed("mean"), ModeSchedule.ratio(2), ModeSchedule.toggle(3)]
+    p, m, att = [], [], []
+    for b in range(n):
+        p.append(AgentParams(alpha=float(rng.uniform(0, 1)), beta=float(rng.uniform(0, 2)),
+                             pi_vis=float(10 ** rng.uniform(-2, 0.5)), pi_prop=float(rng.uniform(0.1, 2)),
+                             pi_need=float(rng.uniform(0.1, 2)), k=float(rng.uniform(0, 1)),
+                             dt=float(rng.uniform(0.05, 1)), a_max=float(10 ** rng.uniform(-2, 1)),
+                             vjp_scale=[1.0, float(rng.uniform(0.5, 2))][b % 3 == 2], intentions=b % 5 != 4,
+                             prop_action=b % 4 != 3, action_rule=rules[b % 4],
+                             noise_var=[0.0, 0.05][b % 2]))  # fmt: skip
+        m.append(schedules[b % 4])
+        att.append(Attention.timer(int(rng.integers(1, 4)), first=b % K) if b % 3 == 1 else Attention())
+    return p, m, att, list(range(n))
+
+
+@compiled
+@pytest.mark.parametrize("model", ["fused", "linear"])
+def test_compiled_step_equals_the_torch_step(model, tiny_vae, tiny_focus):
+    """agent.c leaves every output of the torch code's step, bit for bit, at every step of agents that cover
+    every branch (two decoders: the package's VAE on the fused kernel, and a linear one whose predictions are
+    the autograd path's); the compiled agent does run agent.c."""
+    vae, focus = (tiny_vae, tiny_focus) if model == "fused" else make_world(5)[::4]
+    n, steps = 24, 15
+    seq = make_inputs(n, steps, seed=9)
+    p, m, att, seeds = varied(n, seed=1)
+    a, b = (Agent(vae, focus, params=p, modes=m, attention=att, seeds=seeds, compiled=c) for c in (True, False))
+    assert a.compiled and not b.compiled
+    for agent in (a, b):
+        agent.reset(*seq[0])
+    calls = []
+    lib_step = a._compiled_step
+    a._compiled_step = lambda *args: calls.append(1) or lib_step(*args)
+    for t, inp in enumerate(seq[1:], start=1):
+        assert torch.equal(bits(a.step(*inp)), bits(b.step(*inp)))
+        for name in OUTPUTS:
+            assert torch.equal(bits(getattr(a, name)), bits(getattr(b, name))), f"step {t}: {name} differs"
+    assert len(calls) == steps
+
+
+@compiled
+def test_compiled_step_flags_divergence_as_the_torch_step():
+    """Non-finite predictions (two agents from step 3) and a belief that overflows (a huge visual precision):
+    the same diverged agents, steps and quantities, and the same values (inf and NaN included), as the torch
+    code."""
+    vae, *_, focus = make_world(0)
+    vae.decoder = NaNRows(vae.decoder, rows=[0, 2], start=3)
+    seq = make_inputs(4, 10, seed=4)
+    params = [AgentParams(), AgentParams(), AgentParams(), AgentParams(pi_vis=1e38, dt=1.0)]
+    a, b = (Agent(vae, focus, params=params, seeds=range(4), compiled=c) for c in (True, False))
+    for agent in (a, b):
+        agent.reset(*seq[0])
+    for inp in seq[1:]:
+        a.step(*inp), b.step(*inp)
+        for name in OUTPUTS:
+            assert torch.equal(bits(getattr(a, name)), bits(getattr(b, name))), name
+    assert a.divergence_report() == b.divergence_report() and len(a.divergence_report()) >= 3
+
+
+def test_compiled_true_names_why_it_cannot(tiny_vae, tiny_focus):
+    """compiled=True refuses agents agent.c cannot step (deferred checks: the sync-free loop's), naming why."""
+    with pytest.raises(RuntimeError, match="eager checks only"):
+        Agent(tiny_vae, tiny_focus, checks="deferred", compiled=True)
+    assert not Agent(tiny_vae, tiny_focus, checks="deferred").compiled

@@ -368,7 +368,8 @@ def test_compiled_true_refuses_what_it_cannot_draw(monkeypatch):
         _torch(pos, pitch, yaw, hull=False, compiled=True)
     with pytest.raises(RuntimeError, match="cannot draw"):
         _torch(pos, pitch, yaw, dtype=torch.float64, compiled=True)
-    monkeypatch.setattr(R, "_LIB", {"lib": None, "why": "RuntimeError: no compiler here"})
+    monkeypatch.setattr(R, "LIBRARY", R.native.Library(R.SOURCE, R.FLAGS, "", print, print))
+    R.LIBRARY.forget("RuntimeError: no compiler here")
     with pytest.raises(RuntimeError, match="no compiler here"):
         _torch(pos, pitch, yaw, compiled=True)
     np.testing.assert_array_equal(_torch(pos, pitch, yaw), _torch(pos, pitch, yaw, compiled=False))

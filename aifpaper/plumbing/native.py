@@ -140,3 +140,33 @@ def load(source: Path, flags: Sequence[str], what: str, warn: Callable[[str, str
         except Exception as err:
             raise RuntimeError(f"{path} {why}, was removed, and building it again failed: {err}") from err
     return ctypes.CDLL(str(path))
+
+
+class Library:
+    """A shipped C source's library, built, checked and loaded on first use (`load`), the outcome (the library,
+    or why there is none) kept for the process. declare(lib) sets the functions' argument and result types and
+    may do one-time setup; any exception in building, loading or declaring makes the library unavailable."""
+
+    def __init__(self, source: Path, flags: Sequence[str], what: str, warn: Callable[[str, str], None],
+                 declare: Callable[[ctypes.CDLL], None]):  # fmt: skip
+        self.source, self.flags, self.what, self.warn, self.declare = source, tuple(flags), what, warn, declare
+        self._state: dict = {}
+
+    def get(self) -> ctypes.CDLL | None:
+        """The loaded library, or None where it cannot be had here (`why` says why)."""
+        if "lib" not in self._state:
+            try:
+                lib = load(self.source, self.flags, self.what, self.warn)
+                self.declare(lib)
+                self._state.update(lib=lib, why=None)
+            except Exception as err:  # no compiler, a compile error, an unwritable cache, a missing symbol
+                self._state.update(lib=None, why=f"{type(err).__name__}: {err}")
+        return self._state["lib"]
+
+    def why(self) -> str | None:
+        """Why `get` gives None (building it if not tried yet), or None where the library is there."""
+        return None if self.get() is not None else self._state["why"]
+
+    def forget(self, why: str | None = None) -> None:
+        """Forget the outcome (the next `get` builds again), or with `why`, make the library unavailable for it."""
+        self._state = {} if why is None else {"lib": None, "why": why}

@@ -1,0 +1,190 @@
+/* The agent step after the decoder (aifpaper.agent.Agent.step, docs/model.md) in C, every output bit for bit.
+
+Each value is computed as the torch code computes it: the same IEEE float32 operations on the same values in the
+same order (built with -ffp-contract=off and without -ffast-math). The angles go through the same 4-lane Sleef
+atan2 that ATen's AVX2 kernels call (its address is handed over once, aif_agent_atan2), in float64, times
+180 / pi in float64 and rounded to float32 as camera.atan_deg. Agents are independent: agent b's outputs are a
+function of its own row only.
+
+Covers the built-in intention modes (0 closest, 1 mean) and action rules (0 attended, 1 largest_error,
+2 smallest_error, 3 mean); the caller keeps the torch code for anything else. */
+
+#include <immintrin.h>
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+#define MAX_K 8
+#define MAX_D 64
+#define M_180_PI 57.295779513082320876798154814105170332405472466564
+
+typedef __m256d (*atan2_d4)(__m256d, __m256d);
+static atan2_d4 sleef_atan2;
+
+void aif_agent_atan2(void *fn) { sleef_atan2 = (atan2_d4)fn; }
+
+/* out[i] = degrees(atan2(x[i], f)) rounded to float32, four lanes at a time (the last block zero-padded). */
+static void atan_deg(const float *x, int n, double f, float *out) {
+    __m256d fv = _mm256_set1_pd(f);
+    for (int i = 0; i < n; i += 4) {
+        double y[4] = {0, 0, 0, 0}, r[4];
+        for (int l = 0; l < 4 && i + l < n; l++) y[l] = (double)x[i + l];
+        _mm256_storeu_pd(r, sleef_atan2(_mm256_loadu_pd(y), fv));
+        for (int l = 0; l < 4 && i + l < n; l++) out[i + l] = (float)(r[l] * M_180_PI);
+    }
+}
+
+/* The index of the first largest (sign 1) or smallest (sign -1) of n values; a NaN counts as beyond every
+   number, the first NaN wins (torch's argmax and argmin). */
+static int64_t arg_extreme(const float *v, int64_t n, int64_t stride, int sign) {
+    int64_t best = 0;
+    for (int64_t i = 0; i < n; i++) {
+        float x = v[i * stride];
+        if (isnan(x)) return i;
+        if (i && (sign > 0 ? x > v[best * stride] : x < v[best * stride])) best = i;
+    }
+    return best;
+}
+
+static int finite_all(const float *x, int64_t n) {
+    for (int64_t i = 0; i < n; i++)
+        if (!isfinite(x[i])) return 0;
+    return 1;
+}
+
+enum { MODE_CLOSEST, MODE_MEAN };
+enum { RULE_ATTENDED, RULE_LARGEST, RULE_SMALLEST, RULE_MEAN };
+
+/* One step of B agents with K objects, L latents (D = K + 2 + L) and focus sets padded to N rows.
+
+   In: mu (B, 2, D) [mu, mu'], s (B, K + 2) needs and proprioception, jte (B, L) J_D^T e_v, vjp_scale (B,) or
+   NULL, pred (B, npred) the decoder's prediction (its finiteness only), focus (K, N, L) padded with inf, fmean
+   (K, L), mode (B,) int64 (MODE_*), timer (B,) bool, next_timer (B,) int64, bj (B, D) row j of B, kf (B,),
+   pi (B, D), cvu (2,) = (cv, cu), half (2,) = (W/2, -W/2), rule (B,) int64 (RULE_*), prop (B,) or NULL (no
+   proprioceptive action factor), dt (B,), amax (B,), a (B, 2), noise (B, 2), diverged (B,) bool, dstep and
+   dwhat (B,) int64, step_no.
+
+   Out: mu_out (B, 2, D), a_out (B, 2), cmd (B, 2), h (B, K, D), j (B,), rows (B, K) int64, du_i and du_v
+   (B, 2K), div_out (B,) bool, dstep_out and dwhat_out (B,) int64. Returns 0, or -1 for sizes out of range. */
+int aif_agent_step(int64_t B, int K, int L, int64_t N, int64_t npred, double f, int64_t step_no,
+                   const float *mu, const float *s, const float *jte, const float *vjp_scale, const float *pred,
+                   const float *focus, const float *fmean, const int64_t *mode, const uint8_t *timer,
+                   const int64_t *next_timer, const float *bj, const float *kf, const float *pi, const float *cvu,
+                   const float *half, const int64_t *rule, const float *prop, const float *dt, const float *amax,
+                   const float *a, const float *noise, const uint8_t *diverged, const int64_t *dstep,
+                   const int64_t *dwhat, float *mu_out, float *a_out, float *cmd, float *h, int64_t *j_out,
+                   int64_t *rows, float *du_i, float *du_v, uint8_t *div_out, int64_t *dstep_out,
+                   int64_t *dwhat_out) {
+    const int K2 = K + 2, D = K + 2 + L;
+    if (K < 1 || K > MAX_K || L < 2 * K || D > MAX_D || N < 1 || !sleef_atan2) return -1;
+    for (int64_t b = 0; b < B; b++) {
+        const float *m0 = mu + b * 2 * D, *m1 = m0 + D, *z = m0 + K2, *sb = s + b * K2, *pib = pi + b * D;
+        const float *bjb = bj + b * D, dtb = dt[b];
+        float *hb = h + b * K * D;
+        int64_t *rb = rows + b * K;
+
+        /* 2. intentions: (v, u) of each object in pixels, the angles that centre it, h_n, h_p and h_v */
+        float x[2 * MAX_K], ang[2 * MAX_K];
+        for (int i = 0; i < K; i++) {
+            float pv = half[0] * (z[2 * i + 1] + 1.0f), pu = half[0] * (z[2 * i] + 1.0f);  // latent_to_pixels
+            x[2 * i] = (pv - cvu[0]) * 1.0f;
+            x[2 * i + 1] = (pu - cvu[1]) * -1.0f;
+        }
+        atan_deg(x, 2 * K, f, ang);
+        for (int i = 0; i < K; i++) {
+            float *hi = hb + i * D;
+            for (int d = 0; d < K; d++) hi[d] = m0[d];  // Eq. 3.12
+            hi[K] = m0[K] + ang[2 * i];  // Eq. 3.13
+            hi[K + 1] = m0[K + 1] + ang[2 * i + 1];
+            const float *row;
+            if (mode[b] == MODE_CLOSEST) {  // Eq. 3.15: squared distances summed latent by latent
+                const float *set = focus + (int64_t)i * N * L;
+                int64_t best = 0;
+                float best_d2 = 0;
+                for (int64_t n = 0; n < N; n++) {
+                    float d2 = 0.0f;
+                    for (int l = 0; l < L; l++) {
+                        float e = z[l] - set[n * L + l];
+                        d2 = d2 + e * e;
+                    }
+                    if (isnan(d2)) {
+                        best = n;
+                        break;
+                    }
+                    if (n == 0 || d2 < best_d2) best = n, best_d2 = d2;
+                }
+                rb[i] = best;
+                row = set + best * L;
+            } else {  // Eq. 3.14
+                rb[i] = -1;
+                row = fmean + i * L;
+            }
+            memcpy(hi + K2, row, sizeof(float) * L);
+        }
+
+        /* 3. attention j and 4.-7. the errors and the belief's derivatives */
+        int64_t j = timer[b] ? next_timer[b] : arg_extreme(m0, K, 1, 1);
+        j_out[b] = j;
+        float eps[MAX_D], mu_dot[MAX_D], mu1_dot[MAX_D];
+        const float kfb = kf[b];
+        for (int d = 0; d < D; d++) {
+            float e = d < K2 ? sb[d] - m0[d] : (vjp_scale ? jte[b * L + d - K2] * vjp_scale[b] : jte[b * L + d - K2]);
+            eps[d] = pib[d] * e;  // Eq. 3.10
+            mu_dot[d] = m1[d] + eps[d];  // Eq. 3.9
+            float sum = 0.0f;
+            for (int i = 0; i < K; i++) {
+                float gamma = (j == i ? 1.0f : 0.0f) * bjb[d];  // Eq. 3.11
+                float E_f = m1[d] - kfb * (hb[i * D + d] - m0[d]);  // Eq. 3.5, 3.6, 3.8
+                float gE = gamma * E_f;
+                sum = i ? sum + gE : gE;
+            }
+            mu1_dot[d] = -sum;  // Eq. 3.9
+        }
+
+        /* 8. the action: the rule's latent gradient, its angles, and the proprioceptive term */
+        const float *ev = eps + K2;
+        float g[2];
+        if (rule[b] == RULE_MEAN) {
+            g[0] = ev[0], g[1] = ev[1];
+            for (int i = 1; i < K; i++) g[0] = g[0] + ev[2 * i], g[1] = g[1] + ev[2 * i + 1];
+            g[0] = g[0] / (float)K, g[1] = g[1] / (float)K;
+        } else {
+            int64_t k = j;
+            if (rule[b] == RULE_LARGEST || rule[b] == RULE_SMALLEST) {
+                float size[MAX_K];
+                for (int i = 0; i < K; i++) size[i] = ev[2 * i] * ev[2 * i] + ev[2 * i + 1] * ev[2 * i + 1];
+                k = arg_extreme(size, K, 1, rule[b] == RULE_LARGEST ? 1 : -1);
+            }
+            g[0] = ev[2 * k], g[1] = ev[2 * k + 1];
+        }
+        float gx[2] = {g[1] * half[0], g[0] * half[1]}, angv[2];
+        atan_deg(gx, 2, f, angv);
+        float *ab = a_out + b * 2;
+        for (int c = 0; c < 2; c++) {
+            float e_a = prop ? prop[b] * eps[K + c] : eps[K + c];
+            float a_dot = dtb * angv[c] - dtb * e_a;  // Eq. 3.1
+            float v = a[b * 2 + c] + dtb * a_dot, lo = -amax[b], hi = amax[b];
+            ab[c] = v < lo ? lo : (v > hi ? hi : v);  // torch.clamp: a NaN stays NaN
+            cmd[b * 2 + c] = sb[K + c] + dtb * (ab[c] + noise[b * 2 + c]);
+        }
+        for (int l = 0; l < 2 * K; l++) {
+            du_i[b * 2 * K + l] = dtb * m1[K2 + l];
+            du_v[b * 2 * K + l] = dtb * ev[l];
+        }
+
+        /* 9. Euler integration */
+        float *o0 = mu_out + b * 2 * D, *o1 = o0 + D;
+        for (int d = 0; d < D; d++) {
+            o0[d] = m0[d] + dtb * mu_dot[d];
+            o1[d] = m1[d] + dtb * mu1_dot[d];
+        }
+
+        /* divergence: the first non-finite quantity in data flow (prediction, mu, a) of a newly diverged agent */
+        int bad[3] = {!finite_all(pred + b * npred, npred), !finite_all(o0, 2 * D), !finite_all(ab, 2)};
+        int any = bad[0] || bad[1] || bad[2], fresh = any && !diverged[b];
+        div_out[b] = diverged[b] || fresh;
+        dstep_out[b] = fresh ? step_no : dstep[b];
+        dwhat_out[b] = fresh ? (bad[0] ? 0 : (bad[1] ? 1 : 2)) : dwhat[b];
+    }
+    return 0;
+}

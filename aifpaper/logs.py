@@ -160,6 +160,16 @@ def write_step(now: Mapping[str, torch.Tensor], K: int, out: torch.Tensor) -> No
     torch.cat(_parts(now, K, out.shape[0], CLOCK), dim=1, out=out)
 
 
+def write_host(now: Mapping[str, torch.Tensor], K: int, out: np.ndarray) -> None:
+    """write_step for CPU tensors into a float64 numpy array `out` (the run's log array itself): one numpy
+    assignment per group, a few microseconds less per group than torch's cat; the same values."""
+    B, at = out.shape[0], 0
+    for g, n in _widths(K):
+        if g not in CLOCK:
+            out[:, at : at + n] = now[g].numpy().reshape(B, n)
+            at += n
+
+
 def frame(data: np.ndarray, mode: np.ndarray, spec: Spec, status: str = "ok", error: str | None = None,
           pov: dict | None = None, numerics: dict | None = None, device: str = "cpu") -> pd.DataFrame:  # fmt: skip
     """A trial's log: its rows `data` (T, len(numeric_columns(K))) and mode names (T,), the columns' dtypes, and
@@ -261,5 +271,5 @@ class _Attrs:
 
 __all__ = [
     "CLOCK", "Spec", "clock_columns", "columns", "frame", "frames", "from_agent", "layout", "numeric_columns",
-    "step_rows", "write_step",
+    "step_rows", "write_step", "write_host",
 ]  # fmt: skip

@@ -24,7 +24,7 @@ from . import camera as C
 from . import condition as conditions
 from . import intentions, numerics
 from .agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
-from .logs import CLOCK, clock_columns, frames, from_agent, numeric_columns, write_step
+from .logs import CLOCK, clock_columns, frames, from_agent, numeric_columns, write_host, write_step
 from .needs import ConstantNeeds, SinusoidNeeds, SwitchingNeeds
 from .plumbing import allocator
 from .plumbing.cache import jsonable
@@ -475,7 +475,6 @@ def run_batch(
     periods = np.array([s.timing.sensor_period_steps for s in specs])  # a live world refreshes at its multiples
     tick("setup")
     buffer = None if synced else _Buffer(B, data.shape[2] - len(CLOCK), lengths, device)
-    host = torch.from_numpy(data)[:, :, len(CLOCK) :]  # the synced loop writes each step's rows there
     try:
         for step in bar(range(1, T + 1), progress, desc=f"{B} trial(s)"):
             image, s_p = worlds.sense()
@@ -494,7 +493,7 @@ def run_batch(
             if synced:
                 alive[_mark_divergence(agent, recs, on_divergence)] = False
                 live = alive & (step <= lengths)
-                write_step(now, K, host[step - 1])
+                write_host(now, K, data[step - 1, :, len(CLOCK) :])
                 mode[step - 1] = agent.mode.cpu().numpy()
                 rows[live] = step
                 mask = torch.from_numpy(live).to(device)

@@ -99,7 +99,7 @@ def test_logs_of_a_batch_share_nothing():
     assert data[0, 0, COLS.index("est_u_0")] != 1e9  # the batch array stays as it was
 
 
-def test_write_step_and_clock_columns_are_step_rows():
+def test_write_step_write_host_and_clock_columns_are_step_rows():
     B, g = 5, torch.Generator().manual_seed(0)
     now = {"needs": torch.rand(B, K, generator=g), "est": torch.rand(B, 2 * K, generator=g, dtype=torch.float64),
            "true": torch.rand(B, K, 2, generator=g, dtype=torch.float64),
@@ -118,5 +118,9 @@ def test_write_step_and_clock_columns_are_step_rows():
     logs.write_step(now, K, out[1, :, 2:])  # a strided view, as the runner's host array
     assert torch.isnan(out[[0, 2]]).all() and torch.isnan(out[1, :, :2]).all()
     assert np.array_equal(out[1, :, 2:].numpy(), full[:, 2:])
+    host = np.full((3, B, len(COLS)), np.nan)
+    logs.write_host(now, K, host[1, :, 2:])  # the CPU loop's numpy writes, into the log array itself
+    assert np.isnan(host[[0, 2]]).all() and np.isnan(host[1, :, :2]).all()
+    assert np.array_equal(host[1, :, 2:], full[:, 2:])
     clock = logs.clock_columns(40, dt.numpy())
     assert clock.shape == (40, B, 2) and np.array_equal(clock[step - 1], full[:, :2])

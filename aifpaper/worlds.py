@@ -32,16 +32,19 @@ plain-Python statement of the same physics, as the oracle this module is tested 
 
 from __future__ import annotations
 
+import ctypes
 import math
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from . import camera as C
 from . import motion as motions
+from . import numerics, seeds
 from . import renderer as renderers
-from . import seeds
+from .plumbing import native
 from .world import SceneConfig, Timing
 
 Mask = torch.Tensor | np.ndarray | Sequence[bool] | None
@@ -105,6 +108,51 @@ def _clocked(xp, m, clock, t, steps, dt, due_at, cdt, period, *controller, ticks
         clock = xp.where(due, clock - cdt, clock)
     steps = steps + m
     return clock, xp.where(m, t + dt, t), steps, pitch, yaw, moving, m & (steps % period == 0)
+
+
+# -- worlds.c: _aimed, _moved and _clocked in C on the CPU host ------------------------------------------------
+SOURCE = Path(__file__).with_name("worlds.c")
+"""The compiled physics' source, shipped in the package."""
+FLAGS = ("-O2", "-std=gnu11", "-fPIC", "-shared", "-ffp-contract=off")
+"""Its gcc flags: no fused multiply-add and no -ffast-math (the numpy code's roundings)."""
+
+
+def _declare(lib: ctypes.CDLL) -> None:
+    i32, i64, ptr = ctypes.c_int, ctypes.c_int64, ctypes.c_void_p
+    torch_cpu = ctypes.CDLL(str(Path(torch.__file__).parent / "lib" / "libtorch_cpu.so"))
+    lib.aif_worlds_sqrt.argtypes, lib.aif_worlds_sqrt.restype = [ptr], None
+    lib.aif_worlds_sqrt(ctypes.cast(torch_cpu.vdSqrt, ptr).value)  # torch's float64 root (camera.root)
+    for name, n in (("aif_aimed", 12), ("aif_moved", 9), ("aif_clocked", 22)):
+        fn = getattr(lib, name)
+        fn.argtypes, fn.restype = [i64, *([i32] if name != "aif_aimed" else []), *[ptr] * n], i32
+
+
+LIBRARY = native.Library(SOURCE, FLAGS, "the compiled physics' library", numerics.warn_once, _declare)
+"""worlds.c's library, built and checked on first use."""
+
+
+def _c_aimed(lib, *args):
+    B, f64 = len(args[3]), torch.float64
+    out = torch.empty(B, 2, dtype=f64), torch.empty(B, 2, dtype=f64), torch.empty(B, dtype=torch.bool)
+    ins = [a.contiguous() for a in args]  # held until the call returns
+    return lib.aif_aimed(B, *[t.data_ptr() for t in (*ins, *out)]), out
+
+
+def _c_moved(lib, *args):
+    out = torch.empty_like(args[1]), torch.empty_like(args[2])
+    ins = [a.contiguous() for a in args]
+    return lib.aif_moved(*args[1].shape[:2], *[t.data_ptr() for t in (*ins, *out)]), out
+
+
+def _c_clocked(lib, *args, ticks):
+    m, clock, t, steps, *_, moving, target, direction, pitch, yaw, turn, snap = args
+    out = tuple(torch.empty_like(x) for x in (clock, t, steps, pitch, yaw, moving, m))
+    ins = [a.contiguous() for a in args]
+    return lib.aif_clocked(len(clock), int(ticks), *[t.data_ptr() for t in (*ins, *out)]), out
+
+
+COMPILED = {_aimed: _c_aimed, _moved: _c_moved, _clocked: _c_clocked}
+"""The physics functions worlds.c computes, and how to call it for each."""
 
 
 def _project(pos: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor, cam: C.CameraConfig, host: bool = True):
@@ -188,6 +236,8 @@ class Worlds:
         self.scenes, self.cam, self.timings, self.seeds = scenes, cams[0], timings, [int(s) for s in seeds]
         self.B, self.K, self.device = B, K, torch.device(device)
         self._cpu = self.device.type == "cpu" and host_shortcuts is not False
+        self.compiled = self._cpu and LIBRARY.get() is not None
+        """Whether worlds.c computes the host's physics (on the CPU with the host shortcuts, where it builds)."""
         f64 = dict(dtype=torch.float64, device=self.device)
 
         def per(fn: Callable[[Timing], float]) -> torch.Tensor:
@@ -372,6 +422,11 @@ class Worlds:
         numbers; _norm keeps torch's root), returned as tensors; else in torch."""
         if not self._cpu:
             return fn(torch, *arrays, **options)
+        if self.compiled and fn in COMPILED:
+            rc, out = COMPILED[fn](LIBRARY.get(), *arrays, **options)
+            if rc:
+                raise RuntimeError(f"worlds.c refused {fn.__name__}")
+            return out
         with np.errstate(all="ignore"):  # NaN and inf as torch gives them, unwarned
             out = fn(np, *(a.numpy() for a in arrays), **options)
         return tuple(torch.from_numpy(o) for o in out)

@@ -99,13 +99,15 @@ def _compare(ws: Worlds, refs: list[World], step: int):
             assert np.array_equal(g, v), f"step {step}, world {b}: {k} differs: {g} != {v}"
 
 
-def _run(renderer: str):
+def _run(renderer: str, compiled: bool = True):
     scenes, timings, seeds = _setup()
     scenes = [dataclasses.replace(s, renderer=renderer) for s in scenes]
     refs = [World(s, C.DEFAULT, t, seed) for s, t, seed in zip(scenes, timings, seeds)]
     rng = np.random.default_rng(0)
     seen = {"stale": 0, "limit": 0, "snap": 0, "bounce": 0, "refresh_mixed": 0}
     with Worlds(scenes, C.DEFAULT, timings, seeds, renderer=renderer) as ws:
+        assert ws.compiled == (WS.LIBRARY.why() is None)  # on the CPU, wherever it builds
+        ws.compiled = ws.compiled and compiled
         _compare(ws, refs, 0)
         cmd = np.zeros((len(refs), 2))
         for step in range(1, STEPS + 1):
@@ -136,6 +138,11 @@ def test_bit_identical_to_worlds_pybullet():
 
 def test_bit_identical_to_worlds_torch_renderer():
     _run("torch")
+
+
+def test_bit_identical_to_worlds_by_the_numpy_physics():
+    """The host's physics in numpy (where worlds.c is not built) are World's too."""
+    _run("torch", compiled=False)
 
 
 def test_norm_is_the_same_at_every_batch_position():

@@ -19,6 +19,11 @@ library functions the physics needs are chosen for it:
   torch's (Sleef) differs from it in the last bit; the rest is camera.optical, written term by term. On
   another device torch's trig keeps it there, within 1e-12 px of the CPU's (tests/test_worlds.py).
 
+On the CPU the ball motion, the controller and the clocks (`_moved`, `_aimed`, `_clocked`) are written once as
+functions of the array module, run in numpy on the tensors' memory (`Worlds._physics`), and, where gcc builds
+it, in C (worlds.c: the same float64 operations in the same order and torch's square root, MKL's vdSqrt, so
+the same bits; `Worlds.compiled`). On a device they run in torch.
+
 The image comes from a renderer (aifpaper.renderer): "torch" (the default, aifpaper.render.render),
 "pybullet" (TinyRenderer, one world at a time: the reference) or any callable with the Renderer signature
 ``fn(pos (n, K, 3), pitch (n,), yaw (n,), radius (K,), color (K, 3), background, cam, out)`` returning

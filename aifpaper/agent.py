@@ -318,18 +318,12 @@ BUILT_IN_MODES, BUILT_IN_RULES = ("closest", "mean"), ("attended", "largest_erro
 """The intention modes and action rules agent.c computes, by their registry index."""
 
 
-def _sleef_atan2() -> int:
-    """The address of the 4-lane float64 atan2 that ATen's AVX2 kernels call, in the loaded libtorch_cpu."""
-    return ctypes.cast(ctypes.CDLL(str(Path(torch.__file__).parent / "lib" / "libtorch_cpu.so")).Sleef_atan2d4_u10,
-                       ctypes.c_void_p).value  # fmt: skip
-
-
 def _declare(lib: ctypes.CDLL) -> None:
     if not {"avx2"} <= fused.cpu_flags():
         raise RuntimeError("agent.c needs a CPU with avx2")
     i32, i64, f64, ptr = ctypes.c_int, ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
     lib.aif_agent_atan2.argtypes, lib.aif_agent_atan2.restype = [ptr], None
-    lib.aif_agent_atan2(_sleef_atan2())
+    lib.aif_agent_atan2(native.torch_symbol("Sleef_atan2d4_u10"))  # the 4-lane atan2 of ATen's AVX2 kernels
     lib.aif_agent_step.argtypes = [i64, i32, i32, i64, i64, f64, i64, *[ptr] * 35]
     lib.aif_agent_step.restype = i32
 

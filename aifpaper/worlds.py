@@ -124,9 +124,8 @@ FLAGS = ("-O2", "-std=gnu11", "-fPIC", "-shared", "-ffp-contract=off")
 
 def _declare(lib: ctypes.CDLL) -> None:
     i32, i64, ptr = ctypes.c_int, ctypes.c_int64, ctypes.c_void_p
-    torch_cpu = ctypes.CDLL(str(Path(torch.__file__).parent / "lib" / "libtorch_cpu.so"))
     lib.aif_worlds_sqrt.argtypes, lib.aif_worlds_sqrt.restype = [ptr], None
-    lib.aif_worlds_sqrt(ctypes.cast(torch_cpu.vdSqrt, ptr).value)  # torch's float64 root (camera.root)
+    lib.aif_worlds_sqrt(native.torch_symbol("vdSqrt"))  # torch's float64 root on the CPU (camera.root)
     for name, n in (("aif_aimed", 12), ("aif_moved", 9), ("aif_clocked", 22)):
         fn = getattr(lib, name)
         fn.argtypes, fn.restype = [i64, *([i32] if name != "aif_aimed" else []), *[ptr] * n], i32

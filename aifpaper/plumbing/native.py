@@ -142,6 +142,15 @@ def load(source: Path, flags: Sequence[str], what: str, warn: Callable[[str, str
     return ctypes.CDLL(str(path))
 
 
+def torch_symbol(name: str) -> int:
+    """The address of a function that the loaded libtorch_cpu exports (its Sleef and MKL routines, which ATen's
+    CPU kernels call), so that compiled code calls the very function torch does; AttributeError where absent."""
+    import torch
+
+    lib = ctypes.CDLL(str(Path(torch.__file__).parent / "lib" / "libtorch_cpu.so"))  # already loaded: no new copy
+    return ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
+
+
 class Library:
     """A shipped C source's library, built, checked and loaded on first use (`load`), the outcome (the library,
     or why there is none) kept for the process. declare(lib) sets the functions' argument and result types and

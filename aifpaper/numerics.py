@@ -18,6 +18,9 @@ libraries under it pick their code by the CPU they find, and their code paths ro
   (AVX2 + FMA) and the Haswell kernels.
 - The fused decoder kernel (aifpaper.vae.fused) is compiled for AVX2 + FMA (``-mavx2 -mfma``) with a fixed
   contraction rule, whatever the CPU.
+- The package's other C (render.c, agent.c, worlds.c) computes what the torch or numpy code it replaces
+  computes, bit for bit: built without fused multiply-adds (``-ffp-contract=off``) and with no sum across
+  vector lanes, it calls the library functions that code calls (ATen's AVX2 Sleef atan2, MKL's square root).
 
 numpy and oneDNN read their settings when they load, and MKL on its first call, so they are set here, when
 aifpaper is imported, before it imports numpy or torch (``os.environ.setdefault``: a variable the user set

@@ -32,7 +32,8 @@ Compiled. On the CPU, hull=True and float32 images of up to MAX_COMPILED balls a
 first use, as aifpaper.plumbing.native builds and checks every library of the package) after the same torch
 code has rotated the centres: the same float32 operations on the same values in the same order, so the same
 images bit for bit (tests/test_render.py), in about a quarter of the time at B = 1 and at B = 256.
-Without a C compiler the torch code draws them; ``compiled=False`` asks for it.
+Without a C compiler the torch code draws them; ``compiled=False`` asks for it. So does
+AIFPAPER_NUMERICS=native, under which MKL may fuse the torch code's products into multiply-adds.
 """
 
 from __future__ import annotations
@@ -229,8 +230,8 @@ def render(
     position or angle that is NaN or infinite, a radius that is not positive and finite, a colour outside [0, 1]
     (the ball by its index k). validate=False checks the shapes only: the trial loop's worlds (aifpaper.worlds),
     whose scenes were validated when built, render every refresh without a host sync. compiled: None (the
-    default) draws with render.c where it applies (the CPU, hull, float32, K <= MAX_COMPILED) and builds, else
-    with torch; False always with torch; True with render.c or a RuntimeError saying why not.
+    default) draws with render.c where it applies (the CPU, hull, float32, K <= MAX_COMPILED, pinned numerics)
+    and builds, else with torch; False always with torch; True with render.c or a RuntimeError saying why not.
 
     Where two balls' surfaces lie at exactly the same depth (two balls of one radius at one centre), the pixel
     takes the ball of the lower index. pybullet's rasteriser has no such rule there (z-fighting: for two balls
@@ -308,7 +309,9 @@ def compiled_unavailable() -> str | None:
 
 def _compiled(dev: torch.device, hull: bool, dtype: torch.dtype, K: int, asked: bool | None) -> bool:
     """Whether render.c draws this call (`render`'s compiled: None or True); RuntimeError where True cannot."""
-    if dev.type == "cpu" and hull and dtype == torch.float32 and K <= MAX_COMPILED and LIBRARY.get() is not None:
+    pinned = asked or numerics.MODE == "pinned"  # native MKL may fuse the torch code's products: then they differ
+    fits = dev.type == "cpu" and hull and dtype == torch.float32 and K <= MAX_COMPILED and pinned
+    if fits and LIBRARY.get() is not None:
         return True
     if asked:
         why = LIBRARY.why() or f"it draws hull=True float32 images of up to {MAX_COMPILED} balls on the CPU"

@@ -454,11 +454,11 @@ class Agent:
             raise RuntimeError(f"Agent: compiled=True, but agent.c cannot step these agents ({why})")
         self.compiled = why is None
         """Whether agent.c computes the step after the decoder (the `compiled` argument: None, where it can)."""
-        if self.compiled:
-            self._consts = [t.data_ptr() for t in (self.focus.padded, self.focus.mean)], [
-                None if t is None else t.data_ptr()
-                for t in (self._B_j, self._k_f, self._pi, self._c, self._half, p.action_rule,
-                          p.prop_action if self._no_prop else None, self._dt, p.a_max)]  # fmt: skip
+        if self.compiled:  # agent.c's per-agent constants (kept alive as attributes), in its argument order
+            prop = p.prop_action if self._no_prop else None
+            consts = (self.focus.padded, self.focus.mean, self._timer, self._B_j, self._k_f, self._pi, self._c,
+                      self._half, p.action_rule, prop, self._dt, p.a_max)  # fmt: skip
+            self._consts = [None if t is None else t.data_ptr() for t in consts]
 
     def _why_not_compiled(self) -> str | None:
         """Why agent.c cannot step these agents, or None where it can (then it does, unless compiled=False)."""
@@ -644,26 +644,16 @@ class Agent:
 
     def _compiled_step(self, s: Tensor, P_v: Tensor, JTe_v: Tensor, mode: Tensor) -> Tensor:
         """Steps 2-11 of `step` by agent.c: the same outputs bit for bit (tests/test_agent.py)."""
-        n, K, D = self.n_agents, self.K, self.D
-        long = torch.long
-        mu, a, command, h = torch.empty(n, 2, D), torch.empty(n, 2), torch.empty(n, 2), torch.empty(n, K, D)
-        j, rows, du_i, du_v = (
-            torch.empty(n, dtype=long),
-            torch.empty(n, K, dtype=long),
-            torch.empty(n, 2 * K),
-            torch.empty(n, 2 * K),
-        )
-        diverged, div_step, div_what = (
-            torch.empty(n, dtype=torch.bool),
-            torch.empty(n, dtype=long),
-            torch.empty(n, dtype=long),
-        )
+        n, K, D, new, long = self.n_agents, self.K, self.D, torch.empty, torch.long
+        mu, a, command, h = new(n, 2, D), new(n, 2), new(n, 2), new(n, K, D)
+        j, rows, du_i, du_v = new(n, dtype=long), new(n, K, dtype=long), new(n, 2 * K), new(n, 2 * K)
+        diverged, div_step, div_what = new(n, dtype=torch.bool), new(n, dtype=long), new(n, dtype=long)
         noise = self._noise().contiguous()
         P_v, JTe_v = P_v.contiguous(), JTe_v.contiguous()
-        (focus, fmean), (bj, kf, pi, cvu, half, rule, prop, dt, amax) = self._consts
-        scale = self.p.vjp_scale.data_ptr() if self._perturbed else None
-        tensors = (self.mu, s, JTe_v, scale, P_v, focus, fmean, mode, self._timer, self._next_timer, bj, kf, pi,
-                   cvu, half, rule, prop, dt, amax, self.a, noise, self.diverged, self._div_step, self._div_what,
+        focus, fmean, timer, bj, kf, pi, cvu, half, rule, prop, dt, amax = self._consts
+        scale = self.p.vjp_scale if self._perturbed else None
+        tensors = (self.mu, s, JTe_v, scale, P_v, focus, fmean, mode, timer, self._next_timer, bj, kf, pi, cvu,
+                   half, rule, prop, dt, amax, self.a, noise, self.diverged, self._div_step, self._div_what,
                    mu, a, command, h, j, rows, du_i, du_v, diverged, div_step, div_what)  # fmt: skip
         ptrs = [t.data_ptr() if isinstance(t, Tensor) else t for t in tensors]
         N, npred = self.focus.padded.shape[1], P_v[0].numel()

@@ -87,7 +87,7 @@ int aif_agent_step(int64_t B, int K, int L, int64_t N, int64_t npred, double f, 
         float x[2 * MAX_K], ang[2 * MAX_K];
         for (int i = 0; i < K; i++) {
             float pv = half[0] * (z[2 * i + 1] + 1.0f), pu = half[0] * (z[2 * i] + 1.0f);  // latent_to_pixels
-            x[2 * i] = (pv - cvu[0]) * 1.0f;
+            x[2 * i] = (pv - cvu[0]) * 1.0f;  // the torch code's signs (1, -1): pitch from v, yaw from -u
             x[2 * i + 1] = (pu - cvu[1]) * -1.0f;
         }
         atan_deg(x, 2 * K, f, ang);

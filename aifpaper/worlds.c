@@ -30,7 +30,8 @@ int aif_aimed(int64_t B, const double *c, const double *lo, const double *hi, co
         const double *cb = c + 2 * b;
         double aim[2], d[2];
         if (!m[b]) {
-            for (int i = 0; i < 2; i++) target_out[2 * b + i] = target[2 * b + i], direction_out[2 * b + i] = direction[2 * b + i];
+            for (int i = 0; i < 2; i++)
+                target_out[2 * b + i] = target[2 * b + i], direction_out[2 * b + i] = direction[2 * b + i];
             moving_out[b] = moving[b];
             continue;
         }

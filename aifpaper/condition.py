@@ -194,6 +194,25 @@ def load(name: str):
     return vae, original_focus(own, vae.config.n_coord)
 
 
+# -- what the original's logs give, computed once per process ---------------------------------------------------
+_HANDED: dict = {}
+"""stall_fractions' ("stall") and first_encoding_samples' ("first") values handed over by a parent process
+(`adopt`: a pool worker's start), so that the worker does not parse the original's logs again."""
+
+
+def derived() -> dict:
+    """The values of stall_fractions and first_encoding_samples that this process has computed so far, for a
+    pool's workers to `adopt` (computes nothing)."""
+    have = {"stall": stall_fractions, "first": first_encoding_samples}
+    return {key: fn() for key, fn in have.items() if fn.cache_info().currsize}
+
+
+def adopt(values: dict) -> None:
+    """Take another process's `derived()` values as this process's (the same data give the same values; about
+    0.4 s of CPU saved per worker)."""
+    _HANDED.update(values)
+
+
 # -- asynchronous sensing -------------------------------------------------------------------------------------
 @functools.cache
 def stall_fractions() -> tuple[float, ...]:
@@ -204,6 +223,8 @@ def stall_fractions() -> tuple[float, ...]:
     other sessions the saccade is short (balls in view), refreshes without motion cannot be told from the log
     (gaps of 4-7 rows), or two runs share a file, so their fractions measure something else.
     """
+    if "stall" in _HANDED:
+        return _HANDED["stall"]
     from .calibration import session_stall_fractions
 
     df = session_stall_fractions()
@@ -235,6 +256,8 @@ FIELD_PX = 2.0
 def first_encoding_samples() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The original's first encodings in its fit-set logs only (aifpaper.calibration.FIT_SET): for every ball
     in view at row 0 of every log, its index k (N,), true position (N, 2) px and error est - true (N, 2) px."""
+    if "first" in _HANDED:
+        return _HANDED["first"]
     from . import calibration
 
     fit, _ = calibration.split(reference.names())

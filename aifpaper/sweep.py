@@ -163,23 +163,27 @@ def _check_workers(workers: int | None) -> int:
     return workers
 
 
-def _init_worker(mode: str) -> None:
+def _init_worker(mode: str, derived: dict | None = None) -> None:
     """A pool worker's start. Unpickling this function imports aifpaper first, which pins the arithmetic before
-    numpy and torch load; the worker then checks that it runs the caller's numerics and sets torch to one
-    thread, as the agent loop runs."""
+    numpy and torch load; the worker then checks that it runs the caller's numerics, sets torch to one thread,
+    as the agent loop runs, and adopts what the caller has computed from the original's logs
+    (condition.derived)."""
     if numerics.MODE != mode:
         raise RuntimeError(f"pool worker: numerics {numerics.MODE!r}, but the caller runs {mode!r}")
     torch.set_num_threads(1)
+    conditions.adopt(derived or {})
 
 
 def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
     """A process pool of `workers` (None: default_workers()) for run_sweep and run_trials_pooled; the caller shuts
     it down (a `with` block). Its workers start by "spawn": each is a fresh interpreter that sees this process's
     environment as it is now (torch is not safe to fork once used, and a forkserver would hand on the
-    environment of when it started), and runs _init_worker first."""
+    environment of when it started), and runs _init_worker first, which hands them what this process has
+    computed from the original's logs."""
     workers = _check_workers(workers)
     ctx = multiprocessing.get_context("spawn")
-    return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(numerics.MODE,))
+    initargs = (numerics.MODE, conditions.derived())
+    return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=initargs)
 
 
 def _split(trials: int, workers: int, steps: int | None = None) -> int:

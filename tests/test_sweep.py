@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 import torch
 
+from aifpaper import condition as conditions
 from aifpaper import sweep
 from aifpaper.agent import ModeSchedule
 from aifpaper.trial import presets, run_trials, with_seeds
@@ -166,3 +167,18 @@ def test_small_runs_start_no_pool(monkeypatch):
         sweep.run_trials_pooled(specs, workers=0)
     with pytest.raises(RuntimeError, match="numerics"):
         sweep._init_worker("native" if sweep.numerics.MODE == "pinned" else "pinned")
+
+
+def test_a_worker_adopts_what_its_parent_derived_from_the_original_logs():
+    """_init_worker hands a pool worker the parent's condition.derived() values: the worker then returns them
+    rather than parsing the original's logs again; what the parent has not computed is not handed over."""
+    fractions = conditions.stall_fractions()
+    assert conditions.derived()["stall"] == fractions  # computed here, so handed over
+    conditions.stall_fractions.cache_clear()
+    try:
+        sweep._init_worker(sweep.numerics.MODE, {"stall": (0.25, 0.5)})  # as a worker with another parent
+        assert conditions.stall_fractions() == (0.25, 0.5)
+    finally:
+        conditions._HANDED.clear()
+        conditions.stall_fractions.cache_clear()
+    assert conditions.stall_fractions() == fractions

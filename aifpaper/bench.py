@@ -219,12 +219,21 @@ def _load_average() -> list[float] | None:
         return None
 
 
+def compiled_parts() -> dict[str, bool]:
+    """Which of the package's exact C parts run here (render.c, agent.c, worlds.c: each builds and loads)."""
+    from . import agent, render, worlds
+
+    return {name: m.compiled_unavailable() is None for name, m in (("render", render), ("agent", agent),
+                                                                  ("worlds", worlds))}  # fmt: skip
+
+
 def machine_entry() -> dict:
     """The JSON's `machine`: CPU count and model, the ISA flags that matter (ISA_FLAGS) and the kernel's ISA,
-    torch, Python, the numerics record, and the load average at the start (run adds the one at the end)."""
+    which exact C parts run (compiled_parts), torch, Python, the numerics record, and the load average at the
+    start (run adds the one at the end)."""
     flags = fused.cpu_flags()
     return {"cpu_count": os.cpu_count(), "cpu_model": cpu_model(), "isa": {f: f in flags for f in ISA_FLAGS},
-            "kernel_isa": fused.kernel_record()["kernel_isa"], "torch": torch.__version__,
+            "kernel_isa": fused.kernel_record()["kernel_isa"], "compiled": compiled_parts(), "torch": torch.__version__,
             "python": platform.python_version(), "processor": platform.processor() or platform.machine(),
             "numerics": numerics_of(V.load_vae().decoder, SceneConfig.renderer),
             "load_average_start": _load_average()}  # fmt: skip
@@ -681,8 +690,9 @@ def _table(res: dict) -> str:
     m, p, f = res["machine"], res["peak"], res["fraction_of_ceiling"]
     isa = ", ".join(k for k, v in m["isa"].items() if v) or "none of " + "/".join(ISA_FLAGS)
     load = f"load average {m['load_average_start']} at the start, {m['load_average_end']} at the end"
-    rows = [("machine", f"{m['cpu_model']}, {m['cpu_count']} CPUs ({isa}; kernel {m['kernel_isa']}), torch "
-                        f"{m['torch']}, {res['threads']} thread(s) for agent work"),
+    c = ", ".join(k for k, v in m["compiled"].items() if v) or "none"
+    rows = [("machine", f"{m['cpu_model']}, {m['cpu_count']} CPUs ({isa}; kernel {m['kernel_isa']}; C: {c}), "
+                        f"torch {m['torch']}, {res['threads']} thread(s) for agent work"),
             ("load", load),
             ("peak (1 thread, CPU time)", f"{p['gflops']:,.1f} GFLOP/s from the {p['source']}"
                                           + (f" ({p['why']})" if p["why"] else ""))]  # fmt: skip

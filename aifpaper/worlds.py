@@ -135,6 +135,11 @@ LIBRARY = native.Library(SOURCE, FLAGS, "the compiled physics' library", numeric
 """worlds.c's library, built and checked on first use."""
 
 
+def compiled_unavailable() -> str | None:
+    """Why worlds.c cannot run here (no compiler, a failed build), or None where it can. Never raises."""
+    return LIBRARY.why()
+
+
 def _c_aimed(lib, *args):
     B, f64 = len(args[3]), torch.float64
     out = torch.empty(B, 2, dtype=f64), torch.empty(B, 2, dtype=f64), torch.empty(B, dtype=torch.bool)
@@ -240,7 +245,7 @@ class Worlds:
         self.scenes, self.cam, self.timings, self.seeds = scenes, cams[0], timings, [int(s) for s in seeds]
         self.B, self.K, self.device = B, K, torch.device(device)
         self._cpu = self.device.type == "cpu" and host_shortcuts is not False
-        self.compiled = self._cpu and LIBRARY.get() is not None
+        self.compiled = self._cpu and compiled_unavailable() is None
         """Whether worlds.c computes the host's physics (on the CPU with the host shortcuts, where it builds)."""
         f64 = dict(dtype=torch.float64, device=self.device)
 

@@ -9,7 +9,10 @@ import pytest
 import torch
 from torch import nn
 
+from aifpaper import agent as A
 from aifpaper import bench
+from aifpaper import render as R
+from aifpaper import worlds as WS
 from aifpaper.vae import fused
 
 BATCH_KEYS = {"1", "8", "64", "256"}
@@ -68,6 +71,8 @@ def test_tiny_bench_writes_every_key(tmp_path):
     assert m["cpu_count"] >= 1 and m["torch"] == torch.__version__ and m["cpu_model"]
     assert set(m["isa"]) == {"avx2", "fma", "avx512f"} and all(isinstance(v, bool) for v in m["isa"].values())
     assert m["isa"] == {f: f in fused.cpu_flags() for f in bench.ISA_FLAGS} and m["kernel_isa"] == peak["isa"]
+    assert m["compiled"] == {"render": R.compiled_unavailable() is None, "agent": A.compiled_unavailable() is None,
+                             "worlds": WS.compiled_unavailable() is None}  # fmt: skip
     for key in ("load_average_start", "load_average_end"):
         assert m[key] is None or (len(m[key]) == 3 and all(x >= 0 for x in m[key])), key
     assert "reproduce_default_s" not in res

@@ -66,8 +66,6 @@ AVX512 = ("-mavx512f", "-mavx512vl", "-mavx512bw", "-mavx512dq", "-mavx2", "-mfm
 AVX2 = ("-mavx2", "-mfma")
 """ISA flags where it lists avx2 and fma (but not all of AVX-512)."""
 
-_STATE: dict = {}
-"""The build's outcome: "lib" (the loaded library or None) and "why" (the reason when None)."""
 _PACKS: weakref.WeakKeyDictionary[nn.Module, tuple] = weakref.WeakKeyDictionary()
 """Per decoder: (its parameters' version key, the packed weights)."""
 
@@ -125,37 +123,28 @@ def kernel_record() -> dict[str, str]:
     return {"kernel_isa": isa_name(isa_flags()), "cc": _cc()}
 
 
-def library_path() -> tuple[Path, list[str]]:
-    """Where the library for this source, compiler and CPU lives, and the compile command (source last)."""
-    return native.library_path(SOURCE, [*BASE_FLAGS, *isa_flags()])
-
-
-def _load() -> ctypes.CDLL:
-    """Build the library unless present and trusted (aifpaper.plumbing.native), load it and declare its
-    functions."""
-    lib = native.load(SOURCE, [*BASE_FLAGS, *isa_flags()], NAME, numerics.warn_once)
+def _declare(lib: ctypes.CDLL) -> None:
     ptr, i32, i64 = ctypes.c_void_p, ctypes.c_int, ctypes.c_int64
     lib.aif_packed_size.argtypes, lib.aif_packed_size.restype = [i32, i32], i64
     lib.aif_pack.argtypes, lib.aif_pack.restype = [i32, i32, ctypes.c_float, *[ptr] * 11], i32
     lib.aif_vjp.argtypes, lib.aif_vjp.restype = [i64, i32, i32, *[ptr] * 5], i32
     lib.aif_fma_flops.argtypes, lib.aif_fma_flops.restype = [], i32
     lib.aif_fma_peak.argtypes, lib.aif_fma_peak.restype = [i64], ctypes.c_float
-    return lib
 
 
-def _library() -> ctypes.CDLL | None:
-    """The loaded library, built on first call (the outcome cached for the process), or None."""
-    if "lib" not in _STATE:
-        try:
-            _STATE["lib"], _STATE["why"] = _load(), None
-        except Exception as err:  # any failure (no compiler, compile error, unwritable cache) means "not available"
-            _STATE["lib"], _STATE["why"] = None, f"{type(err).__name__}: {err}"
-    return _STATE["lib"]
+LIBRARY = native.Library(SOURCE, (*BASE_FLAGS, *isa_flags()), NAME, numerics.warn_once, _declare)
+"""fused.c's library, built and checked on first use (aifpaper.plumbing.native); the outcome is kept for the
+process."""
+
+
+def library_path() -> tuple[Path, list[str]]:
+    """Where the library for this source, compiler and CPU lives, and the compile command (source last)."""
+    return native.library_path(LIBRARY.source, LIBRARY.flags)
 
 
 def _reset() -> None:
     """Forget the build's outcome and the packed weights (tests: a fresh build, another environment)."""
-    _STATE.clear()
+    LIBRARY.forget()
     _PACKS.clear()
 
 
@@ -168,7 +157,7 @@ def why_unavailable() -> str | None:
     """Why available() is False (disabled, no compiler, build error), or None when it is True."""
     if disabled():
         return f"disabled by ${ENV}=0"
-    return None if _library() is not None else _STATE["why"]
+    return LIBRARY.why()
 
 
 def available() -> bool:
@@ -239,7 +228,7 @@ def _packed(decoder: nn.Module, key: tuple | None = None) -> tuple[int, int, tor
     if shape is None:
         raise ValueError(f"fused_vjp: unsupported decoder {type(decoder).__name__} (see fused.supports)")
     K, F = shape
-    lib = _library()
+    lib = LIBRARY.get()
     with torch.no_grad():
         s2 = torch.exp(2 * decoder.log_s.detach()).item()
         grid = decoder.coord.grid[0]
@@ -262,7 +251,7 @@ def fused_vjp(decoder: nn.Module, z: torch.Tensor, image: torch.Tensor) -> tuple
     The decoder must pass `supports`; ValueError otherwise, or when the shapes or dtypes do not fit, RuntimeError
     when the kernel is not available. Runs on the calling thread with the GIL released.
     """
-    lib = None if disabled() else _library()
+    lib = None if disabled() else LIBRARY.get()
     if lib is None:
         raise RuntimeError(f"fused_vjp: the kernel is not available ({why_unavailable()})")
     return _vjp(lib, _packed(decoder), z, image)
@@ -277,7 +266,7 @@ def try_vjp(decoder: nn.Module, z: torch.Tensor, image: torch.Tensor) -> tuple[t
     key = _key(decoder)
     if not _fits(decoder, key) or not available():
         return None
-    return _vjp(_library(), _packed(decoder, key), z, image)
+    return _vjp(LIBRARY.get(), _packed(decoder, key), z, image)
 
 
 def _vjp(lib: ctypes.CDLL, packed: tuple[int, int, torch.Tensor], z: torch.Tensor, image: torch.Tensor):
@@ -302,7 +291,7 @@ def fma_loop(iterations: int) -> tuple[int, float]:
     the kernel's vector width) for `iterations` rounds on the calling thread, with the GIL released: (the FLOPs
     it did, a multiply-add counted as 2 per lane; its result, the sum of every lane). The bench times it for its
     peak. RuntimeError when the kernel is not available."""
-    lib = None if disabled() else _library()
+    lib = None if disabled() else LIBRARY.get()
     if lib is None:
         raise RuntimeError(f"fma_loop: the kernel is not available ({why_unavailable()})")
     result = lib.aif_fma_peak(int(iterations))

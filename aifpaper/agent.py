@@ -315,7 +315,8 @@ FLAGS = ("-O2", "-std=gnu11", "-fPIC", "-shared", "-ffp-contract=off", "-mavx2")
 """Its gcc flags: no fused multiply-add and no -ffast-math (the torch code's roundings); AVX2 for the 4-lane
 Sleef atan2 it calls, where the CPU lists avx2."""
 BUILT_IN_MODES, BUILT_IN_RULES = ("closest", "mean"), ("attended", "largest_error", "smallest_error", "mean")
-"""The intention modes and action rules agent.c computes, by their registry index."""
+"""The intention modes and action rules agent.c computes, by their registry index (the registries' first
+entries, which registering never replaces: tests/test_agent.py)."""
 
 
 def _declare(lib: ctypes.CDLL) -> None:
@@ -466,8 +467,6 @@ class Agent:
             return "it steps agents on the CPU under eager checks only"
         if self.K > 8 or self.D > 64:
             return f"it steps up to 8 objects and 64 belief entries, not K = {self.K}, D = {self.D}"
-        if tuple(intentions.names()[:2]) != BUILT_IN_MODES or tuple(actions.names()[:4]) != BUILT_IN_RULES:
-            return "the registries do not begin with its intention modes and action rules"
         if max(self._rules) >= len(BUILT_IN_RULES):
             return f"it computes the action rules {', '.join(BUILT_IN_RULES)} only"
         return LIBRARY.why()

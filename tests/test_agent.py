@@ -11,8 +11,8 @@ import pytest
 import torch
 from torch import nn
 
+from aifpaper import actions, intentions
 from aifpaper import agent as agent_module
-from aifpaper import intentions
 from aifpaper.agent import Agent, AgentParams, Attention, DivergenceError, ModeSchedule
 from aifpaper.vae import decoder_vjp
 
@@ -711,6 +711,12 @@ def test_compiled_step_flags_divergence_as_the_torch_step():
         for name in OUTPUTS:
             assert torch.equal(bits(getattr(a, name)), bits(getattr(b, name))), name
     assert a.divergence_report() == b.divergence_report() and len(a.divergence_report()) >= 3
+
+
+def test_agent_c_enumerates_the_registries_first_entries():
+    """agent.c's mode and rule numbers are the built-in modes' and rules' registry indices."""
+    assert tuple(intentions.names()[:2]) == agent_module.BUILT_IN_MODES
+    assert tuple(actions.names()[:4]) == agent_module.BUILT_IN_RULES
 
 
 def test_compiled_true_names_why_it_cannot(tiny_vae, tiny_focus):

@@ -126,9 +126,11 @@ def _declare(lib: ctypes.CDLL) -> None:
     i32, i64, ptr = ctypes.c_int, ctypes.c_int64, ctypes.c_void_p
     lib.aif_worlds_sqrt.argtypes, lib.aif_worlds_sqrt.restype = [ptr], None
     lib.aif_worlds_sqrt(native.torch_symbol("vdSqrt"))  # torch's float64 root on the CPU (camera.root)
-    for name, n in (("aif_aimed", 12), ("aif_moved", 9), ("aif_clocked", 22)):
-        fn = getattr(lib, name)
-        fn.argtypes, fn.restype = [i64, *([i32] if name != "aif_aimed" else []), *[ptr] * n], i32
+    lib.aif_aimed.argtypes = [i64, *[ptr] * 12]  # B, then arrays
+    lib.aif_moved.argtypes = [i64, i32, *[ptr] * 9]  # B, K
+    lib.aif_clocked.argtypes = [i64, i32, *[ptr] * 22]  # B, ticks
+    for fn in (lib.aif_aimed, lib.aif_moved, lib.aif_clocked):
+        fn.restype = i32
 
 
 LIBRARY = native.Library(SOURCE, FLAGS, "the compiled physics' library", numerics.warn_once, _declare)
@@ -428,7 +430,8 @@ class Worlds:
     def _physics(self, fn, *arrays: torch.Tensor, **options):
         """fn(xp, *arrays, **options), a tuple of arrays: on the CPU with the host shortcuts in numpy on the
         tensors' memory (float64 IEEE operations, torch's bits, in a fraction of torch's time per call on a few
-        numbers; _norm keeps torch's root), returned as tensors; else in torch."""
+        numbers; _norm keeps torch's root), or where built by worlds.c (COMPILED: the same bits), returned as
+        tensors; else in torch."""
         if not self._cpu:
             return fn(torch, *arrays, **options)
         if self.compiled and fn in COMPILED:

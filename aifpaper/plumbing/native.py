@@ -1,5 +1,5 @@
-"""The package's C libraries (the fused decoder kernel, the hull renderer): compiled on first use, checked before
-every load.
+"""The package's C libraries (the fused decoder kernel; render.c, agent.c and worlds.c): compiled on first use,
+checked before every load.
 
 Build: gcc (else cc) compiles a shipped source into build("kernels")/<stem>-<hash>.so (paths.build, so
 $AIFPAPER_BUILD relocates it; a few seconds). The hash covers the source, the flags, `gcc --version` and the

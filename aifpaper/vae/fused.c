@@ -157,11 +157,14 @@ int aif_pack(int K, int F, float s2, const float *gu, const float *gv, const flo
 }
 
 /* acc[r][q] += sum_i m[i ws + r] x[i][v + q] for r < g, q < t: one register tile, the sum over i in order.
- * g <= TG, t <= TT and ws are constants where it is inlined, so the accumulators live in registers. */
+ * g <= TG, t <= TT and ws are constants where it is inlined, so the accumulators live in registers. The loop
+ * over i stays a loop: unrolled, GCC hoists the weights' broadcasts and folds every x load into its FMA, and
+ * the tile then waits on the load ports (68 % of the FMA peak for the whole kernel against 90 % rolled, AVX2 on
+ * Zen 4; 45 % against 89 % with AVX-512). */
 static inline __attribute__((always_inline)) void tile(const int g, const int t, const float *m, const int ws,
                                                        const vec x[D][V], const int v, vec acc[TG][TT])
 {
-#pragma GCC unroll 32
+#pragma GCC unroll 1
     for (int i = 0; i < D; i++)
 #pragma GCC unroll 8
         for (int r = 0; r < g; r++) {

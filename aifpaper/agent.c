@@ -46,10 +46,62 @@ static int64_t arg_extreme(const float *v, int64_t n, int64_t stride, int sign) 
     return best;
 }
 
+typedef float f8 __attribute__((vector_size(32)));
+typedef int32_t i8 __attribute__((vector_size(32)));
+typedef float f8u __attribute__((vector_size(32), aligned(4), may_alias));
+typedef int32_t i8u __attribute__((vector_size(32), aligned(4), may_alias));
+
+/* Whether none of n floats is NaN or infinite: their exponent bits tested 8 at a time, without a branch per
+   value (the decoder's prediction is 3 x 32 x 32 floats per agent). */
 static int finite_all(const float *x, int64_t n) {
-    for (int64_t i = 0; i < n; i++)
-        if (!isfinite(x[i])) return 0;
-    return 1;
+    const int32_t EXP = 0x7f800000;
+    i8 bad = {0};
+    int64_t i = 0;
+    for (; i + 8 <= n; i += 8) bad |= (*(const i8u *)(x + i) & EXP) == EXP;
+    int32_t tail = 0;
+    for (; i < n; i++) tail |= !isfinite(x[i]);
+    for (int l = 0; l < 8; l++) tail |= bad[l];
+    return !tail;
+}
+
+/* The row of a focus set nearest to z (Eq. 3.15) as torch's argmin of the squared distances finds it: the first
+   smallest, or the first NaN. The set is stored latent-major (set[l * stride + n], n < N), so 8 rows' distances
+   are summed at once, each lane (0 + e_0^2) + e_1^2 + ... in latent order like the torch code. Lane q keeps the
+   first smallest of the rows it saw; the lanes' (distance, row) pairs then give the first smallest overall. */
+static int64_t closest_row(const float *z, int L, const float *set, int64_t stride, int64_t N) {
+    f8 best_d2 = {0};
+    i8 best = {0}, at = {0, 1, 2, 3, 4, 5, 6, 7};
+    const f8 zero = {0};
+    int64_t n = 0;
+    for (; n + 8 <= N; n += 8, at += 8) {
+        f8 d2 = zero;
+        for (int l = 0; l < L; l++) {
+            f8 e = z[l] - *(const f8u *)(set + l * stride + n);
+            d2 = d2 + e * e;
+        }
+        int nan = _mm256_movemask_ps((__m256)(d2 != d2));
+        if (nan) return n + __builtin_ctz(nan);
+        i8 take = n ? d2 < best_d2 : ~(i8){0};
+        best_d2 = (f8)(((i8)d2 & take) | ((i8)best_d2 & ~take));
+        best = (at & take) | (best & ~take);
+    }
+    int64_t row = 0;
+    float row_d2 = 0.0f;
+    if (n) {  /* the lanes' first smallest: the smallest distance, the lowest row among equal ones */
+        row = best[0], row_d2 = best_d2[0];
+        for (int q = 1; q < 8; q++)
+            if (best_d2[q] < row_d2 || (best_d2[q] == row_d2 && best[q] < row)) row = best[q], row_d2 = best_d2[q];
+    }
+    for (; n < N; n++) {  /* the rows past the last 8 */
+        float d2 = 0.0f;
+        for (int l = 0; l < L; l++) {
+            float e = z[l] - set[l * stride + n];
+            d2 = d2 + e * e;
+        }
+        if (isnan(d2)) return n;
+        if (n == 0 || d2 < row_d2) row = n, row_d2 = d2;
+    }
+    return row;
 }
 
 enum { MODE_CLOSEST, MODE_MEAN };
@@ -58,7 +110,8 @@ enum { RULE_ATTENDED, RULE_LARGEST, RULE_SMALLEST, RULE_MEAN };
 /* One step of B agents with K objects, L latents (D = K + 2 + L) and focus sets padded to N rows.
 
    In: mu (B, 2, D) [mu, mu'], s (B, K + 2) needs and proprioception, jte (B, L) J_D^T e_v, vjp_scale (B,) or
-   NULL, pred (B, npred) the decoder's prediction (its finiteness only), focus (K, N, L) padded with inf, fmean
+   NULL, pred (B, npred) the decoder's prediction (its finiteness only), focus (K, N, L) padded with inf and
+   focus_lkn the same values as (L, K, N), fmean
    (K, L), mode (B,) int64 (MODE_*), timer (B,) bool, next_timer (B,) int64, bj (B, D) row j of B, kf (B,),
    pi (B, D), cvu (2,) = (cv, cu), half (2,) = (W/2, -W/2), rule (B,) int64 (RULE_*), prop (B,) or NULL (no
    proprioceptive action factor), dt (B,), amax (B,), a (B, 2), noise (B, 2), diverged (B,) bool, dstep and
@@ -68,9 +121,9 @@ enum { RULE_ATTENDED, RULE_LARGEST, RULE_SMALLEST, RULE_MEAN };
    (B, 2K), div_out (B,) bool, dstep_out and dwhat_out (B,) int64. Returns 0, or -1 for sizes out of range. */
 int aif_agent_step(int64_t B, int K, int L, int64_t N, int64_t npred, double f, int64_t step_no,
                    const float *mu, const float *s, const float *jte, const float *vjp_scale, const float *pred,
-                   const float *focus, const float *fmean, const int64_t *mode, const uint8_t *timer,
-                   const int64_t *next_timer, const float *bj, const float *kf, const float *pi, const float *cvu,
-                   const float *half, const int64_t *rule, const float *prop, const float *dt, const float *amax,
+                   const float *focus, const float *focus_lkn, const float *fmean, const int64_t *mode,
+                   const uint8_t *timer, const int64_t *next_timer, const float *bj, const float *kf,
+                   const float *pi, const float *cvu, const float *half, const int64_t *rule, const float *prop, const float *dt, const float *amax,
                    const float *a, const float *noise, const uint8_t *diverged, const int64_t *dstep,
                    const int64_t *dwhat, float *mu_out, float *a_out, float *cmd, float *h, int64_t *j_out,
                    int64_t *rows, float *du_i, float *du_v, uint8_t *div_out, int64_t *dstep_out,
@@ -98,23 +151,8 @@ int aif_agent_step(int64_t B, int K, int L, int64_t N, int64_t npred, double f, 
             hi[K + 1] = m0[K + 1] + ang[2 * i + 1];
             const float *row;
             if (mode[b] == MODE_CLOSEST) {  // Eq. 3.15: squared distances summed latent by latent
-                const float *set = focus + (int64_t)i * N * L;
-                int64_t best = 0;
-                float best_d2 = 0;
-                for (int64_t n = 0; n < N; n++) {
-                    float d2 = 0.0f;
-                    for (int l = 0; l < L; l++) {
-                        float e = z[l] - set[n * L + l];
-                        d2 = d2 + e * e;
-                    }
-                    if (isnan(d2)) {
-                        best = n;
-                        break;
-                    }
-                    if (n == 0 || d2 < best_d2) best = n, best_d2 = d2;
-                }
-                rb[i] = best;
-                row = set + best * L;
+                rb[i] = closest_row(z, L, focus_lkn + (int64_t)i * N, (int64_t)K * N, N);
+                row = focus + ((int64_t)i * N + rb[i]) * L;
             } else {  // Eq. 3.14
                 rb[i] = -1;
                 row = fmean + i * L;
@@ -187,4 +225,12 @@ int aif_agent_step(int64_t B, int K, int L, int64_t N, int64_t npred, double f, 
         dwhat_out[b] = fresh ? (bad[0] ? 0 : (bad[1] ? 1 : 2)) : dwhat[b];
     }
     return 0;
+}
+
+/* closest_row for B beliefs z (B, L) and K focus sets given latent-major, focus_lkn (L, K, N): rows (B, K) int64,
+   what the step computes in the closest mode (intentions.closest_rows by torch; tests/test_agent.py). */
+void aif_closest_rows(int64_t B, int K, int L, int64_t N, const float *z, const float *focus_lkn, int64_t *rows) {
+    for (int64_t b = 0; b < B; b++)
+        for (int i = 0; i < K; i++)
+            rows[b * K + i] = closest_row(z + b * L, L, focus_lkn + (int64_t)i * N, (int64_t)K * N, N);
 }

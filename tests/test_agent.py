@@ -724,3 +724,38 @@ def test_compiled_true_names_why_it_cannot(tiny_vae, tiny_focus):
     with pytest.raises(RuntimeError, match="eager checks only"):
         Agent(tiny_vae, tiny_focus, checks="deferred", compiled=True)
     assert not Agent(tiny_vae, tiny_focus, checks="deferred").compiled
+
+
+def _c_closest_rows(z: torch.Tensor, focus: intentions.FocusSets) -> torch.Tensor:
+    lkn = focus.padded.permute(2, 0, 1).contiguous()
+    (B, L), (K, N) = z.shape, focus.padded.shape[:2]
+    rows = torch.empty(B, K, dtype=torch.long)
+    agent_module.LIBRARY.get().aif_closest_rows(B, K, L, N, z.data_ptr(), lkn.data_ptr(), rows.data_ptr())
+    return rows
+
+
+@compiled
+@pytest.mark.parametrize("sizes", [(1, 1), (5, 3), (8, 8), (13, 9), (40, 17), (564, 529)])
+def test_compiled_closest_rows_equal_torch_argmin(sizes):
+    """agent.c's nearest focus row (8 rows per vector, then the rows past the last 8) is torch's argmin of the
+    squared distances (intentions.closest_rows): the first smallest, the first NaN, shorter sets padded with inf.
+    Beliefs cover every case: random, on a row, equidistant from rows in the same and in different lanes,
+    NaN and infinite entries, and a set with a NaN row."""
+    g = torch.Generator().manual_seed(sum(sizes))
+    L = 6
+    sets = [torch.randn(n, L, generator=g) for n in sizes]
+    big = sets[0]
+    if len(big) >= 13:  # duplicates of one row at rows 2, 10 (the same lane) and 11 (another lane)
+        big[10] = big[2]
+        big[11] = big[2]
+        sets.append(big.clone())
+        sets[-1][7, 3] = math.nan  # a NaN row: it wins wherever it stands
+    focus = intentions.FocusSets.of(sets)
+    z = [torch.randn(64, L, generator=g), big[:1], big[2:3], big[len(big) // 2 : len(big) // 2 + 1]]
+    z += [torch.full((1, L), math.nan), torch.full((1, L), math.inf), torch.zeros(2, L)]
+    z.append(torch.tensor([[math.nan] + [0.0] * (L - 1), [-math.inf] + [0.0] * (L - 1)]))
+    z = torch.cat(z).contiguous()
+    assert torch.equal(_c_closest_rows(z, focus), intentions.closest_rows(z, focus))
+    if len(big) >= 13:
+        on_dup = intentions.closest_rows(big[2:3].contiguous(), focus)
+        assert on_dup[0, 0] == 2 and on_dup[0, -1] == 7  # the first of the equal rows; the NaN row

@@ -471,6 +471,10 @@ class Worlds:
 
     def _render(self, r: torch.Tensor) -> torch.Tensor:
         """Images (B, 3, H, W) float32: new ones for the worlds in r, the last ones for the others."""
+        if self._cpu and bool(r.all()):  # every world refreshes (the common case): nothing of the old to keep
+            image = torch.empty_like(self._image)
+            self._draw(image)
+            return image
         self._draw(self._scratch, r if self._per_world and self._cpu else None)
         return torch.where(r[:, None, None, None], self._scratch, self._image)
 

@@ -11,20 +11,48 @@ Layout: B frames of K balls and P pixels, F hull planes. Inputs are C-contiguous
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 /* b_k(p) = the distance along unit ray p to the point nearest ball k's centre oc_k (camera frame). */
 static float along(const float *oc, const float *unitT, int64_t P, int64_t p) {
     return (oc[0] * unitT[p] + oc[1] * unitT[P + p]) + oc[2] * unitT[2 * P + p];
 }
 
+typedef float f4 __attribute__((vector_size(16))); /* 4 lanes: SSE2, which every x86-64 has, and NEON */
+typedef int32_t m4 __attribute__((vector_size(16)));
+typedef float f4u __attribute__((vector_size(16), aligned(4), may_alias));
+
+static inline f4 load4(const float *p) { return *(const f4u *)p; }
+static inline f4 pick(m4 m, f4 a, f4 b) { return (f4)((m & (m4)a) | (~m & (m4)b)); } /* a where m, else b */
+
 /* The depth of ray d's entry into ball k's hull (R the frame's rotation, num the planes' offsets for this ball),
-   INFINITY where the ray misses it or enters outside (near, far). */
+   INFINITY where the ray misses it or enters outside (near, far). The planes go 4 at a time (each lane the
+   scalar arithmetic of one plane, the division included), the rest one by one. The entry is the largest front
+   plane's t and the exit the smallest back plane's t, whatever order the planes are taken in; only a zero's
+   sign could depend on it, and a zero entry is no depth (near > 0). */
 static float slab(const float *R, const float *d, const float *n, const float *num, int F, float near, float far) {
     float dw[3];
     for (int i = 0; i < 3; i++)
         dw[i] = (R[3 * i] * d[0] + R[3 * i + 1] * d[1]) + R[3 * i + 2] * d[2];  // R d: the ray in the world
+    const f4 zero = {0};
+    f4 enter4 = zero - INFINITY, leave4 = zero + INFINITY;
+    m4 outside4 = {0};
+    int f = 0;
+    for (; f + 4 <= F; f += 4) {
+        f4 nd = (dw[0] * load4(n + f) + dw[1] * load4(n + F + f)) + dw[2] * load4(n + 2 * F + f);
+        f4 nm = load4(num + f), t = nm / nd;
+        m4 front = nd < zero, back = nd > zero;
+        enter4 = pick(front & (t > enter4), t, enter4);
+        leave4 = pick(back & (t < leave4), t, leave4);
+        outside4 |= ~front & ~back & ~(nm >= zero);
+    }
     float enter = -INFINITY, leave = INFINITY;
-    for (int f = 0; f < F; f++) {
+    for (int l = 0; l < 4; l++) {
+        if (enter4[l] > enter) enter = enter4[l];
+        if (leave4[l] < leave) leave = leave4[l];
+        if (outside4[l]) leave = -INFINITY;
+    }
+    for (; f < F; f++) {
         float nd = (dw[0] * n[f] + dw[1] * n[F + f]) + dw[2] * n[2 * F + f];
         float t = num[f] / nd;
         if (nd < 0) {
@@ -32,7 +60,7 @@ static float slab(const float *R, const float *d, const float *n, const float *n
         } else if (nd > 0) {
             if (t < leave) leave = t;  // a back plane: the earliest exit
         } else if (!(num[f] >= 0)) {
-            leave = -INFINITY;  // parallel to the plane and outside it
+            leave = -INFINITY;  // parallel to the plane (or NaN) and outside it
         }
     }
     return (enter <= leave && enter > near && enter < far) ? enter : INFINITY;
@@ -73,7 +101,18 @@ int aif_render(int64_t B, int K, int64_t P, int F, int shortcut, const float *oc
             }
         }
         float *img = out + fr * 3 * P;
+        for (int ch = 0; ch < 3; ch++)
+            for (int64_t p = 0; p < P; p++) img[ch * P + p] = lut[K * 3 + ch];  // the background everywhere
         for (int64_t p = 0; p < P; p++) {
+            if (p % 8 == 0 && p + 8 <= P) {  // 8 pixels that no ball's line test passed: background, as drawn
+                uint64_t none;
+                memcpy(&none, count + p, 8);
+                if (!none) {
+                    p += 7;
+                    continue;
+                }
+            }
+            if (!count[p]) continue;
             int best = K;  // the background
             float near_k = INFINITY;
             for (int k = 0; k < K; k++) {
@@ -86,7 +125,8 @@ int aif_render(int64_t B, int K, int64_t P, int F, int shortcut, const float *oc
                     depth = slab(Rf, d + 3 * p, n, num + k * F, F, near, far);
                 if (depth < near_k) near_k = depth, best = k;  // a tie keeps the lower index
             }
-            for (int ch = 0; ch < 3; ch++) img[ch * P + p] = lut[best * 3 + ch];
+            if (best < K)
+                for (int ch = 0; ch < 3; ch++) img[ch * P + p] = lut[best * 3 + ch];
         }
     }
     free(b2);

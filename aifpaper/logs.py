@@ -197,12 +197,14 @@ def frames(data: np.ndarray, mode: np.ndarray, rows: Sequence[int], specs: Seque
     povs = [None] * B if povs is None else povs
     columns = pd.Index([*cols, "mode"])
     attrs = _Attrs()
+    names = _string_modes(mode)
     out = []
     for b in range(B):
         n = int(rows[b])
         x = data[:n, b].T  # (C, n): a block's columns are its rows
         blocks = [(x[where].astype(dtype, copy=False), where) for dtype, where in _dtypes(K)]  # one copy each
-        df = _from_blocks(blocks, mode[:n, b], columns, n)
+        own = None if names is None or not n else names[b * T : b * T + n].copy()
+        df = _from_blocks(blocks, mode[:n, b], columns, n, own)
         spec = specs[b]
         spec_d, params_d = attrs(spec)
         df.attrs.update(
@@ -233,12 +235,26 @@ except ImportError:  # pandas < 3
     _create = None
 
 
-def _from_blocks(blocks: list[tuple[np.ndarray, np.ndarray]], mode: np.ndarray, columns: pd.Index, n: int):
+def _string_modes(mode: np.ndarray):
+    """All trials' mode names (T, B) as one pandas string array, trial after trial (trial b's at b T ...), where
+    pandas (3 or later) infers its str dtype for them, as it does for each trial's names alone when they are
+    not empty; else None (each trial's column is then inferred alone)."""
+    if _create is None or not mode.size:
+        return None
+    whole = pd.Series(np.ascontiguousarray(mode.T).ravel(), copy=False)
+    return whole.array if isinstance(whole.dtype, pd.StringDtype) else None
+
+
+def _from_blocks(blocks: list[tuple[np.ndarray, np.ndarray]], mode: np.ndarray, columns: pd.Index, n: int,
+                 names=None):  # fmt: skip
     """A log's DataFrame from its numeric blocks ((n_cols, n) values, their column indices) and its mode names
-    (n,): the mode column's dtype inferred as a DataFrame column of those names infers it (str in pandas 3)."""
+    (n,): the mode column's dtype inferred as a DataFrame column of those names infers it (str in pandas 3).
+    names: those names already as the log's own string array (`_string_modes`), or None."""
     if _create is None:
         data = {columns[i]: v[j] for v, where in blocks for j, i in enumerate(where)}
         return pd.DataFrame({c: data[c] for c in columns[:-1]} | {"mode": mode.copy()}, copy=False)
+    if names is not None:
+        return _create([*blocks, (names, np.array([len(columns) - 1]))], pd.RangeIndex(n), columns.copy())
     names = pd.Series(mode, copy=True)
     values = names.to_numpy()[None] if isinstance(names.dtype, np.dtype) else names.array
     mode_block = (values, np.array([len(columns) - 1]))
@@ -251,18 +267,36 @@ class _Attrs:
 
     def __init__(self):
         self._done: dict[bytes, tuple[bytes, bytes]] = {}
+        self._last: tuple[Spec, tuple[bytes, bytes]] | None = None
 
     def __call__(self, spec: Spec) -> tuple[dict, dict]:
-        try:  # the key: the spec's state but the seed, exactly (1 and 1.0, 0.0 and -0.0 differ)
-            key = pickle.dumps(dataclasses.replace(spec, seed=0), protocol=pickle.HIGHEST_PROTOCOL)
-        except (TypeError, AttributeError, pickle.PicklingError):
-            return spec.to_dict(), dataclasses.asdict(spec.params)
-        if key not in self._done:
-            self._done[key] = tuple(pickle.dumps(d, protocol=pickle.HIGHEST_PROTOCOL)
-                                    for d in (spec.to_dict(), dataclasses.asdict(spec.params)))  # fmt: skip
-        spec_d, params_d = (pickle.loads(blob) for blob in self._done[key])
+        last = self._last
+        if last is not None and _same_but_seed(spec, last[0]):  # with_seeds' specs: one spec's field objects
+            blobs = last[1]
+        else:
+            try:  # the key: the spec's state but the seed, exactly (1 and 1.0, 0.0 and -0.0 differ)
+                key = pickle.dumps(dataclasses.replace(spec, seed=0), protocol=pickle.HIGHEST_PROTOCOL)
+            except (TypeError, AttributeError, pickle.PicklingError):
+                return spec.to_dict(), dataclasses.asdict(spec.params)
+            if key not in self._done:
+                self._done[key] = tuple(pickle.dumps(d, protocol=pickle.HIGHEST_PROTOCOL)
+                                        for d in (spec.to_dict(), dataclasses.asdict(spec.params)))  # fmt: skip
+            blobs = self._done[key]
+            self._last = spec, blobs
+        spec_d, params_d = (pickle.loads(blob) for blob in blobs)
         spec_d["seed"] = spec.seed
         return spec_d, params_d
+
+
+def _same_but_seed(a, b) -> bool:
+    """Whether dataclass instances a and b of one type hold the very same objects in every field but the seed
+    (so that their states but the seed are equal without comparing them)."""
+    return type(a) is type(b) and all(getattr(a, f) is getattr(b, f) for f in _fields_but_seed(type(a)))
+
+
+@functools.cache
+def _fields_but_seed(cls: type) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(cls) if f.name != "seed")
 
 
 __all__ = [

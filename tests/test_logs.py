@@ -97,6 +97,9 @@ def test_logs_of_a_batch_share_nothing():
     _same(b, before)
     assert b.attrs["spec"] == specs[1].to_dict() and b.attrs["params"]["alpha"] == specs[1].params.alpha
     assert data[0, 0, COLS.index("est_u_0")] != 1e9  # the batch array stays as it was
+    for log in (a, b):  # the mode names: each log's own array, not a view of the batch's (pandas' CoW hides one)
+        names = log["mode"].array
+        assert getattr(names, "_ndarray", np.empty(0)).base is None
 
 
 def test_write_step_write_host_and_clock_columns_are_step_rows():

@@ -270,14 +270,29 @@ def encoder_error_at(k: int, truth_px) -> tuple[np.ndarray, np.ndarray]:
     the mean of the fit set's first errors of ball k weighted by a Gaussian kernel (FIELD_PX) of the distance
     of their true positions, and the weighted sd around it. Where no sample of ball k lies within 3 FIELD_PX,
     the pooled mean and sd of all its samples (of every ball when it has none)."""
-    ks, where, errors = first_encoding_samples()
-    mine = ks == k if (ks == k).any() else np.ones(len(ks), dtype=bool)
-    w = np.exp(-0.5 * np.sum((where[mine] - np.asarray(truth_px, dtype=np.float64)) ** 2, 1) / FIELD_PX**2)
-    if w.sum() < np.exp(-4.5):  # nothing within 3 FIELD_PX
+    where, errors = _samples_of(k)
+    w = np.exp(-0.5 * np.sum((where - np.asarray(truth_px, dtype=np.float64)) ** 2, 1) / FIELD_PX**2)
+    if w.sum() < _FAR:  # nothing within 3 FIELD_PX
         w = np.ones_like(w)
     w = w / w.sum()
-    bias = w @ errors[mine]
-    return bias, np.sqrt(w @ (errors[mine] - bias) ** 2)
+    bias = w @ errors
+    return bias, np.sqrt(w @ (errors - bias) ** 2)
+
+
+_FAR = np.exp(-4.5)  # the kernel's weight at 3 FIELD_PX
+_OF_BALL: dict[int, tuple] = {}  # k -> (the samples they came from, ball k's true positions, ball k's errors)
+
+
+def _samples_of(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The true positions and errors of ball k's first encodings (every ball's where k has none), selected
+    once per set of samples (a batch asks for them once per ball and trial)."""
+    samples = first_encoding_samples()
+    mine = _OF_BALL.get(k)
+    if mine is None or mine[0] is not samples:
+        ks, where, errors = samples
+        pick = ks == k if (ks == k).any() else np.ones(len(ks), dtype=bool)
+        mine = _OF_BALL[k] = (samples, where[pick], errors[pick])
+    return mine[1], mine[2]
 
 
 def first_offsets(spec, truth_px: np.ndarray) -> np.ndarray:

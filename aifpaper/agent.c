@@ -123,10 +123,10 @@ int aif_agent_step(int64_t B, int K, int L, int64_t N, int64_t npred, double f, 
                    const float *mu, const float *s, const float *jte, const float *vjp_scale, const float *pred,
                    const float *focus, const float *focus_lkn, const float *fmean, const int64_t *mode,
                    const uint8_t *timer, const int64_t *next_timer, const float *bj, const float *kf,
-                   const float *pi, const float *cvu, const float *half, const int64_t *rule, const float *prop, const float *dt, const float *amax,
-                   const float *a, const float *noise, const uint8_t *diverged, const int64_t *dstep,
-                   const int64_t *dwhat, float *mu_out, float *a_out, float *cmd, float *h, int64_t *j_out,
-                   int64_t *rows, float *du_i, float *du_v, uint8_t *div_out, int64_t *dstep_out,
+                   const float *pi, const float *cvu, const float *half, const int64_t *rule, const float *prop,
+                   const float *dt, const float *amax, const float *a, const float *noise, const uint8_t *diverged,
+                   const int64_t *dstep, const int64_t *dwhat, float *mu_out, float *a_out, float *cmd, float *h,
+                   int64_t *j_out, int64_t *rows, float *du_i, float *du_v, uint8_t *div_out, int64_t *dstep_out,
                    int64_t *dwhat_out) {
     const int K2 = K + 2, D = K + 2 + L;
     if (K < 1 || K > MAX_K || L < 2 * K || D > MAX_D || N < 1 || !sleef_atan2) return -1;

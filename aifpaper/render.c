@@ -29,7 +29,7 @@ static inline f4 pick(m4 m, f4 a, f4 b) { return (f4)((m & (m4)a) | (~m & (m4)b)
    INFINITY where the ray misses it or enters outside (near, far). The planes go 4 at a time (each lane the
    scalar arithmetic of one plane, the division included), the rest one by one. The entry is the largest front
    plane's t and the exit the smallest back plane's t, whatever order the planes are taken in; only a zero's
-   sign could depend on it, and a zero entry is no depth (near > 0). */
+   sign could depend on it, and +0 and -0 compare equal in every test below and in the choice of a ball. */
 static float slab(const float *R, const float *d, const float *n, const float *num, int F, float near, float far) {
     float dw[3];
     for (int i = 0; i < 3; i++)

@@ -110,8 +110,8 @@ enum { RULE_ATTENDED, RULE_LARGEST, RULE_SMALLEST, RULE_MEAN };
 /* One step of B agents with K objects, L latents (D = K + 2 + L) and focus sets padded to N rows.
 
    In: mu (B, 2, D) [mu, mu'], s (B, K + 2) needs and proprioception, jte (B, L) J_D^T e_v, vjp_scale (B,) or
-   NULL, pred (B, npred) the decoder's prediction (its finiteness only), focus (K, N, L) padded with inf and
-   focus_lkn the same values as (L, K, N), fmean
+   NULL, pred (B, npred) the decoder's prediction (its finiteness only), focus (L, K, N) the K sets padded
+   with inf to N rows, latent-major (FocusSets.latent_major), fmean
    (K, L), mode (B,) int64 (MODE_*), timer (B,) bool, next_timer (B,) int64, bj (B, D) row j of B, kf (B,),
    pi (B, D), cvu (2,) = (cv, cu), half (2,) = (W/2, -W/2), rule (B,) int64 (RULE_*), prop (B,) or NULL (no
    proprioceptive action factor), dt (B,), amax (B,), a (B, 2), noise (B, 2), diverged (B,) bool, dstep and
@@ -121,7 +121,7 @@ enum { RULE_ATTENDED, RULE_LARGEST, RULE_SMALLEST, RULE_MEAN };
    (B, 2K), div_out (B,) bool, dstep_out and dwhat_out (B,) int64. Returns 0, or -1 for sizes out of range. */
 int aif_agent_step(int64_t B, int K, int L, int64_t N, int64_t npred, double f, int64_t step_no,
                    const float *mu, const float *s, const float *jte, const float *vjp_scale, const float *pred,
-                   const float *focus, const float *focus_lkn, const float *fmean, const int64_t *mode,
+                   const float *focus, const float *fmean, const int64_t *mode,
                    const uint8_t *timer, const int64_t *next_timer, const float *bj, const float *kf,
                    const float *pi, const float *cvu, const float *half, const int64_t *rule, const float *prop,
                    const float *dt, const float *amax, const float *a, const float *noise, const uint8_t *diverged,
@@ -149,15 +149,14 @@ int aif_agent_step(int64_t B, int K, int L, int64_t N, int64_t npred, double f, 
             for (int d = 0; d < K; d++) hi[d] = m0[d];  // Eq. 3.12
             hi[K] = m0[K] + ang[2 * i];  // Eq. 3.13
             hi[K + 1] = m0[K + 1] + ang[2 * i + 1];
-            const float *row;
             if (mode[b] == MODE_CLOSEST) {  // Eq. 3.15: squared distances summed latent by latent
-                rb[i] = closest_row(z, L, focus_lkn + (int64_t)i * N, (int64_t)K * N, N);
-                row = focus + ((int64_t)i * N + rb[i]) * L;
+                const float *set = focus + (int64_t)i * N;
+                rb[i] = closest_row(z, L, set, (int64_t)K * N, N);
+                for (int l = 0; l < L; l++) hi[K2 + l] = set[l * (int64_t)K * N + rb[i]];
             } else {  // Eq. 3.14
                 rb[i] = -1;
-                row = fmean + i * L;
+                memcpy(hi + K2, fmean + i * L, sizeof(float) * L);
             }
-            memcpy(hi + K2, row, sizeof(float) * L);
         }
 
         /* 3. attention j and 4.-7. the errors and the belief's derivatives */
@@ -227,10 +226,10 @@ int aif_agent_step(int64_t B, int K, int L, int64_t N, int64_t npred, double f, 
     return 0;
 }
 
-/* closest_row for B beliefs z (B, L) and K focus sets given latent-major, focus_lkn (L, K, N): rows (B, K) int64,
+/* closest_row for B beliefs z (B, L) and K focus sets given latent-major, focus (L, K, N): rows (B, K) int64,
    what the step computes in the closest mode (intentions.closest_rows by torch; tests/test_agent.py). */
-void aif_closest_rows(int64_t B, int K, int L, int64_t N, const float *z, const float *focus_lkn, int64_t *rows) {
+void aif_closest_rows(int64_t B, int K, int L, int64_t N, const float *z, const float *focus, int64_t *rows) {
     for (int64_t b = 0; b < B; b++)
         for (int i = 0; i < K; i++)
-            rows[b * K + i] = closest_row(z + b * L, L, focus_lkn + (int64_t)i * N, (int64_t)K * N, N);
+            rows[b * K + i] = closest_row(z + b * L, L, focus + (int64_t)i * N, (int64_t)K * N, N);
 }

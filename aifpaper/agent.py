@@ -325,7 +325,7 @@ def _declare(lib: ctypes.CDLL) -> None:
     i32, i64, f64, ptr = ctypes.c_int, ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
     lib.aif_agent_atan2.argtypes, lib.aif_agent_atan2.restype = [ptr], None
     lib.aif_agent_atan2(native.torch_symbol("Sleef_atan2d4_u10"))  # the 4-lane atan2 of ATen's AVX2 kernels
-    lib.aif_agent_step.argtypes = [i64, i32, i32, i64, i64, f64, i64, *[ptr] * 36]
+    lib.aif_agent_step.argtypes = [i64, i32, i32, i64, i64, f64, i64, *[ptr] * 35]
     lib.aif_agent_step.restype = i32
     lib.aif_closest_rows.argtypes, lib.aif_closest_rows.restype = [i64, i32, i32, i64, ptr, ptr, ptr], None
 
@@ -458,9 +458,8 @@ class Agent:
         """Whether agent.c computes the step after the decoder (the `compiled` argument: None, where it can)."""
         if self.compiled:  # agent.c's per-agent constants (kept alive as attributes), in its argument order
             prop = p.prop_action if self._no_prop else None
-            self._focus_lkn = self.focus.padded.permute(2, 0, 1).contiguous()  # (L, K, N): 8 rows per vector
-            consts = (self.focus.padded, self._focus_lkn, self.focus.mean, self._timer, self._B_j, self._k_f,
-                      self._pi, self._c, self._half, p.action_rule, prop, self._dt, p.a_max)  # fmt: skip
+            consts = (self.focus.latent_major, self.focus.mean, self._timer, self._B_j, self._k_f, self._pi,
+                      self._c, self._half, p.action_rule, prop, self._dt, p.a_max)  # fmt: skip
             self._consts = [None if t is None else t.data_ptr() for t in consts]
 
     def _why_not_compiled(self) -> str | None:
@@ -651,10 +650,10 @@ class Agent:
         diverged, div_step, div_what = new(n, dtype=torch.bool), new(n, dtype=long), new(n, dtype=long)
         noise = self._noise().contiguous()
         P_v, JTe_v = P_v.contiguous(), JTe_v.contiguous()
-        focus, focus_lkn, fmean, timer, bj, kf, pi, cvu, half, rule, prop, dt, amax = self._consts
+        focus, fmean, timer, bj, kf, pi, cvu, half, rule, prop, dt, amax = self._consts
         scale = self.p.vjp_scale if self._perturbed else None
-        tensors = (self.mu, s, JTe_v, scale, P_v, focus, focus_lkn, fmean, mode, timer, self._next_timer, bj, kf,
-                   pi, cvu, half, rule, prop, dt, amax, self.a, noise, self.diverged, self._div_step, self._div_what,
+        tensors = (self.mu, s, JTe_v, scale, P_v, focus, fmean, mode, timer, self._next_timer, bj, kf, pi, cvu,
+                   half, rule, prop, dt, amax, self.a, noise, self.diverged, self._div_step, self._div_what,
                    mu, a, command, h, j, rows, du_i, du_v, diverged, div_step, div_what)  # fmt: skip
         ptrs = [t.data_ptr() if isinstance(t, Tensor) else t for t in tensors]
         N, npred = self.focus.padded.shape[1], P_v[0].numel()

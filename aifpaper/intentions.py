@@ -31,8 +31,10 @@ class FocusSets:
     """Focus set i, (N_i, L) latent vectors of frames with object i centred (latent units)."""
     padded: Tensor
     """All K sets as one (K, N_max, L) tensor, shorter sets padded with inf (never the closest)."""
+    latent_major: Tensor
+    """padded as (L, K, N_max), contiguous: each latent's values of every row side by side."""
     columns: tuple[Tensor, ...]
-    """padded split by latent: L tensors (K, N_max), so distances are summed latent by latent, in order."""
+    """latent_major split by latent: L tensors (K, N_max), so distances are summed latent by latent, in order."""
     mean: Tensor
     """(K, L): the mean of each set (Eq. 3.14)."""
 
@@ -42,8 +44,8 @@ class FocusSets:
         padded = torch.full((K, max(len(c) for c in sets), L), math.inf, device=sets[0].device)
         for i, c in enumerate(sets):
             padded[i, : len(c)] = c
-        columns = padded.permute(2, 0, 1).contiguous().unbind(0)
-        return cls(tuple(sets), padded, columns, torch.stack([c.mean(0) for c in sets]))
+        latent_major = padded.permute(2, 0, 1).contiguous()
+        return cls(tuple(sets), padded, latent_major, latent_major.unbind(0), torch.stack([c.mean(0) for c in sets]))
 
 
 IntentionMode = Callable[[Tensor, FocusSets], Tensor]

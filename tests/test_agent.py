@@ -727,10 +727,10 @@ def test_compiled_true_names_why_it_cannot(tiny_vae, tiny_focus):
 
 
 def _c_closest_rows(z: torch.Tensor, focus: intentions.FocusSets) -> torch.Tensor:
-    lkn = focus.padded.permute(2, 0, 1).contiguous()
     (B, L), (K, N) = z.shape, focus.padded.shape[:2]
     rows = torch.empty(B, K, dtype=torch.long)
-    agent_module.LIBRARY.get().aif_closest_rows(B, K, L, N, z.data_ptr(), lkn.data_ptr(), rows.data_ptr())
+    agent_module.LIBRARY.get().aif_closest_rows(B, K, L, N, z.data_ptr(), focus.latent_major.data_ptr(),
+                                                rows.data_ptr())  # fmt: skip
     return rows
 
 

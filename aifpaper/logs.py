@@ -253,12 +253,10 @@ def _from_blocks(blocks: list[tuple[np.ndarray, np.ndarray]], mode: np.ndarray, 
     if _create is None:
         data = {columns[i]: v[j] for v, where in blocks for j, i in enumerate(where)}
         return pd.DataFrame({c: data[c] for c in columns[:-1]} | {"mode": mode.copy()}, copy=False)
-    if names is not None:
-        return _create([*blocks, (names, np.array([len(columns) - 1]))], pd.RangeIndex(n), columns.copy())
-    names = pd.Series(mode, copy=True)
-    values = names.to_numpy()[None] if isinstance(names.dtype, np.dtype) else names.array
-    mode_block = (values, np.array([len(columns) - 1]))
-    return _create([*blocks, mode_block], pd.RangeIndex(n), columns.copy())
+    if names is None:
+        inferred = pd.Series(mode, copy=True)
+        names = inferred.to_numpy()[None] if isinstance(inferred.dtype, np.dtype) else inferred.array
+    return _create([*blocks, (names, np.array([len(columns) - 1]))], pd.RangeIndex(n), columns.copy())
 
 
 class _Attrs:
